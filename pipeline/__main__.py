@@ -1,0 +1,5 @@
+"""``python -m pipeline`` is the ``calibpipe`` command."""
+
+from pipeline.cli import main
+
+main()

@@ -1,0 +1,444 @@
+"""Typed, frozen configuration and its YAML loader.
+
+A configuration is a tree of frozen dataclasses (one per YAML section). Every field has a type, a default
+(the defaults *are* the paper's RELLIS-3D 32-beam setup, mirrored in ``configs/default.yaml``) and a
+comment saying what it means and in which unit. Loading is strict:
+
+- unknown keys, wrong types and out-of-range values raise :class:`~pipeline.errors.ConfigError` with the
+  full key path and what was expected, e.g. ``train.lr: expected a positive float, got "fast"``;
+- a YAML file may give only some keys; the others keep their defaults;
+- ``--set key.path=value`` overrides any field (list items by index: ``stages.0.epochs=3``); the value is
+  parsed as YAML, so ``--set train.lr=1e-4`` and ``--set dataset.sequences=[00000,00001]`` work.
+
+Units follow the code's conventions (metres, radians inside the code); where a field is in another unit
+(degrees, milliseconds, centimetres) the unit is in its name.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import re
+import types
+import typing
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Literal, Union
+
+import yaml
+
+from pipeline.errors import ConfigError
+
+# --------------------------------------------------------------------------------------------------
+# Field constraints: each knows how to check a value and how to describe what it expects.
+
+
+@dataclass(frozen=True)
+class Range:
+    """Numeric bound: ``low <= value <= high`` (``low_open``/``high_open`` make the bound strict)."""
+
+    low: float | None = None
+    high: float | None = None
+    low_open: bool = False
+    high_open: bool = False
+
+    def ok(self, value: float) -> bool:
+        if self.low is not None and (value <= self.low if self.low_open else value < self.low):
+            return False
+        if self.high is not None and (value >= self.high if self.high_open else value > self.high):
+            return False
+        return True
+
+    def describe(self, kind: str) -> str:
+        if self.low == 0 and self.low_open and self.high is None:
+            return f"a positive {kind}"
+        if self.low == 0 and not self.low_open and self.high is None:
+            return f"a non-negative {kind}"
+        lo = "" if self.low is None else f"{self.low:g} {'<' if self.low_open else '<='} "
+        hi = "" if self.high is None else f" {'<' if self.high_open else '<='} {self.high:g}"
+        return f"a {kind} with {lo}value{hi}"
+
+
+POSITIVE = Range(low=0, low_open=True)
+NON_NEGATIVE = Range(low=0)
+FRACTION = Range(low=0, high=1)
+
+
+def _field(default: Any, check: Range | None = None) -> Any:
+    if isinstance(default, (list, dict)):
+        raise TypeError("use tuples for sequence defaults (configs are frozen)")
+    return field(default=default, metadata={"check": check})
+
+
+# --------------------------------------------------------------------------------------------------
+# Sections
+
+
+@dataclass(frozen=True)
+class SynthConfig:
+    seed: int = _field(0, NON_NEGATIVE)  # RNG seed of the synthetic world; the same seed writes the same bytes
+    sequences: int = _field(3, Range(1, 99999))  # sequences written as Rellis-3D/00000, 00001, ...
+    frames: int = _field(200, POSITIVE)  # camera frames per sequence
+    drives: int = _field(2, NON_NEGATIVE)  # MCAP drives written to drives/drive_NN.mcap
+    drive_frames: int = _field(40, POSITIVE)  # LiDAR scans per drive
+    lidar: Literal["os1", "vel", "both"] = "both"  # which LiDAR(s) the dataset holds
+    width: int = _field(1920, POSITIVE)  # rendered image width, pixels (intrinsics scale from RELLIS-3D's 1920)
+    height: int = _field(1200, POSITIVE)  # rendered image height, pixels (from RELLIS-3D's 1200)
+    drive_lidar_layout: Literal["velodyne", "ouster"] = "velodyne"  # PointCloud2 field layout in drives
+    drive_image: Literal["jpeg", "bgr8"] = "jpeg"  # CompressedImage (jpeg) or raw Image (bgr8) in drives
+    drive_miscalibration_deg: float = _field(3.0, NON_NEGATIVE)  # per-axis max angle of the initial-guess error
+    drive_miscalibration_m: float = _field(0.15, NON_NEGATIVE)  # per-axis max offset of the initial-guess error
+    time_offset_ms: float = _field(12.0)  # mean camera-minus-LiDAR header stamp offset in drives, ms
+    time_jitter_ms: float = _field(3.0, NON_NEGATIVE)  # std of the stamp offset's jitter, ms
+    recorder_delay_ms: float = _field(25.0, NON_NEGATIVE)  # mean log_time minus header.stamp, ms
+
+
+@dataclass(frozen=True)
+class DatasetConfig:
+    kind: Literal["rellis3d", "kitti_odometry"] = "rellis3d"  # on-disk layout of the source dataset
+    root: str | None = None  # dataset root folder; null = the synthetic world of this config
+    lidar: Literal["vel", "os1"] = "vel"  # RELLIS-3D LiDAR: vel (Ultra Puck, 32 beams, the paper's) or os1 (64)
+    sequences: tuple[str, ...] = ()  # sequences to ingest; empty = all found
+    distortion: tuple[float, float, float, float, float] = (-0.134313, -0.025905, 0.002181, 0.00084, 0.0)
+    # ^ plumb_bob k1 k2 p1 p2 k3; RELLIS-3D does not ship it, this is its published value
+    pair_tolerance_ms: float = _field(50.0, POSITIVE)  # max |image stamp - scan stamp| for a pair, ms
+
+
+@dataclass(frozen=True)
+class IngestConfig:
+    jobs: int = _field(2, POSITIVE)  # joblib worker processes writing frames
+    on_error: Literal["fail", "skip"] = "fail"  # a bad frame stops the ingest, or is skipped and listed
+    image_compression_level: int = _field(3, Range(1, 22))  # zstd level of the image chunks
+    split_seed: int = _field(0, NON_NEGATIVE)  # seed of the by-sequence split used when split lists are missing
+
+
+@dataclass(frozen=True)
+class PrecomputeConfig:
+    input_height: int = _field(256, POSITIVE)  # network input height, pixels (LCCNet: 256)
+    input_width: int = _field(512, POSITIVE)  # network input width, pixels (LCCNet: 512)
+    interpolation: Literal["none", "maxpool", "avgpool", "linear", "nearest"] = "maxpool"
+    # ^ depth interpolation from the native-resolution depth image to the input size (none = LCCNet's)
+    subsample_rate: Literal[1, 2, 4, 8] = 1  # keep every k-th point (or beam) of each scan
+    subsample_mode: Literal["point", "ring"] = "point"  # uniform point subsampling or every k-th beam
+    max_depth_m: float = _field(80.0, POSITIVE)  # depth normalisation: value = z / max_depth_m (LCCNet: 80)
+    cull_margin_px: float = _field(200.0, NON_NEGATIVE)  # keep points projecting this far outside the image
+    eval_seed: int = _field(1, NON_NEGATIVE)  # seed of the fixed validation/test perturbations
+
+
+@dataclass(frozen=True)
+class StageRange:
+    name: str = "150cm_20deg"  # stage name, used in cache folders, model files and tables
+    max_translation_m: float = _field(1.5, POSITIVE)  # per-axis offset range: U(-max, max), metres
+    max_rotation_deg: float = _field(20.0, POSITIVE)  # per-axis angle range: U(-max, max), degrees
+    epochs: int = _field(120, POSITIVE)  # training epochs of this stage
+
+
+PAPER_STAGES = (
+    StageRange("150cm_20deg", 1.5, 20.0, 120),
+    StageRange("100cm_10deg", 1.0, 10.0, 50),
+    StageRange("50cm_5deg", 0.5, 5.0, 50),
+    StageRange("20cm_2deg", 0.2, 2.0, 50),
+    StageRange("10cm_1deg", 0.1, 1.0, 50),
+)
+
+
+@dataclass(frozen=True)
+class ModelConfig:
+    width_multiplier: float = _field(1.0, POSITIVE)  # scales every encoder/decoder channel count (1.0 = LCCNet)
+    max_displacement: int = _field(4, Range(1, 8))  # correlation search radius; (2d+1)^2 channels (LCCNet: 4)
+    rgb_weights: str | None = None  # local file with torchvision resnet18 ImageNet weights; null = random init
+    dropout: float = _field(0.0, FRACTION)  # dropout before the fully connected head (LCCNet: 0.0)
+
+
+@dataclass(frozen=True)
+class SclConfig:
+    enabled: bool = True  # add the supervised contrastive losses with the b^3 batch composition
+    temperature: float = _field(0.07, POSITIVE)  # SupCon temperature (Khosla et al.: 0.07)
+    weight_rotation: float = _field(0.1, NON_NEGATIVE)  # lambda_rot on the rotation-feature SCL term
+    weight_translation: float = _field(0.1, NON_NEGATIVE)  # lambda_trans on the translation-feature SCL term
+    feature_layer: Literal["branch", "fc1"] = "branch"  # features: rotation/translation branch embeddings or fc1
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    batch_size: int = _field(120, POSITIVE)  # samples per step before b^3 composition (paper: 120)
+    scl_batch_size: int = _field(4, POSITIVE)  # b of the b^3 composition (b^3 samples per SCL step)
+    lr: float = _field(3e-4, POSITIVE)  # Adam learning rate (LCCNet: 3e-4)
+    weight_decay: float = _field(5e-6, NON_NEGATIVE)  # Adam weight decay (LCCNet: 5e-6)
+    lr_milestones: tuple[int, ...] = (20, 50, 70)  # epochs at which the LR is multiplied by lr_gamma
+    lr_gamma: float = _field(0.5, Range(0, 1, low_open=True))  # LR decay factor at each milestone
+    weight_translation: float = _field(2.0, NON_NEGATIVE)  # lambda_t of the pose loss (LCCNet: 2.0)
+    weight_rotation: float = _field(1.0, NON_NEGATIVE)  # lambda_r of the pose loss (LCCNet: 1.0)
+    weight_point_cloud: float = _field(0.5, FRACTION)  # w_pc: total = (1-w)*pose + w*cloud distance (LCCNet: 0.5)
+    color_jitter: float = _field(0.1, NON_NEGATIVE)  # brightness/contrast/saturation jitter (LCCNet: 0.1)
+    init_from_previous: bool = True  # initialise each stage from the previous (wider) stage's weights
+    seed: int = _field(0, NON_NEGATIVE)  # seed of weights, sampling and perturbations
+    workers: int = _field(2, NON_NEGATIVE)  # data-loading worker processes
+    device: Literal["auto", "cpu", "cuda"] = "auto"  # auto = CUDA when available
+    mixed_precision: bool = False  # autocast to bfloat16/float16 on CUDA
+
+
+@dataclass(frozen=True)
+class EvaluateConfig:
+    batch_size: int = _field(16, POSITIVE)  # frames per forward pass
+    min_points: int = _field(10, NON_NEGATIVE)  # skip frames with fewer projected points (LCCNet: 10)
+
+
+@dataclass(frozen=True)
+class Config:
+    synth: SynthConfig = field(default_factory=SynthConfig)  # the synthetic RELLIS-3D world
+    dataset: DatasetConfig = field(default_factory=DatasetConfig)  # which dataset, where, which LiDAR
+    ingest: IngestConfig = field(default_factory=IngestConfig)  # writing the Zarr store
+    precompute: PrecomputeConfig = field(default_factory=PrecomputeConfig)  # network inputs and subsamples
+    stages: tuple[StageRange, ...] = PAPER_STAGES  # miscalibration ranges, widest first (chained in order)
+    model: ModelConfig = field(default_factory=ModelConfig)  # LCCNet backbone
+    scl: SclConfig = field(default_factory=SclConfig)  # supervised contrastive learning
+    train: TrainConfig = field(default_factory=TrainConfig)  # optimisation
+    evaluate: EvaluateConfig = field(default_factory=EvaluateConfig)  # metrics and tables
+
+
+# --------------------------------------------------------------------------------------------------
+# Conversion of plain data (parsed YAML) into the typed tree, with key paths in every error.
+
+
+def _got(value: Any) -> str:
+    try:
+        return json.dumps(value)
+    except TypeError:
+        return repr(value)
+
+
+def _fail(path: str, expected: str, value: Any) -> ConfigError:
+    return ConfigError(f"{path}: expected {expected}, got {_got(value)}")
+
+
+def _describe(tp: Any, check: Range | None = None) -> str:
+    origin = typing.get_origin(tp)
+    if tp is bool:
+        return "true or false"
+    if tp is int:
+        return check.describe("integer") if check else "an integer"
+    if tp is float:
+        return check.describe("float") if check else "a number"
+    if tp is str:
+        return "a string"
+    if origin is Literal:
+        return "one of " + ", ".join(_got(c) for c in typing.get_args(tp))
+    if origin in (Union, types.UnionType):
+        args = [a for a in typing.get_args(tp) if a is not type(None)]
+        return " or ".join(_describe(a, check) for a in args) + " or null"
+    if origin is tuple:
+        args = typing.get_args(tp)
+        if len(args) == 2 and args[1] is Ellipsis:
+            return f"a list of {_describe(args[0])}"
+        return f"a list of {len(args)} numbers" if all(a is float for a in args) else f"a list of {len(args)} items"
+    if dataclasses.is_dataclass(tp):
+        return "a mapping"
+    return str(tp)
+
+
+def _convert(tp: Any, value: Any, path: str, check: Range | None = None) -> Any:
+    origin = typing.get_origin(tp)
+    if origin in (Union, types.UnionType):
+        args = [a for a in typing.get_args(tp) if a is not type(None)]
+        if value is None:
+            return None
+        return _convert(args[0], value, path, check)
+    if dataclasses.is_dataclass(tp):
+        return _from_mapping(tp, value, path)
+    if origin is Literal:
+        choices = typing.get_args(tp)
+        for choice in choices:
+            if value == choice and type(value) is type(choice):
+                return choice
+            if isinstance(choice, str) and not isinstance(value, str) and str(value) == choice:
+                return choice  # YAML reads 00000 as an int; accept it for string choices
+        raise _fail(path, _describe(tp), value)
+    if origin is tuple:
+        if not isinstance(value, (list, tuple)):
+            raise _fail(path, _describe(tp), value)
+        args = typing.get_args(tp)
+        if len(args) == 2 and args[1] is Ellipsis:
+            return tuple(_convert(args[0], v, f"{path}.{i}") for i, v in enumerate(value))
+        if len(value) != len(args):
+            raise _fail(path, _describe(tp), value)
+        return tuple(_convert(a, v, f"{path}.{i}") for i, (a, v) in enumerate(zip(args, value)))
+    if tp is bool:
+        if not isinstance(value, bool):
+            raise _fail(path, _describe(tp), value)
+        return value
+    if tp in (int, float):
+        number = _as_number(tp, value)
+        if number is None or (check is not None and not check.ok(number)):
+            raise _fail(path, _describe(tp, check), value)
+        return number
+    if tp is str:
+        if isinstance(value, bool) or value is None or isinstance(value, (dict, list)):
+            raise _fail(path, _describe(tp), value)
+        return str(value)  # YAML reads a sequence name like 00001 as the int 1 unless quoted; keep digits
+    raise TypeError(f"unsupported config type {tp!r} at {path}")
+
+
+def _as_number(tp: type, value: Any) -> int | float | None:
+    if isinstance(value, bool):
+        return None
+    if isinstance(value, str):  # YAML 1.1 reads 3e-4 (no dot) as a string; --set values arrive as strings
+        try:
+            value = float(value) if tp is float else int(value)
+        except ValueError:
+            return None
+    if tp is int:
+        return value if isinstance(value, int) else None
+    if isinstance(value, (int, float)) and math.isfinite(value):
+        return float(value)
+    return None
+
+
+def _from_mapping(cls: type, data: Any, path: str) -> Any:
+    if data is None:
+        data = {}
+    if not isinstance(data, dict):
+        raise _fail(path or "config", "a mapping", data)
+    hints = typing.get_type_hints(cls)
+    fields = {f.name: f for f in dataclasses.fields(cls)}
+    unknown = sorted(set(map(str, data)) - set(fields))
+    if unknown:
+        where = f"{path}.{unknown[0]}" if path else unknown[0]
+        raise ConfigError(f"{where}: unknown key (expected one of: {', '.join(fields)})")
+    kwargs = {}
+    for name, f in fields.items():
+        if name in data:
+            sub = f"{path}.{name}" if path else name
+            kwargs[name] = _convert(hints[name], data[name], sub, f.metadata.get("check"))
+    return cls(**kwargs)
+
+
+# --------------------------------------------------------------------------------------------------
+# Public API
+
+
+def config_from_dict(data: dict | None) -> Config:
+    """Build a validated :class:`Config` from plain data (missing keys keep their defaults)."""
+    return _from_mapping(Config, data, "")
+
+
+def to_plain(value: Any) -> Any:
+    """The config (or any part of it) as plain JSON-able data: dicts, lists, numbers, strings, None."""
+    if dataclasses.is_dataclass(value):
+        return {f.name: to_plain(getattr(value, f.name)) for f in dataclasses.fields(value)}
+    if isinstance(value, (tuple, list)):
+        return [to_plain(v) for v in value]
+    return value
+
+
+def apply_override(data: dict, assignment: str) -> None:
+    """Apply one ``key.path=value`` assignment (value parsed as YAML) to plain config data in place."""
+    if "=" not in assignment:
+        raise ConfigError(f"--set {assignment}: expected key.path=value")
+    key, raw = assignment.split("=", 1)
+    parts = key.strip().split(".")
+    if not all(parts):
+        raise ConfigError(f"--set {assignment}: expected key.path=value")
+    try:
+        value = parse_yaml(raw) if raw.strip() else ""
+    except yaml.YAMLError:
+        value = raw
+    node: Any = data
+    defaults: Any = to_plain(Config())
+    for i, part in enumerate(parts):
+        last = i == len(parts) - 1
+        where = ".".join(parts[: i + 1])
+        if isinstance(defaults, list):
+            if not part.isdigit():
+                raise ConfigError(f"--set {key}: {where} must be a list index")
+            index = int(part)
+            if index >= len(node):
+                raise ConfigError(f"--set {key}: index {index} out of range (the list has {len(node)} items)")
+            if last:
+                node[index] = value
+            else:
+                node, defaults = node[index], (defaults[0] if defaults else {})  # items share one schema
+            continue
+        if not isinstance(defaults, dict) or part not in defaults:
+            expected = ", ".join(defaults) if isinstance(defaults, dict) else "no sub-keys"
+            raise ConfigError(f"--set {key}: unknown key {where} (expected one of: {expected})")
+        if last:
+            node[part] = value
+        else:
+            if node.get(part) is None:
+                node[part] = _copy(defaults[part])
+            node, defaults = node[part], defaults[part]
+
+
+class _YamlLoader(yaml.SafeLoader):
+    """YAML 1.2-style scalars: ``00001`` stays the string "00001" (a sequence name, not octal 1) and
+    ``3e-4`` is a float (YAML 1.1 wants a dot)."""
+
+
+_YamlLoader.yaml_implicit_resolvers = {
+    first: [(tag, regexp) for tag, regexp in resolvers if tag not in ("tag:yaml.org,2002:int", "tag:yaml.org,2002:float")]
+    for first, resolvers in yaml.SafeLoader.yaml_implicit_resolvers.items()
+}
+_YamlLoader.add_implicit_resolver("tag:yaml.org,2002:int", re.compile(r"^[-+]?(0|[1-9][0-9_]*)$"), list("-+0123456789"))
+_YamlLoader.add_implicit_resolver(
+    "tag:yaml.org,2002:float",
+    re.compile(
+        r"^[-+]?([0-9][0-9_]*)?\.[0-9_]*([eE][-+]?[0-9]+)?$|^[-+]?[0-9][0-9_]*[eE][-+]?[0-9]+$"
+        r"|^[-+]?\.(inf|Inf|INF)$|^\.(nan|NaN|NAN)$"
+    ),
+    list("-+0123456789."),
+)
+
+
+def parse_yaml(text: str) -> Any:
+    """Parse YAML text with calibpipe's scalar rules (see :class:`_YamlLoader`)."""
+    return yaml.load(text, Loader=_YamlLoader)  # noqa: S506 - a SafeLoader subclass
+
+
+def _copy(value: Any) -> Any:
+    return json.loads(json.dumps(value))
+
+
+def load_config(path: str | Path | None = None, overrides: tuple[str, ...] | list[str] = ()) -> Config:
+    """Load a YAML config file (or the built-in defaults when ``path`` is None) and apply ``--set`` overrides."""
+    data: dict = {}
+    if path is not None:
+        path = Path(path)
+        try:
+            text = path.read_text()
+        except OSError as exc:
+            raise ConfigError(f"{path}: cannot read config file ({exc.strerror})") from exc
+        try:
+            loaded = parse_yaml(text)
+        except yaml.YAMLError as exc:
+            mark = getattr(exc, "problem_mark", None)
+            where = f" at line {mark.line + 1}" if mark else ""
+            raise ConfigError(f"{path}: not valid YAML{where}") from exc
+        if loaded is not None and not isinstance(loaded, dict):
+            raise ConfigError(f"{path}: expected a mapping of config sections, got {type(loaded).__name__}")
+        data = loaded or {}
+    for assignment in overrides:
+        apply_override(data, assignment)
+    try:
+        return config_from_dict(data)
+    except ConfigError as exc:
+        prefix = f"{path}: " if path is not None else ""
+        raise ConfigError(prefix + str(exc)) from None
+
+
+class _Dumper(yaml.SafeDumper):
+    """Block mappings, flow lists of scalars (``distortion: [-0.134313, ...]``)."""
+
+
+def _represent_list(dumper: yaml.SafeDumper, data: list) -> yaml.Node:
+    flow = all(not isinstance(v, (dict, list)) for v in data)
+    return dumper.represent_sequence("tag:yaml.org,2002:seq", data, flow_style=flow)
+
+
+_Dumper.add_representer(list, _represent_list)
+
+
+def dump_yaml(config: Config) -> str:
+    """The resolved config as YAML (sections and fields in declaration order)."""
+    return yaml.dump(to_plain(config), Dumper=_Dumper, sort_keys=False)

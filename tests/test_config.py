@@ -1,0 +1,101 @@
+"""Configuration: the shipped YAML files, strict validation with key paths, --set overrides."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from pipeline.config import Config, config_from_dict, dump_yaml, load_config, parse_yaml
+from pipeline.errors import ConfigError
+
+CONFIGS = Path(__file__).resolve().parents[1] / "configs"
+
+
+def test_default_yaml_is_the_built_in_default() -> None:
+    assert load_config(CONFIGS / "default.yaml") == Config()
+
+
+def test_paper_setup_is_the_default() -> None:
+    config = Config()
+    assert [(s.max_translation_m, s.max_rotation_deg) for s in config.stages] == [
+        (1.5, 20.0), (1.0, 10.0), (0.5, 5.0), (0.2, 2.0), (0.1, 1.0)
+    ]
+    assert config.precompute.interpolation == "maxpool"
+    assert config.scl.enabled and config.dataset.lidar == "vel"
+    assert (config.train.lr, config.train.weight_decay, config.train.batch_size) == (3e-4, 5e-6, 120)
+
+
+PIPELINE_CONFIGS = sorted(p.name for p in CONFIGS.glob("*.yaml") if p.name != "regression.yaml")  # that one holds limits
+
+
+@pytest.mark.parametrize("name", PIPELINE_CONFIGS)
+def test_every_shipped_config_loads(name: str) -> None:
+    assert isinstance(load_config(CONFIGS / name), Config)
+
+
+def test_dump_then_load_round_trips(tmp_path: Path) -> None:
+    config = load_config(CONFIGS / "tiny.yaml", ["train.lr=1e-4"])
+    path = tmp_path / "resolved.yaml"
+    path.write_text(dump_yaml(config))
+    assert load_config(path) == config
+
+
+@pytest.mark.parametrize(
+    ("data", "message"),
+    [
+        ({"train": {"lr": "fast"}}, 'train.lr: expected a positive float, got "fast"'),
+        ({"train": {"lr": -1}}, "train.lr: expected a positive float, got -1"),
+        ({"train": {"lrr": 1}}, "train.lrr: unknown key (expected one of: batch_size,"),
+        ({"bogus": {}}, "bogus: unknown key (expected one of: synth, dataset,"),
+        ({"synth": {"frames": 0}}, "synth.frames: expected a positive integer, got 0"),
+        ({"synth": {"frames": 2.5}}, "synth.frames: expected a positive integer, got 2.5"),
+        ({"scl": {"enabled": "yes please"}}, 'scl.enabled: expected true or false, got "yes please"'),
+        ({"precompute": {"interpolation": "cubic"}}, 'precompute.interpolation: expected one of "none", "maxpool"'),
+        ({"dataset": {"distortion": [1, 2]}}, "dataset.distortion: expected a list of 5 numbers, got [1, 2]"),
+        ({"stages": [{"name": "x", "max_rotation_deg": 0}]}, "stages.0.max_rotation_deg: expected a positive float, got 0"),
+        ({"train": 3}, "train: expected a mapping, got 3"),
+        ({"train": {"dropout": 0.1}}, "train.dropout: unknown key"),
+        ({"model": {"dropout": 1.5}}, "model.dropout: expected a float with 0 <= value <= 1, got 1.5"),
+    ],
+)
+def test_invalid_values_name_the_key_and_what_was_expected(data: dict, message: str) -> None:
+    with pytest.raises(ConfigError) as info:
+        config_from_dict(data)
+    assert str(info.value).startswith(message)
+    assert "\n" not in str(info.value)
+
+
+def test_file_errors_name_the_file(tmp_path: Path) -> None:
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("train:\n  lr: fast\n")
+    with pytest.raises(ConfigError, match=r"bad\.yaml: train\.lr: expected a positive float"):
+        load_config(bad)
+    bad.write_text("train: [unclosed\n")
+    with pytest.raises(ConfigError, match=r"bad\.yaml: not valid YAML at line 2"):
+        load_config(bad)
+    bad.write_text("- a list\n")
+    with pytest.raises(ConfigError, match=r"bad\.yaml: expected a mapping of config sections, got list"):
+        load_config(bad)
+    with pytest.raises(ConfigError, match=r"missing\.yaml: cannot read config file"):
+        load_config(tmp_path / "missing.yaml")
+
+
+def test_yaml_scalars_keep_sequence_names_and_read_exponents() -> None:
+    assert parse_yaml("a: 00001\nb: 3e-4\nc: 12\nd: [00000, 00004]") == {"a": "00001", "b": 3e-4, "c": 12, "d": ["00000", "00004"]}
+    assert load_config(None, ["dataset.sequences=[00000,00003]"]).dataset.sequences == ("00000", "00003")
+
+
+def test_set_overrides_fields_lists_and_validates() -> None:
+    config = load_config(CONFIGS / "tiny.yaml", ["train.lr=1e-4", "stages.1.epochs=7", "dataset.root=/data/rellis"])
+    assert config.train.lr == 1e-4 and config.stages[1].epochs == 7 and config.dataset.root == "/data/rellis"
+    assert config.stages[0] == load_config(CONFIGS / "tiny.yaml").stages[0]
+    assert load_config(None, ["model.rgb_weights=null"]).model.rgb_weights is None
+    with pytest.raises(ConfigError, match=r"--set train\.lrr: unknown key train\.lrr"):
+        load_config(None, ["train.lrr=1"])
+    with pytest.raises(ConfigError, match=r"--set stages\.9\.epochs: index 9 out of range \(the list has 5 items\)"):
+        load_config(None, ["stages.9.epochs=1"])
+    with pytest.raises(ConfigError, match=r"--set train\.lr: expected key\.path=value"):
+        load_config(None, ["train.lr"])
+    with pytest.raises(ConfigError, match='train.lr: expected a positive float, got "fast"'):
+        load_config(None, ["train.lr=fast"])
