@@ -33,7 +33,7 @@ dataset:
 ingest:
   jobs: 2
   on_error: fail
-  image_compression_level: 3
+  image_compression_level: 1
   split_seed: 0
 
 # Network inputs: LCCNet's 256x512, max-pooling depth interpolation (the paper's MP).
@@ -44,7 +44,7 @@ precompute:
   subsample_rate: 1
   subsample_mode: point
   max_depth_m: 80.0
-  cull_margin_px: 200.0
+  cull_margin_deg: 5.0
   eval_seed: 1
 
 # One network per miscalibration range, widest first, chained at inference (paper, LCCNet).

@@ -152,6 +152,17 @@ def demo(session: Session, force: bool, dry_run: bool) -> None:
         click.echo(f"{name}: {path}")
 
 
+def _register_stage_commands() -> None:
+    from stages import stage_modules
+
+    for module in stage_modules():
+        if hasattr(module, "register"):
+            module.register(cli)
+
+
+_register_stage_commands()
+
+
 def main(argv: list[str] | None = None) -> None:
     """Console entry point: maps errors to one line and an exit code."""
     try:

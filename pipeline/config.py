@@ -29,6 +29,7 @@ from typing import Any, Literal, Union
 import yaml
 
 from pipeline.errors import ConfigError
+from pipeline.rellis_files import RELLIS_DISTORTION
 
 # --------------------------------------------------------------------------------------------------
 # Field constraints: each knows how to check a value and how to describe what it expects.
@@ -100,7 +101,7 @@ class DatasetConfig:
     root: str | None = None  # dataset root folder; null = the synthetic world of this config
     lidar: Literal["vel", "os1"] = "vel"  # RELLIS-3D LiDAR: vel (Ultra Puck, 32 beams, the paper's) or os1 (64)
     sequences: tuple[str, ...] = ()  # sequences to ingest; empty = all found
-    distortion: tuple[float, float, float, float, float] = (-0.134313, -0.025905, 0.002181, 0.00084, 0.0)
+    distortion: tuple[float, float, float, float, float] = RELLIS_DISTORTION
     # ^ plumb_bob k1 k2 p1 p2 k3; RELLIS-3D does not ship it, this is its published value
     pair_tolerance_ms: float = _field(50.0, POSITIVE)  # max |image stamp - scan stamp| for a pair, ms
 
@@ -109,7 +110,7 @@ class DatasetConfig:
 class IngestConfig:
     jobs: int = _field(2, POSITIVE)  # joblib worker processes writing frames
     on_error: Literal["fail", "skip"] = "fail"  # a bad frame stops the ingest, or is skipped and listed
-    image_compression_level: int = _field(3, Range(1, 22))  # zstd level of the image chunks
+    image_compression_level: int = _field(1, Range(1, 22))  # zstd level of the image chunks (photos gain little from more)
     split_seed: int = _field(0, NON_NEGATIVE)  # seed of the by-sequence split used when split lists are missing
 
 
@@ -118,11 +119,11 @@ class PrecomputeConfig:
     input_height: int = _field(256, POSITIVE)  # network input height, pixels (LCCNet: 256)
     input_width: int = _field(512, POSITIVE)  # network input width, pixels (LCCNet: 512)
     interpolation: Literal["none", "maxpool", "avgpool", "linear", "nearest"] = "maxpool"
-    # ^ depth interpolation from the native-resolution depth image to the input size (none = LCCNet's)
+    # ^ native-resolution depth -> input size; none: projected at the input size, linear: LCCNet's bilinear resize
     subsample_rate: Literal[1, 2, 4, 8] = 1  # keep every k-th point (or beam) of each scan
     subsample_mode: Literal["point", "ring"] = "point"  # uniform point subsampling or every k-th beam
     max_depth_m: float = _field(80.0, POSITIVE)  # depth normalisation: value = z / max_depth_m (LCCNet: 80)
-    cull_margin_px: float = _field(200.0, NON_NEGATIVE)  # keep points projecting this far outside the image
+    cull_margin_deg: float = _field(5.0, NON_NEGATIVE)  # extra cone angle kept around the view (see pipeline/precompute.py)
     eval_seed: int = _field(1, NON_NEGATIVE)  # seed of the fixed validation/test perturbations
 
 

@@ -51,14 +51,17 @@ from typing import Any, Iterable, Mapping
 import numpy as np
 import yaml
 
-from pipeline.geometry import make_transform, matrix_to_quaternion_xyzw, quaternion_xyzw_to_matrix
 from pipeline.errors import InputError
+from pipeline.geometry import make_transform, matrix_to_quaternion_xyzw, quaternion_xyzw_to_matrix
 
 __all__ = [
     "FormatError",
     "TRANSFORMS_KEY",
     "VEL2OS1_KEY",
     "CALIB_KEYS",
+    "RELLIS_IMAGE_SIZE",
+    "RELLIS_CAMERA_INFO",
+    "RELLIS_DISTORTION",
     "OUSTER_PLY_DTYPE",
     "read_bin",
     "write_bin",
@@ -89,6 +92,11 @@ PathLike = str | os.PathLike
 TRANSFORMS_KEY = "os1_cloud_node-pylon_camera_node"
 VEL2OS1_KEY = "vel2os1"
 CALIB_KEYS = ("P0", "P1", "P2", "P3", "Tr")
+
+# Published facts about the RELLIS-3D camera (not in any per-sequence file except camera_info.txt):
+RELLIS_IMAGE_SIZE = (1920, 1200)  #: width, height of pylon_camera_node images, pixels
+RELLIS_CAMERA_INFO = (2813.643275, 2808.326079, 969.285772, 624.049972)  #: fx fy cx cy of the example sequence
+RELLIS_DISTORTION = (-0.134313, -0.025905, 0.002181, 0.00084, 0.0)  #: plumb_bob k1 k2 p1 p2 k3 (utils/lidar2img)
 
 #: one vertex of the Ouster PLY, in header order (29 bytes, packed, little endian)
 OUSTER_PLY_DTYPE = np.dtype(
@@ -121,6 +129,8 @@ def _read_text(path: PathLike) -> str:
         return Path(path).read_text(encoding="utf-8")
     except UnicodeDecodeError as exc:
         raise FormatError(path, f"expected a UTF-8 text file ({exc.reason} at byte {exc.start})") from None
+    except OSError as exc:
+        raise FormatError(path, f"cannot read the file ({exc.strerror})") from None
 
 
 def _float_text(value: float) -> str:
@@ -155,7 +165,10 @@ def _as_float_array(name: str, value: Any, shape_tail: tuple[int, ...]) -> np.nd
 # ---------------------------------------------------------------------------------------------------- .bin / .label
 def read_bin(path: PathLike) -> np.ndarray:
     """KITTI-style LiDAR scan -> ``(N, 4)`` float32 ``x, y, z, intensity``."""
-    size = os.path.getsize(path)
+    try:
+        size = os.path.getsize(path)
+    except OSError as exc:
+        raise FormatError(path, f"cannot read the scan ({exc.strerror})") from None
     if size % 16:
         raise FormatError(path, f"size {size} bytes is not a multiple of 16 (float32 x, y, z, intensity)")
     return np.fromfile(path, dtype="<f4").astype(np.float32, copy=False).reshape(-1, 4)

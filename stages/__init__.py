@@ -7,17 +7,19 @@ depends on, and the ``run`` that turns its inputs into cached outputs. Stages st
 
 from __future__ import annotations
 
+import importlib
+from types import ModuleType
+
 from pipeline.config import Config
 from pipeline.runner import StageSpec
 
-STAGE_MODULES: tuple[str, ...] = ()
+STAGE_MODULES: tuple[str, ...] = ("synth", "ingest", "precompute")  # dependency order; each may also register a CLI command
+
+
+def stage_modules() -> list[ModuleType]:
+    return [importlib.import_module(f"stages.{name}") for name in STAGE_MODULES]
 
 
 def build_specs(config: Config) -> list[StageSpec]:
     """All stage specs of ``config``, upstream before downstream."""
-    import importlib
-
-    specs: list[StageSpec] = []
-    for module_name in STAGE_MODULES:
-        specs.extend(importlib.import_module(f"stages.{module_name}").specs(config))
-    return specs
+    return [spec for module in stage_modules() for spec in module.specs(config)]

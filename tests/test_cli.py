@@ -8,6 +8,7 @@ from pathlib import Path
 
 import pytest
 import yaml
+from click.testing import CliRunner
 
 from pipeline.cli import cli
 
@@ -28,11 +29,15 @@ def test_every_command_has_help() -> None:
                 walk(command, prefix + [name])
 
     walk(cli, [])
-    assert ["status"] in names and ["config", "show"] in names and ["demo"] in names
+    for expected in (["status"], ["config", "show"], ["demo"], ["synth"], ["ingest"], ["precompute"]):
+        assert expected in names
+    runner = CliRunner()
     for name in names:
-        result = calibpipe(*name, "--help")
-        assert result.returncode == 0, result.stderr
-        assert "Usage: calibpipe" in result.stdout
+        result = runner.invoke(cli, [*name, "--help"], prog_name="calibpipe")
+        assert result.exit_code == 0, result.output
+        assert "Usage: calibpipe" in result.output and len(result.output.splitlines()) > 3
+    installed = calibpipe("--help")  # and once through the real entry point
+    assert installed.returncode == 0 and "Commands:" in installed.stdout
 
 
 def test_config_show_prints_the_resolved_config() -> None:

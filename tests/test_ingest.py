@@ -1,0 +1,276 @@
+"""Ingest: RELLIS-3D and KITTI readers, the Zarr store, resuming, fsspec URLs, and bad input."""
+
+from __future__ import annotations
+
+import json
+import shutil
+from pathlib import Path
+
+import cv2
+import fsspec
+import numpy as np
+import pytest
+
+from pipeline import rellis_files as rf
+from pipeline.camera import PinholeCamera
+from pipeline.config import SynthConfig
+from pipeline.datasets.frames import ring_from_elevation
+from pipeline.datasets.kitti_odometry import index_kitti_odometry
+from pipeline.datasets.rellis3d import index_rellis3d
+from pipeline.errors import InputError
+from pipeline.ingest import write_store
+from pipeline.lidar_beams import VLP32C_ELEVATIONS_DEG
+from pipeline.store import frame_image, frame_points, open_store
+from pipeline.synth.dataset import write_world
+
+SYNTH = SynthConfig(sequences=3, frames=5, drives=0, lidar="both", width=96, height=60)
+
+
+@pytest.fixture(scope="module")
+def synthetic(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    out = tmp_path_factory.mktemp("synth")
+    write_world(out, SYNTH, jobs=2)
+    return out
+
+
+def _copy_tree(source: Path, dest: Path) -> Path:
+    shutil.copytree(source, dest)
+    return dest
+
+
+@pytest.mark.parametrize("lidar", ["vel", "os1"])
+def test_synthetic_tree_gives_the_right_splits_pairs_and_extrinsic(synthetic: Path, tmp_path: Path, lidar: str) -> None:
+    truth = json.loads((synthetic / "truth.json").read_text())
+    index = index_rellis3d(synthetic, lidar, rf.RELLIS_DISTORTION)
+    assert index.pairing == "timestamp" and index.split_source == "official lists" and not index.warnings
+    summary = write_store(tmp_path / "store.zarr", index, jobs=2, compression_level=3, skip_errors=False)
+    group = open_store(tmp_path / "store.zarr")
+    assert summary["frames"] == 15 and summary["splits"] == truth["splits"]
+    assert group.attrs["complete"] and group.attrs["lidar"] == lidar
+    pairs = {(seq["sequence"], image, scan) for seq in truth["sequences"] for image, scan in seq["pairs"]}
+    names = group["sequences/name"][:]
+    stored = {
+        (names[s], rf.parse_stamped_name(Path(img).name)[0], int(Path(scan).stem))
+        for s, img, scan in zip(group["sequence"][:], group["source_image"][:], group["source_scan"][:])
+    }
+    assert stored == pairs
+    for i, seq in enumerate(truth["sequences"]):
+        assert names[i] == seq["sequence"]
+        np.testing.assert_allclose(group["sequences/T_cam_lidar"][i], seq[f"T_cam_{lidar}"], atol=1e-12)
+        np.testing.assert_allclose(group["sequences/K"][i], seq["K"], atol=1e-6)
+    # frame 0: the points are the scan's returns and the image is the JPEG, as RGB
+    points, ring = frame_points(group, 0)
+    raw = rf.read_bin(synthetic / "Rellis-3D" / str(group["source_scan"][0]))
+    np.testing.assert_array_equal(points, raw[np.any(raw[:, :3] != 0, axis=1)])
+    expected_rings = 64 if lidar == "os1" else 32
+    assert ring.min() == 0 and ring.max() == expected_rings - 1
+    image = cv2.imread(str(synthetic / "Rellis-3D" / str(group["source_image"][0])))
+    np.testing.assert_array_equal(frame_image(group, 0), image[:, :, ::-1])
+    assert group["images"].chunks == (1, 60, 96, 3)
+
+
+def test_ring_from_elevation_recovers_the_velodyne_beams(rng: np.random.Generator) -> None:
+    from pipeline.synth.scene import generate_scene
+    from pipeline.synth.sensors import LIDAR_MODELS, scan_lidar
+
+    scene = generate_scene(rng)
+    pose = scene.sample_vehicle_pose(rng, station=30.0)
+    pose[2, 3] += 1.8
+    scan = scan_lidar(scene, LIDAR_MODELS["vel"], pose, rng)
+    assert LIDAR_MODELS["vel"].vertical_angles_deg == VLP32C_ELEVATIONS_DEG
+    estimated = ring_from_elevation(scan.points[:, :3], VLP32C_ELEVATIONS_DEG)
+    assert np.mean(estimated == scan.ring) > 0.999
+
+
+def test_interrupted_ingest_resumes_from_the_frames_written(synthetic: Path, tmp_path: Path, caplog) -> None:
+    tree = _copy_tree(synthetic, tmp_path / "tree")
+    index = index_rellis3d(tree, "vel", rf.RELLIS_DISTORTION)
+    late = index.frames[-1].scan_path
+    good = late.read_bytes()
+    late.write_bytes(good[:-3])  # the last frame is broken: the ingest stops there
+    import pipeline.ingest as ingest_module
+
+    ingest_module.BLOCK_FRAMES, saved = 4, ingest_module.BLOCK_FRAMES
+    try:
+        with pytest.raises(InputError, match=rf"{late.name}: size \d+ bytes is not a multiple of 16"):
+            write_store(tmp_path / "store.zarr", index, jobs=1, compression_level=3, skip_errors=False)
+        group = open_store(tmp_path / "store.zarr")
+        assert group.attrs["frames_written"] == 12 and not group.attrs["complete"]
+        late.write_bytes(good)
+        caplog.set_level("INFO", logger="calibpipe")
+        summary = write_store(tmp_path / "store.zarr", index, jobs=1, compression_level=3, skip_errors=False)
+    finally:
+        ingest_module.BLOCK_FRAMES = saved
+    assert "resuming after 12 of 15 frames" in caplog.text
+    fresh = tmp_path / "fresh.zarr"
+    write_store(fresh, index, jobs=2, compression_level=3, skip_errors=False)
+    a, b = open_store(tmp_path / "store.zarr"), open_store(fresh)
+    assert summary["frames"] == 15
+    np.testing.assert_array_equal(a["offsets"][:], b["offsets"][:])
+    np.testing.assert_array_equal(a["points"][:], b["points"][:])
+    np.testing.assert_array_equal(a["images"][:], b["images"][:])
+
+
+def test_skip_errors_lists_bad_frames_and_keeps_the_rest(synthetic: Path, tmp_path: Path) -> None:
+    tree = _copy_tree(synthetic, tmp_path / "tree")
+    index = index_rellis3d(tree, "vel", rf.RELLIS_DISTORTION)
+    index.frames[2].image_path.write_bytes(b"not a jpeg")
+    summary = write_store(tmp_path / "store.zarr", index, jobs=2, compression_level=3, skip_errors=True)
+    assert summary["frames"] == 14 and len(summary["skipped"]) == 1
+    assert "not a decodable image" in summary["skipped"][0] and index.frames[2].image_path.name in summary["skipped"][0]
+    group = open_store(tmp_path / "store.zarr")
+    assert not group["valid"][2] and 2 not in np.concatenate([group[f"splits/{s}"][:] for s in ("train", "val", "test")])
+
+
+def test_store_opens_from_an_fsspec_url(synthetic: Path, tmp_path: Path) -> None:
+    index = index_rellis3d(synthetic, "vel", rf.RELLIS_DISTORTION)
+    write_store(tmp_path / "store.zarr", index, jobs=1, compression_level=3, skip_errors=False)
+    fs = fsspec.filesystem("memory")
+    fs.put(str(tmp_path / "store.zarr"), "/calibpipe-test/store.zarr", recursive=True)
+    try:
+        remote = open_store("memory://calibpipe-test/store.zarr")
+        local = open_store(tmp_path / "store.zarr")
+        np.testing.assert_array_equal(frame_points(remote, 3)[0], frame_points(local, 3)[0])
+        np.testing.assert_array_equal(frame_image(remote, 3), frame_image(local, 3))
+    finally:
+        fs.rm("/calibpipe-test", recursive=True)
+
+
+def _first_seq(tree: Path) -> Path:
+    return tree / "Rellis-3D" / "00000"
+
+
+@pytest.mark.parametrize(
+    ("breakage", "message"),
+    [
+        (lambda seq: (seq / "transforms.yaml").write_text("os1_cloud_node-pylon_camera_node:\n  t: {x: 1, y: 2, z: 3}\n"),
+         r"transforms\.yaml: .*q"),
+        (lambda seq: (seq / "transforms.yaml").write_text("{not yaml"), r"transforms\.yaml"),
+        (lambda seq: (seq / "camera_info.txt").write_text("2813.6 2808.3 969.2\n"), r"camera_info\.txt"),
+        (lambda seq: (seq / "camera_info.txt").unlink(), r"camera_info\.txt"),
+        (lambda seq: (seq.parent / "pt_val.lst").write_text("00000/os1_cloud_node_kitti_bin/999999.bin 00000/x/999999.label\n"),
+         r"pt_val\.lst: names 00000/os1_cloud_node_kitti_bin/999999\.bin, which does not exist"),
+    ],
+)
+def test_bad_dataset_files_name_the_file(synthetic: Path, tmp_path: Path, breakage, message: str) -> None:
+    tree = _copy_tree(synthetic, tmp_path / "tree")
+    breakage(_first_seq(tree))
+    with pytest.raises(InputError, match=message):
+        index_rellis3d(tree, "vel", rf.RELLIS_DISTORTION)
+    skipped = index_rellis3d(tree, "vel", rf.RELLIS_DISTORTION, skip_errors=True)
+    assert len(skipped.skipped) == 1 and skipped.frames
+
+
+def test_empty_root_and_missing_sequences_are_clear_errors(tmp_path: Path, synthetic: Path) -> None:
+    with pytest.raises(InputError, match="no RELLIS-3D sequences found"):
+        index_rellis3d(tmp_path, "vel", rf.RELLIS_DISTORTION)
+    with pytest.raises(InputError, match="does not exist"):
+        index_rellis3d(tmp_path / "nowhere", "vel", rf.RELLIS_DISTORTION)
+    with pytest.raises(InputError, match=r"dataset\.sequences: 00009 not found"):
+        index_rellis3d(synthetic, "vel", rf.RELLIS_DISTORTION, sequences=("00009",))
+
+
+def test_missing_split_lists_fall_back_to_a_seeded_split_by_sequence(synthetic: Path, tmp_path: Path) -> None:
+    tree = _copy_tree(synthetic, tmp_path / "tree")
+    for split in ("train", "val", "test"):
+        (tree / "Rellis-3D" / f"pt_{split}.lst").unlink()
+    index = index_rellis3d(tree, "vel", rf.RELLIS_DISTORTION, split_seed=3)
+    assert index.split_source == "seeded by sequence (seed 3)"
+    assert any("no pt_*.lst split lists" in w for w in index.warnings)
+    by_split = {s: {f.sequence for f in index.frames if s in f.splits} for s in ("train", "val", "test")}
+    assert all(len(v) == 1 for v in by_split.values()) and set.union(*by_split.values()) == {"00000", "00001", "00002"}
+
+
+def test_without_scan_timestamps_pairs_by_index_and_warns(synthetic: Path, tmp_path: Path) -> None:
+    tree = _copy_tree(synthetic, tmp_path / "tree")
+    shutil.rmtree(_first_seq(tree) / "os1_cloud_node_color_ply")
+    index = index_rellis3d(tree, "vel", rf.RELLIS_DISTORTION)
+    assert index.pairing == "index" and any("paired by index" in w for w in index.warnings)
+
+
+# ------------------------------------------------------------------------------------------- real data
+
+
+def _real_rellis_tree(realdata: Path, dest: Path) -> Path:
+    example = realdata / "rellis3d" / "utils" / "example"
+    seq = dest / "Rellis-3D" / "00000"
+    for folder, name, source in [
+        ("pylon_camera_node", "frame000104-1581624663_149.jpg", "frame000104-1581624663_149.jpg"),
+        ("os1_cloud_node_kitti_bin", "000104.bin", "000104.bin"),
+        ("os1_cloud_node_color_ply", "frame000104-1581624663_170.ply", "frame000104-1581624663_170.ply"),
+        ("vel_cloud_node_kitti_bin", "000104.bin", "vel000104.bin"),
+    ]:
+        (seq / folder).mkdir(parents=True, exist_ok=True)
+        (seq / folder / name).symlink_to(example / source)
+    for name in ("camera_info.txt", "transforms.yaml", "vel2os1.yaml"):
+        (seq / name).symlink_to(example / name)
+    return dest
+
+
+@pytest.mark.parametrize(("lidar", "expected_inside"), [("os1", 7616), ("vel", 4879)])
+def test_real_rellis_example_ingests_and_projects_into_the_image(realdata: Path, tmp_path: Path, lidar: str,
+                                                                 expected_inside: int) -> None:
+    tree = _real_rellis_tree(realdata, tmp_path / "tree")
+    index = index_rellis3d(tree, lidar, rf.RELLIS_DISTORTION)
+    assert len(index.frames) == 1 and index.pairing == "timestamp"
+    assert index.frames[0].image_stamp_ns - index.frames[0].scan_stamp_ns == -21_000_000
+    write_store(tmp_path / "store.zarr", index, jobs=1, compression_level=3, skip_errors=False)
+    group = open_store(tmp_path / "store.zarr")
+    points, ring = frame_points(group, 0)
+    camera = PinholeCamera(group["sequences/K"][0], group["sequences/D"][0], 1920, 1200)
+    T = group["sequences/T_cam_lidar"][0]
+    uv, z = camera.project(points[:, :3].astype(np.float64) @ T[:3, :3].T + T[:3, 3])
+    assert abs(int(camera.in_view_mask(uv, z).sum()) - expected_inside) <= 0.01 * expected_inside
+    assert len(points) == (77708 if lidar == "os1" else 37334)
+
+
+def _kitti_calib_txt(object_calib: Path) -> str:
+    """A KITTI object calib file as an odometry calib.txt: Tr maps velodyne into rectified camera 0."""
+    values = {}
+    for line in object_calib.read_text().splitlines():
+        if ":" in line:
+            key, numbers = line.split(":", 1)
+            values[key] = np.array(numbers.split(), dtype=np.float64)
+    R0 = np.eye(4)
+    R0[:3, :3] = values["R0_rect"].reshape(3, 3)
+    Tr = R0 @ np.vstack([values["Tr_velo_to_cam"].reshape(3, 4), [0, 0, 0, 1]])
+    lines = [f"P{i}: " + " ".join(f"{v:.12e}" for v in values[f"P{i}"]) for i in range(4)]
+    lines.append("Tr: " + " ".join(f"{v:.12e}" for v in Tr[:3].reshape(-1)))
+    return "\n".join(lines) + "\n"
+
+
+def _real_kitti_tree(realdata: Path, dest: Path) -> Path:
+    """Frame 000000 as sequence 00, frames 000001-2 (another drive, another calibration) as sequence 01."""
+    training = realdata / "kitti_object_vis" / "data" / "object" / "training"
+    for seq_name, frames in (("00", (0,)), ("01", (1, 2))):
+        seq = dest / "sequences" / seq_name
+        (seq / "image_2").mkdir(parents=True)
+        (seq / "velodyne").mkdir()
+        for k, i in enumerate(frames):
+            (seq / "image_2" / f"{k:06d}.png").symlink_to(training / "image_2" / f"{i:06d}.png")
+            (seq / "velodyne" / f"{k:06d}.bin").symlink_to(training / "velodyne" / f"{i:06d}.bin")
+        (seq / "calib.txt").write_text(_kitti_calib_txt(training / "calib" / f"{frames[0]:06d}.txt"))
+    return dest
+
+
+def test_real_kitti_frames_ingest_with_the_lccnet_split_and_project(realdata: Path, tmp_path: Path) -> None:
+    tree = _real_kitti_tree(realdata, tmp_path / "kitti")
+    index = index_kitti_odometry(tree)
+    assert [f.splits for f in index.frames] == [("val", "test"), ("train",), ("train",)]
+    write_store(tmp_path / "store.zarr", index, jobs=1, compression_level=3, skip_errors=False)
+    group = open_store(tmp_path / "store.zarr")
+    assert list(group["image_size"][:, 0]) == [1224, 1242, 1242] and group["images"].shape[1:3] == (375, 1242)
+    assert list(group["splits/val"][:]) == [0] and list(group["splits/train"][:]) == [1, 2]
+    inside = []
+    for i in range(3):
+        points, ring = frame_points(group, i)
+        assert ring.min() == -1
+        width, height = group["image_size"][i]
+        s = int(group["sequence"][i])
+        camera = PinholeCamera(group["sequences/K"][s], np.zeros(5), int(width), int(height))
+        T = group["sequences/T_cam_lidar"][s]
+        uv, z = camera.project(points[:, :3].astype(np.float64) @ T[:3, :3].T + T[:3, 3])
+        inside.append(int(camera.in_view_mask(uv, z).sum()))
+    # the note's counts use the full P2 @ R0_rect @ Tr; pykitti's T2 keeps only P2's x baseline term
+    for count, expected in zip(inside, (20285, 18630, 20210)):
+        assert abs(count - expected) <= 0.01 * expected, inside

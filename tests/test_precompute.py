@@ -1,0 +1,134 @@
+"""Precompute: subsampling, culling, the fixed evaluation perturbations (and LCCNet's CSV), the stage end to end."""
+
+from __future__ import annotations
+
+import csv
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import zarr
+
+from pipeline import precompute as pc
+from pipeline.camera import PinholeCamera
+from pipeline.errors import InputError
+from pipeline.geometry import invert_transform, sample_perturbation, transform_points
+
+CAMERA = PinholeCamera.from_intrinsics(562.7, 561.7, 191.9, 124.9, (-0.134313, -0.025905, 0.002181, 0.00084, 0.0), 384, 240)
+
+
+def test_point_subsampling_keeps_every_kth_point() -> None:
+    points = np.zeros((1001, 4), np.float32)
+    ring = np.zeros(1001, np.int16)
+    for rate, expected in ((1, 1001), (2, 501), (4, 251), (8, 126)):
+        kept = pc.subsample(points, ring, rate, "point")
+        assert len(kept) == expected
+        assert np.all(np.diff(kept) == rate)
+
+
+def test_ring_subsampling_keeps_every_kth_beam_and_needs_rings() -> None:
+    ring = np.tile(np.arange(32, dtype=np.int16), 100)
+    points = np.zeros((len(ring), 4), np.float32)
+    kept = pc.subsample(points, ring, 4, "ring")
+    assert len(kept) == 800 and set(ring[kept]) == set(range(0, 32, 4))
+    with pytest.raises(InputError, match="subsample_mode: ring needs each point's beam"):
+        pc.subsample(points, np.full(len(ring), -1, np.int16), 2, "ring")
+
+
+def test_cull_keeps_what_a_perturbation_could_bring_into_view() -> None:
+    half_fov = pc.half_fov_rad(CAMERA)
+    assert np.deg2rad(20) < half_fov < np.deg2rad(30)  # RELLIS-3D: 37.7 deg horizontal, wider on the diagonal
+    rot, trans, margin = np.deg2rad(5.0), 0.5, 5.0
+    cone = half_fov + np.sqrt(3) * rot + np.deg2rad(margin)
+
+    def at_angle(angle: float, distance: float) -> np.ndarray:
+        return distance * np.array([np.sin(angle), 0.0, np.cos(angle)])
+
+    points = np.stack([
+        at_angle(0.0, 20.0),            # straight ahead: kept
+        at_angle(cone - 0.01, 20.0),    # just inside the cone: kept
+        at_angle(cone + 0.01, 20.0),    # just outside: dropped
+        at_angle(np.pi, 20.0),          # behind: dropped
+        at_angle(np.pi, 1.0),           # behind but within 2*sqrt(3)*0.5 m: kept
+        np.zeros(3),                    # the origin: dropped
+    ]).astype(np.float32)
+    assert list(pc.cull_mask(points, CAMERA, rot, trans, margin)) == [True, True, False, False, True, False]
+
+
+def test_fixed_perturbations_are_seeded_within_range_and_match_their_matrices() -> None:
+    table = pc.fixed_perturbations(50, 0.5, 5.0, (1, 2, 0))
+    assert table.shape == (50, 6)
+    np.testing.assert_array_equal(table, pc.fixed_perturbations(50, 0.5, 5.0, (1, 2, 0)))
+    assert not np.array_equal(table, pc.fixed_perturbations(50, 0.5, 5.0, (1, 2, 1)))
+    assert np.abs(table[:, :3]).max() <= 0.5 and np.abs(table[:, 3:]).max() <= np.deg2rad(5.0)
+    H, params = sample_perturbation(np.random.default_rng(7), 0.1, 0.2)
+    np.testing.assert_allclose(pc.perturbation_matrix(params), H, atol=1e-15)
+
+
+def test_lccnet_csv_has_its_header_and_the_sampled_h(tmp_path: Path) -> None:
+    table = pc.fixed_perturbations(3, 1.5, 20.0, (0, 0, 0))
+    pc.write_lccnet_csv(tmp_path / "val.csv", np.array([4, 9, 11]), table)
+    rows = list(csv.reader(open(tmp_path / "val.csv")))
+    assert rows[0] == ["id", "tx", "ty", "tz", "rx", "ry", "rz"]
+    assert [int(r[0]) for r in rows[1:]] == [4, 9, 11]
+    np.testing.assert_allclose(np.array(rows[1:], dtype=float)[:, 1:], table, atol=1e-9)
+
+
+def test_perturbed_depth_undone_by_the_inverse_is_the_true_depth(rng: np.random.Generator) -> None:
+    cloud = np.column_stack([rng.uniform(-8, 8, 3000), rng.uniform(-3, 3, 3000), rng.uniform(2, 40, 3000)]).astype(np.float32)
+    H, _ = sample_perturbation(rng, np.deg2rad(5), 0.5)
+    truth = pc.perturbed_depth(cloud, np.eye(4), CAMERA, (96, 160), "maxpool", 80.0)
+    moved = transform_points(H, cloud.astype(np.float64)).astype(np.float32)
+    perturbed = pc.perturbed_depth(moved, np.eye(4), CAMERA, (96, 160), "maxpool", 80.0)
+    assert not np.allclose(perturbed, truth)
+    restored = pc.perturbed_depth(moved, invert_transform(H), CAMERA, (96, 160), "maxpool", 80.0)
+    assert np.mean(np.isclose(restored, truth, atol=1e-4)) > 0.995
+
+
+def test_precompute_stage_on_the_synthetic_world(tmp_path: Path) -> None:
+    small = ["--set", "synth.sequences=1", "--set", "synth.frames=8", "--set", "synth.drives=0", "--set", "synth.width=96",
+             "--set", "synth.height=60", "--set", "synth.lidar=both", "--set", "precompute.input_height=32",
+             "--set", "precompute.input_width=48", "--set", "precompute.subsample_rate=2"]
+    run = lambda *args: subprocess.run([sys.executable, "-m", "pipeline", "--config", "tiny", "--workdir", "work", *small, *args],
+                                       cwd=tmp_path, capture_output=True, text=True, timeout=300)
+    first = run("precompute")
+    assert first.returncode == 0, first.stderr
+    assert "synth: running" in first.stderr and "ingest: running" in first.stderr
+    inputs = zarr.open_group(str(tmp_path / first.stdout.strip().split(": ", 1)[1]), mode="r")
+    n = inputs["frames"].shape[0]
+    assert n == 8 and inputs["rgb"].shape == (8, 32, 48, 3)
+    assert inputs["offsets"][-1] == inputs["points"].shape[0] > 0
+    for stage in ("50cm_5deg", "20cm_2deg"):
+        for split in ("val", "test"):
+            rows = inputs[f"splits/{split}"][:]
+            assert inputs[f"eval/{stage}/{split}/perturbation"].shape == (len(rows), 6)
+            assert inputs[f"eval/{stage}/{split}/depth"].shape == (len(rows), 32, 48)
+    depth = inputs["eval/50cm_5deg/test/depth"][:]
+    assert (depth > 0).mean() > 0.05
+    second = run("precompute")
+    assert "precompute: cached" in second.stderr and "running" not in second.stderr
+    changed = run("--set", "precompute.interpolation=none", "status")
+    assert "precompute  stale (precompute.interpolation)" in changed.stdout
+    assert "ingest      cached" in changed.stdout
+
+
+def test_precompute_on_a_tree_built_from_the_real_rellis_example(realdata: Path, tmp_path: Path) -> None:
+    from pipeline.config import load_config
+    from pipeline.runner import Pipeline
+    from stages import build_specs
+
+    sys.path.insert(0, str(Path(__file__).parent / "benchmarks"))
+    from bench_ingest import real_tree
+
+    tree = real_tree(tmp_path / "tree", 6)
+    config = load_config(None, [f"dataset.root={tree / 'Rellis-3D'}", "precompute.input_height=128",
+                                "precompute.input_width=256"])
+    outputs = Pipeline(config, tmp_path / "work", build_specs(config)).run(["precompute"])
+    inputs = zarr.open_group(str(outputs["precompute"] / "inputs.zarr"), mode="r")
+    assert inputs["frames"].shape[0] == 6 and inputs["rgb"].shape == (6, 128, 256, 3)
+    # the real Velodyne scan: 4,879 points land in the image; culling keeps them all, and a few more
+    row_points = int(inputs["offsets"][1] - inputs["offsets"][0])
+    assert 4879 <= row_points < 37334
+    assert inputs["eval/150cm_20deg/test/depth"].shape == (1, 128, 256)
