@@ -75,6 +75,7 @@ stages:
 model:
   width_multiplier: 1.0
   max_displacement: 4
+  feature_stride: 32
   rgb_weights: null
   dropout: 0.0
 

@@ -1,4 +1,8 @@
 # Limits the nightly workflow checks with `calibpipe --config configs/tiny.yaml check-regression configs/regression.yaml`.
 # Each check reads a JSON file of a cached stage; see pipeline/regression.py for the format.
-# The evaluation stage (issue 5) adds its metrics here once it exists; until then there is nothing to check.
-checks: []
+# These are blow-up guards for the tiny config (its no-correction baseline is about 23 cm / 2.5 deg), not accuracy
+# targets: the tiny training does not yet beat the baseline (see the README's status). Tighten them when it does.
+checks:
+  - {stage: evaluate, file: metrics.json, metric: chain.after_20cm_2deg.mean_translation_cm, max: 60.0}
+  - {stage: evaluate, file: metrics.json, metric: chain.after_20cm_2deg.mean_rotation_deg, max: 5.0}
+  - {stage: evaluate, file: metrics.json, metric: chain.baseline.mean_translation_cm, min: 10.0}

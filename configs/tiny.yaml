@@ -24,6 +24,7 @@ stages:
 
 model:
   width_multiplier: 0.25
+  feature_stride: 16
 
 train:
   batch_size: 16

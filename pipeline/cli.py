@@ -150,6 +150,9 @@ def demo(session: Session, force: bool, dry_run: bool) -> None:
     outputs = pipeline.run(targets, force=targets if force else (), dry_run=dry_run)
     for name, path in outputs.items():
         click.echo(f"{name}: {path}")
+    if "evaluate" in outputs:
+        click.echo("")
+        click.echo((outputs["evaluate"] / "table.md").read_text(), nl=False)
 
 
 def _register_stage_commands() -> None:

@@ -148,6 +148,7 @@ PAPER_STAGES = (
 class ModelConfig:
     width_multiplier: float = _field(1.0, POSITIVE)  # scales every encoder/decoder channel count (1.0 = LCCNet)
     max_displacement: int = _field(4, Range(1, 8))  # correlation search radius; (2d+1)^2 channels (LCCNet: 4)
+    feature_stride: Literal[16, 32] = 32  # correlate layer4 (stride 32, LCCNet) or layer3 (16, for small inputs)
     rgb_weights: str | None = None  # local file with torchvision resnet18 ImageNet weights; null = random init
     dropout: float = _field(0.0, FRACTION)  # dropout before the fully connected head (LCCNet: 0.0)
 

@@ -137,9 +137,8 @@ def matrix_to_euler_xyz(rotation: np.ndarray) -> np.ndarray:
 
 def rotation_angle(rotation: np.ndarray) -> float:
     """Geodesic angle (radians, in [0, pi]) of a rotation matrix: its distance from the identity."""
-    R = np.asarray(rotation, dtype=np.float64)[:3, :3]
-    cos = (np.trace(R) - 1.0) / 2.0
-    return float(np.arccos(np.clip(cos, -1.0, 1.0)))
+    q = matrix_to_quaternion_xyzw(rotation)  # 2 atan2(|v|, |w|) stays accurate near 0, where arccos of the trace does not
+    return float(2.0 * np.arctan2(np.linalg.norm(q[:3]), abs(q[3])))
 
 
 def sample_perturbation(

@@ -110,8 +110,9 @@ def test_precompute_stage_on_the_synthetic_world(tmp_path: Path) -> None:
     second = run("precompute")
     assert "precompute: cached" in second.stderr and "running" not in second.stderr
     changed = run("--set", "precompute.interpolation=none", "status")
-    assert "precompute  stale (precompute.interpolation)" in changed.stdout
-    assert "ingest      cached" in changed.stdout
+    states = {line.split(maxsplit=1)[0]: line.split(maxsplit=1)[1] for line in changed.stdout.splitlines()}
+    assert states["precompute"] == "stale (precompute.interpolation)"
+    assert states["ingest"].startswith("cached")
 
 
 def test_precompute_on_a_tree_built_from_the_real_rellis_example(realdata: Path, tmp_path: Path) -> None:

@@ -1,0 +1,238 @@
+"""Training one miscalibration stage of MPSCL: LCCNet + depth interpolation + SCL with the b^3 batch composition.
+
+Data: the precompute output (RGB at network size, ground-truth camera-frame clouds) and the native cameras of the
+ingest store. Every step samples fresh perturbations in the stage's range and re-projects the depth images on the
+training device (:func:`pipeline.depth.network_depth`), as LCCNet does.
+
+A step with SCL on (``scl.enabled``) takes ``b = train.scl_batch_size`` (image, cloud) pairs and ``b`` rotations and
+``b`` translations and builds all ``b^3`` inputs of the paper's Table 1 (:mod:`pipeline.composition`). Each of the ``b``
+images is encoded once and its features are reused for its ``b^2`` compositions. The loss is LCCNet's
+``(1 - w_pc) * calibration + w_pc * cloud distance`` over the ``b^3`` samples plus
+``scl.weight_rotation * scl(rotation features, rotation labels) + scl.weight_translation * scl(translation features,
+translation labels)`` on the L2-normalised branch embeddings (``scl.feature_layer: branch``) or on ``fc1`` for both.
+With SCL off a step takes ``train.batch_size`` pairs, each with its own perturbation.
+
+Conventions: perturbations ``H`` act on camera-frame points (``p_mis = H @ p_cam``); the network predicts the
+correction ``C ≈ H^-1`` (:mod:`pipeline.geometry`). Colour jitter multiplies brightness, contrast and saturation by
+factors uniform in ``1 ± train.color_jitter`` per image (LCCNet: torchvision ColorJitter(0.1, 0.1, 0.1)).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+import zarr
+
+from pipeline import store
+from pipeline.composition import compose, compose_perturbations, sample_rotations, sample_translations
+from pipeline.config import Config, StageRange
+from pipeline.depth import CameraTensor, network_depth
+from pipeline.losses import scl, total_loss
+from pipeline.model.lccnet import LCCNet
+from pipeline.progress import progress_bar
+
+CHECKPOINT = "checkpoint.pt"
+MODEL = "model.pt"
+METRICS = "metrics.jsonl"
+
+
+@dataclass
+class FrameSet:
+    """One split of the precomputed inputs, held in memory as tensors (CPU)."""
+
+    rgb: torch.Tensor  # (M, 3, h, w) float32 in [0, 1]
+    points: torch.Tensor  # (Q, 3) float32 camera frame, ground truth
+    offsets: np.ndarray  # (M + 1,) int64
+    K: torch.Tensor  # (M, 3, 3) float64 native intrinsics
+    D: torch.Tensor  # (M, 5) float64
+    native_size: tuple[int, int]  # (width, height) shared by the frames
+    rows: np.ndarray  # (M,) rows of inputs.zarr
+
+    def __len__(self) -> int:
+        return len(self.rows)
+
+    def batch_points(self, items: np.ndarray, pair: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Flat points and their sample index for samples whose pair is ``pair[n]`` (an index into ``items``)."""
+        chunks, index = [], []
+        for n, p in enumerate(pair.tolist()):
+            i = int(items[p])
+            chunk = self.points[self.offsets[i] : self.offsets[i + 1]]
+            chunks.append(chunk)
+            index.append(torch.full((len(chunk),), n, dtype=torch.long))
+        return torch.cat(chunks), torch.cat(index)
+
+
+def load_frames(inputs_path: Path, store_path: Path, split: str) -> FrameSet:
+    inputs = zarr.open_group(str(inputs_path), mode="r")
+    source = store.open_store(store_path)
+    rows = inputs[f"splits/{split}"][:]
+    offsets_all = inputs["offsets"][:]
+    frames = inputs["frames"][:][rows]
+    points, offsets = [], [0]
+    for row in rows:
+        chunk = inputs["points"][int(offsets_all[row]) : int(offsets_all[row + 1])]
+        points.append(chunk)
+        offsets.append(offsets[-1] + len(chunk))
+    sequence = source["sequence"][:][frames] if len(frames) else np.zeros(0, np.int64)
+    sizes = {tuple(int(v) for v in source["image_size"][int(f)]) for f in frames}
+    if len(sizes) > 1:
+        raise ValueError(f"training needs one native image size per split, found {sorted(sizes)}")
+    rgb = np.stack([inputs["rgb"][int(r)] for r in rows]) if len(rows) else np.zeros((0, 1, 1, 3), np.uint8)
+    return FrameSet(
+        rgb=torch.from_numpy(rgb).permute(0, 3, 1, 2).float().div_(255.0),
+        points=torch.from_numpy(np.concatenate(points) if points else np.zeros((0, 3), np.float32)),
+        offsets=np.asarray(offsets, dtype=np.int64),
+        K=torch.from_numpy(source["sequences/K"][:][sequence]),
+        D=torch.from_numpy(source["sequences/D"][:][sequence]),
+        native_size=next(iter(sizes)) if sizes else (1, 1),
+        rows=rows,
+    )
+
+
+def color_jitter(rgb: torch.Tensor, strength: float, generator: torch.Generator) -> torch.Tensor:
+    """Brightness, contrast and saturation each scaled by ``U(1 - s, 1 + s)`` per image; result clipped to [0, 1]."""
+    if strength <= 0:
+        return rgb
+    b = rgb.shape[0]
+    factors = 1.0 + (torch.rand(3, b, 1, 1, 1, generator=generator) * 2 - 1) * strength
+    out = rgb * factors[0]
+    mean = out.mean(dim=(1, 2, 3), keepdim=True)
+    out = (out - mean) * factors[1] + mean
+    gray = (0.299 * out[:, :1] + 0.587 * out[:, 1:2] + 0.114 * out[:, 2:3])
+    out = (out - gray) * factors[2] + gray
+    return out.clamp_(0.0, 1.0)
+
+
+def _cameras(frames: FrameSet, items: np.ndarray, pair: torch.Tensor, device: torch.device) -> CameraTensor:
+    idx = torch.as_tensor(items, dtype=torch.long)[pair]
+    width, height = frames.native_size
+    return CameraTensor(frames.K[idx].to(device), frames.D[idx].to(device), None, height, width)
+
+
+def _random_perturbations(n: int, stage: StageRange, generator: torch.Generator) -> torch.Tensor:
+    R = sample_rotations(n, math.radians(stage.max_rotation_deg), generator, dtype=torch.float64)
+    t = sample_translations(n, stage.max_translation_m, generator, dtype=torch.float64)
+    H = torch.eye(4, dtype=torch.float64).repeat(n, 1, 1)
+    H[:, :3, :3] = R
+    H[:, :3, 3] = t
+    return H
+
+
+def training_step(model: LCCNet, frames: FrameSet, items: np.ndarray, stage: StageRange, config: Config,
+                  generator: torch.Generator, device: torch.device) -> tuple[torch.Tensor, dict[str, float]]:
+    """Loss of one step on the pairs ``items`` (indices into ``frames``)."""
+    p, t = config.precompute, config.train
+    b = len(items)
+    if config.scl.enabled:
+        composition = compose(b)
+        R = sample_rotations(b, math.radians(stage.max_rotation_deg), generator, dtype=torch.float64)
+        T = sample_translations(b, stage.max_translation_m, generator, dtype=torch.float64)
+        H = compose_perturbations(R, T, composition)
+        pair = composition.pair
+    else:
+        composition = None
+        H = _random_perturbations(b, stage, generator)
+        pair = torch.arange(b)
+    points, sample = frames.batch_points(items, pair)
+    H_dev = H.to(device=device, dtype=torch.float32)
+    points = points.to(device)
+    sample = sample.to(device)
+    moved = torch.einsum("nij,nj->ni", H_dev[sample, :3, :3], points) + H_dev[sample, :3, 3]
+    depth = network_depth(moved, sample, _cameras(frames, items, pair, device), (p.input_height, p.input_width),
+                          p.interpolation, p.max_depth_m)
+    rgb = color_jitter(frames.rgb[torch.as_tensor(items)], t.color_jitter, generator).to(device)
+    out = model.forward_from_rgb_features(model.encode_rgb(rgb), depth, rgb_index=pair.to(device))
+    parts = total_loss(out["translation"], out["quaternion_xyzw"], H_dev, points, sample,
+                       t.weight_translation, t.weight_rotation, t.weight_point_cloud)
+    loss = parts["total"]
+    logs = {"loss_calibration": parts["calibration"].item(), "loss_cloud": parts["cloud_distance"].item()}
+    if composition is not None:
+        if config.scl.feature_layer == "branch":
+            rot_f, trans_f = out["rotation_feature"], out["translation_feature"]
+        else:
+            rot_f = trans_f = out["fc1"]
+        scl_r = scl(F.normalize(rot_f, dim=1), composition.rotation_labels.to(device), config.scl.temperature)
+        scl_t = scl(F.normalize(trans_f, dim=1), composition.translation_labels.to(device), config.scl.temperature)
+        loss = loss + config.scl.weight_rotation * scl_r + config.scl.weight_translation * scl_t
+        logs.update(loss_scl_rotation=scl_r.item(), loss_scl_translation=scl_t.item())
+    logs["loss"] = loss.item()
+    return loss, logs
+
+
+def _write_metrics(path: Path, history: list[dict]) -> None:
+    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
+    tmp.write_text("".join(json.dumps(record) + "\n" for record in history))
+    os.replace(tmp, path)
+
+
+def save_atomic(obj: dict, path: Path) -> None:
+    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
+    torch.save(obj, tmp)
+    os.replace(tmp, path)
+
+
+def train_stage(out_dir: Path, inputs_path: Path, store_path: Path, stage: StageRange, config: Config,
+                init_weights: Path | None, stage_key: str, device: torch.device, log=print) -> dict:
+    """Train (or resume training) one stage into ``out_dir``; returns the final validation figures."""
+    torch.manual_seed(config.train.seed)
+    train = load_frames(inputs_path, store_path, "train")
+    if len(train) == 0:
+        raise ValueError("the train split is empty")
+    model = LCCNet.from_config(config).to(device)
+    optimizer = torch.optim.Adam(model.parameters(), lr=config.train.lr, weight_decay=config.train.weight_decay)
+    scheduler = torch.optim.lr_scheduler.MultiStepLR(optimizer, list(config.train.lr_milestones), config.train.lr_gamma)
+    generator = torch.Generator().manual_seed(config.train.seed)
+    start_epoch = 0
+    history: list[dict] = []
+    checkpoint_path = out_dir / CHECKPOINT
+    if checkpoint_path.is_file():
+        state = torch.load(checkpoint_path, weights_only=False)
+        model.load_state_dict(state["model"])
+        optimizer.load_state_dict(state["optimizer"])
+        scheduler.load_state_dict(state["scheduler"])
+        generator.set_state(state["generator"])
+        history = state["history"]
+        start_epoch = state["epoch"] + 1
+        log(f"resuming at epoch {start_epoch + 1} of {stage.epochs} from {checkpoint_path}")
+    elif init_weights is not None:
+        model.load_state_dict(torch.load(init_weights, weights_only=False)["model"])
+        log(f"initialised from {init_weights}")
+    step_size = config.train.scl_batch_size if config.scl.enabled else config.train.batch_size
+    step_size = min(step_size, len(train))
+    steps = max(1, len(train) // step_size)
+    for epoch in range(start_epoch, stage.epochs):
+        model.train()
+        order = torch.randperm(len(train), generator=generator).numpy()
+        totals: dict[str, float] = {}
+        bar = progress_bar(steps, desc=f"{stage.name} epoch {epoch + 1}/{stage.epochs}")
+        t0 = time.perf_counter()
+        for s in range(steps):
+            items = order[s * step_size : (s + 1) * step_size]
+            loss, logs = training_step(model, train, items, stage, config, generator, device)
+            optimizer.zero_grad(set_to_none=True)
+            loss.backward()
+            optimizer.step()
+            for k, v in logs.items():
+                totals[k] = totals.get(k, 0.0) + v / steps
+            bar.set_postfix(loss=f"{logs['loss']:.3f}")
+            bar.update(1)
+        bar.close()
+        scheduler.step()
+        record = {"epoch": epoch + 1, "lr": optimizer.param_groups[0]["lr"], "seconds": round(time.perf_counter() - t0, 2),
+                  **{k: round(v, 6) for k, v in totals.items()}}
+        history.append(record)
+        save_atomic({"model": model.state_dict(), "optimizer": optimizer.state_dict(), "scheduler": scheduler.state_dict(),
+                     "generator": generator.get_state(), "epoch": epoch, "history": history}, checkpoint_path)
+        _write_metrics(out_dir / METRICS, history)  # rewritten from the checkpoint's history: never ahead of it
+        log(f"{stage.name}: epoch {epoch + 1}/{stage.epochs} loss {record['loss']:.4f}")
+    save_atomic({"model": model.state_dict(), "stage": stage.name, "key": stage_key,
+                 "max_translation_m": stage.max_translation_m, "max_rotation_deg": stage.max_rotation_deg}, out_dir / MODEL)
+    return {"epochs": stage.epochs, "train_frames": len(train)}

@@ -1,0 +1,110 @@
+"""Stage ``evaluate``: the paper's metrics on the fixed test perturbations, each stage alone and the chain.
+
+Reads ``evaluate``; upstream: ``ingest``, ``precompute`` and every ``train.<range>``. Writes ``metrics.json``
+(single-stage: each model on its own range; chain: all models in order from the widest range's perturbations, the
+residual after each model; every entry beside the no-correction baseline of the same perturbations) and ``table.md``
+shaped like the paper's tables (mean absolute x, y, z in cm and roll, pitch, yaw in degrees, and their averages).
+"""
+
+from __future__ import annotations
+
+import json
+
+import click
+import numpy as np
+import torch
+import zarr
+
+from pipeline import evaluation as ev
+from pipeline import precompute as pc
+from pipeline import store
+from pipeline.config import Config, to_plain
+from pipeline.model.lccnet import LCCNet
+from pipeline.runner import StageRun, StageSpec
+from pipeline.training import MODEL
+from stages.train import stage_name
+
+VERSION = 1
+
+
+def _load_model(path, config: Config) -> LCCNet:
+    model = LCCNet.from_config(config, load_rgb_weights=False)
+    model.load_state_dict(torch.load(path, weights_only=False)["model"])
+    return model
+
+
+def _row(label: str, s: dict) -> str:
+    t, r = s["translation_cm"], s["rotation_deg"]
+    cells = [t[a]["mean"] for a in ev.AXES_T] + [s["mean_translation_cm"]] + [r[a]["mean"] for a in ev.AXES_R] + [s["mean_rotation_deg"]]
+    return f"| {label} | " + " | ".join("—" if c is None else f"{c:.2f}" for c in cells) + " |"
+
+
+HEADER = ("| | x (cm) | y (cm) | z (cm) | mean (cm) | roll (°) | pitch (°) | yaw (°) | mean (°) |\n"
+          "|---|---|---|---|---|---|---|---|---|")
+
+
+def _run(run: StageRun) -> dict:
+    config = run.config
+    p = config.precompute
+    inputs = zarr.open_group(str(run.upstream["precompute"] / "inputs.zarr"), mode="r")
+    source = store.open_store(run.upstream["ingest"] / "store.zarr")
+    rows = inputs["splits/test"][:]
+    rgb = torch.from_numpy(np.stack([inputs["rgb"][int(r)] for r in rows])).permute(0, 3, 1, 2).float().div(255.0)
+    offsets = inputs["offsets"][:]
+    clouds = [inputs["points"][int(offsets[r]) : int(offsets[r + 1])] for r in rows]
+    cameras = [pc.frame_camera(source, int(inputs["frames"][int(r)])) for r in rows]
+    models = [_load_model(run.upstream[stage_name(s.name)] / MODEL, config) for s in config.stages]
+    metrics: dict = {"frames": int(len(rows)), "single": {}, "chain": {}}
+    lines = [f"# Evaluation on {len(rows)} test frames", "", "## Single stage (each model on its own range)", "", HEADER]
+    for stage, model in zip(config.stages, models):
+        table = inputs[f"eval/{stage.name}/test/perturbation"][:]
+        H = np.stack([pc.perturbation_matrix(row) for row in table]) if len(table) else np.zeros((0, 4, 4))
+        depth = torch.from_numpy(inputs[f"eval/{stage.name}/test/depth"][:])[:, None]
+        C = ev.corrections(model, rgb, depth, config.evaluate.batch_size)
+        baseline = ev.summarise(ev.residual_errors(H))
+        result = ev.summarise(ev.residual_errors(np.einsum("nij,njk->nik", C, H)))
+        metrics["single"][stage.name] = {"baseline": baseline, "model": result}
+        lines += [_row(f"{stage.name} no correction", baseline), _row(f"{stage.name} model", result)]
+    widest = config.stages[0]
+    table = inputs[f"eval/{widest.name}/test/perturbation"][:]
+    H = np.stack([pc.perturbation_matrix(row) for row in table]) if len(table) else np.zeros((0, 4, 4))
+    residuals = ev.chain(models, rgb, clouds, H, cameras, (p.input_height, p.input_width), p.interpolation, p.max_depth_m,
+                         config.evaluate.batch_size)
+    lines += ["", f"## Chain from the {widest.name} perturbations", "", HEADER]
+    baseline = ev.summarise(ev.residual_errors(H))
+    metrics["chain"]["baseline"] = baseline
+    lines.append(_row("no correction", baseline))
+    for stage, E in zip(config.stages, residuals):
+        metrics["chain"][f"after_{stage.name}"] = ev.summarise(ev.residual_errors(E))
+        lines.append(_row(f"after {stage.name}", metrics["chain"][f"after_{stage.name}"]))
+    (run.out_dir / "metrics.json").write_text(json.dumps(metrics, indent=1))
+    (run.out_dir / "table.md").write_text("\n".join(lines) + "\n")
+    final = metrics["chain"][f"after_{config.stages[-1].name}"]
+    return {"chain_mean_translation_cm": final["mean_translation_cm"], "chain_mean_rotation_deg": final["mean_rotation_deg"],
+            "baseline_mean_translation_cm": baseline["mean_translation_cm"],
+            "baseline_mean_rotation_deg": baseline["mean_rotation_deg"]}
+
+
+def specs(config: Config) -> list[StageSpec]:
+    return [StageSpec(
+        name="evaluate",
+        folder="evaluate",
+        version=VERSION,
+        config={"evaluate": to_plain(config.evaluate)},
+        run=_run,
+        upstream=("ingest", "precompute", *(stage_name(s.name) for s in config.stages)),
+        description="metrics and tables, single-stage and chained",
+    )]
+
+
+def register(cli: click.Group) -> None:
+    @cli.command("evaluate")
+    @click.option("--force", is_flag=True, help="Recompute even if cached.")
+    @click.option("--dry-run", is_flag=True, help="Print what would run and why; change nothing.")
+    @click.pass_obj
+    def evaluate_command(session, force, dry_run):
+        """Evaluate every trained range alone and the chain, beside the no-correction baseline."""
+        outputs = session.run(["evaluate"], force=force, dry_run=dry_run)
+        if outputs:
+            click.echo((outputs["evaluate"] / "table.md").read_text(), nl=False)
+            click.echo(f"evaluate: {outputs['evaluate'] / 'metrics.json'}")

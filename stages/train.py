@@ -1,0 +1,90 @@
+"""Stage ``train.<range>``: one LCCNet + MP + SCL network per miscalibration range (``stages`` in the config).
+
+Each range is its own cache entry (``<workdir>/train/<key>/``) keyed by that range, ``model``, ``scl``, ``train``
+(except ``train.workers``) and its upstream keys: ``precompute`` (and so everything before it), ``ingest`` (the native
+cameras), and, with ``train.init_from_previous``, the previous (wider) range, whose weights it starts from.
+Outputs: ``model.pt`` (weights, range, key), ``metrics.jsonl`` (one line per epoch) and ``checkpoint.pt`` (written
+atomically every epoch; an interrupted training resumes from it, also when the range was initialised from another).
+"""
+
+from __future__ import annotations
+
+import logging
+
+import click
+import torch
+
+from pipeline.config import Config, to_plain
+from pipeline.errors import StageError
+from pipeline.runner import StageRun, StageSpec
+from pipeline.training import MODEL, train_stage
+
+VERSION = 1
+log = logging.getLogger("calibpipe")
+
+
+def stage_name(range_name: str) -> str:
+    return f"train.{range_name}"
+
+
+def device_for(config: Config) -> torch.device:
+    wanted = config.train.device
+    if wanted == "cuda" and not torch.cuda.is_available():
+        raise StageError("train.device: cuda requested but no CUDA device is available")
+    return torch.device("cuda" if wanted in ("cuda", "auto") and torch.cuda.is_available() else "cpu")
+
+
+def _runner(index: int):
+    def run(run: StageRun) -> dict:
+        config = run.config
+        stage = config.stages[index]
+        previous = run.upstream.get(stage_name(config.stages[index - 1].name)) if index > 0 else None
+        return train_stage(
+            run.out_dir, run.upstream["precompute"] / "inputs.zarr", run.upstream["ingest"] / "store.zarr", stage, config,
+            previous / MODEL if previous is not None else None, run.key, device_for(config),
+            log=lambda message: log.info("%s: %s", run.name, message),
+        )
+
+    return run
+
+
+def specs(config: Config) -> list[StageSpec]:
+    train = {k: v for k, v in to_plain(config.train).items() if k != "workers"}
+    out = []
+    for i, stage in enumerate(config.stages):
+        upstream = ("ingest", "precompute")
+        if config.train.init_from_previous and i > 0:
+            upstream += (stage_name(config.stages[i - 1].name),)
+        out.append(StageSpec(
+            name=stage_name(stage.name),
+            folder="train",
+            version=VERSION,
+            config={"stage": to_plain(stage), "model": to_plain(config.model), "scl": to_plain(config.scl), "train": train},
+            run=_runner(i),
+            upstream=upstream,
+            resumable=True,
+            description=f"train the {stage.name} network",
+        ))
+    return out
+
+
+def register(cli: click.Group) -> None:
+    @cli.command("train")
+    @click.option("--stage", "names", multiple=True, metavar="NAME", help="Train this range (repeatable).")
+    @click.option("--all-stages", is_flag=True, help="Train every range of the config, widest first.")
+    @click.option("--force", is_flag=True, help="Retrain even if cached.")
+    @click.option("--dry-run", is_flag=True, help="Print what would run and why; change nothing.")
+    @click.pass_obj
+    def train_command(session, names, all_stages, force, dry_run):
+        """Train one network per miscalibration range (LCCNet + max-pooling + SCL)."""
+        ranges = [s.name for s in session.config.stages]
+        if not names and not all_stages:
+            raise click.UsageError(f"choose --all-stages or --stage NAME (ranges: {', '.join(ranges)})")
+        unknown = [n for n in names if n not in ranges]
+        if unknown:
+            raise click.UsageError(f"--stage {unknown[0]}: not a range of this config ({', '.join(ranges)})")
+        targets = [stage_name(n) for n in (ranges if all_stages else names)]
+        outputs = session.run(targets, force=force, dry_run=dry_run)
+        for target in targets:
+            if target in outputs:
+                click.echo(f"{target}: {outputs[target] / MODEL}")

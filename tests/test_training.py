@@ -1,0 +1,97 @@
+"""Training and evaluation: metrics per axis, colour jitter, a training killed with SIGKILL resumes from its checkpoint."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from pipeline.evaluation import residual_errors, summarise
+from pipeline.geometry import euler_xyz_to_matrix, invert_transform, make_transform, sample_perturbation
+from pipeline.training import color_jitter
+
+SMALL = ["--config", "tiny", "--set", "synth.sequences=1", "--set", "synth.frames=10", "--set", "synth.drives=0",
+         "--set", "synth.width=96", "--set", "synth.height=60", "--set", "precompute.input_height=32",
+         "--set", "precompute.input_width=48", "--set", "stages=[{name: s1, max_translation_m: 0.2, max_rotation_deg: 2.0, epochs: 4}]"]
+
+
+def test_errors_are_per_axis_over_frames_not_over_the_first_frames() -> None:
+    E = np.stack([
+        make_transform(euler_xyz_to_matrix(np.deg2rad(1.5), 0.0, 0.0), [0.01, 0.0, 0.0]),
+        make_transform(euler_xyz_to_matrix(0.0, np.deg2rad(2.5), 0.0), [0.0, -0.03, 0.0]),
+        make_transform(euler_xyz_to_matrix(0.0, 0.0, np.deg2rad(3.0)), [0.0, 0.0, 0.05]),
+        np.eye(4),
+    ])
+    summary = summarise(residual_errors(E))
+    assert summary["translation_cm"]["x"]["mean"] == pytest.approx(0.25)
+    assert summary["translation_cm"]["y"]["mean"] == pytest.approx(0.75)
+    assert summary["translation_cm"]["z"]["mean"] == pytest.approx(1.25)
+    assert summary["rotation_deg"]["roll"]["mean"] == pytest.approx(0.375)
+    assert summary["rotation_deg"]["pitch"]["mean"] == pytest.approx(0.625)
+    assert summary["rotation_deg"]["yaw"]["mean"] == pytest.approx(0.75)
+    assert summary["mean_translation_cm"] == pytest.approx(0.75) and summary["mean_rotation_deg"] == pytest.approx(1.75 / 3)
+    assert summary["rotation_deg"]["yaw"]["rmse"] == pytest.approx(np.sqrt(9 / 4))
+    assert summary["success_2.5cm_1deg"] == pytest.approx(0.25)  # only the identity
+    assert summary["success_5cm_2deg"] == pytest.approx(0.5)  # the identity and the 1 cm / 1.5 deg frame
+
+
+def test_the_exact_correction_leaves_no_error(rng: np.random.Generator) -> None:
+    H = np.stack([sample_perturbation(rng, np.deg2rad(20), 1.5)[0] for _ in range(20)])
+    C = invert_transform(H)
+    errors = residual_errors(np.einsum("nij,njk->nik", C, H))
+    assert errors["translation_cm"].max() < 1e-9 and errors["geodesic_deg"].max() < 1e-6
+    baseline = summarise(residual_errors(H))
+    assert 0.3 * 150 < baseline["mean_translation_cm"] < 0.7 * 150  # uniform in +-150 cm: mean |x| = 75 cm
+
+
+def test_color_jitter_stays_in_range_and_zero_strength_is_identity() -> None:
+    rgb = torch.rand(4, 3, 8, 8, generator=torch.Generator().manual_seed(0))
+    torch.testing.assert_close(color_jitter(rgb, 0.0, torch.Generator()), rgb)
+    jittered = color_jitter(rgb, 0.1, torch.Generator().manual_seed(1))
+    assert jittered.min() >= 0 and jittered.max() <= 1 and not torch.allclose(jittered, rgb)
+
+
+def _calibpipe(cwd: Path, *args: str) -> subprocess.Popen:
+    env = {**os.environ, "CALIBPIPE_QUIET": "1"}
+    return subprocess.Popen([sys.executable, "-m", "pipeline", "--workdir", "work", *SMALL, *args], cwd=cwd, env=env,
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+
+
+def test_killed_training_resumes_from_its_last_checkpoint(tmp_path: Path) -> None:
+    prepare = _calibpipe(tmp_path, "precompute")
+    out, _ = prepare.communicate(timeout=300)
+    assert prepare.returncode == 0, out
+    proc = _calibpipe(tmp_path, "train", "--all-stages")
+    deadline = time.monotonic() + 300
+    metrics = None
+    while time.monotonic() < deadline:
+        found = list((tmp_path / "work" / "train").glob("*.partial/metrics.jsonl"))
+        if found and len(found[0].read_text().splitlines()) >= 2:
+            metrics = found[0]
+            break
+        time.sleep(0.05)
+    assert metrics is not None, "training never finished two epochs"
+    proc.send_signal(signal.SIGKILL)
+    proc.wait(timeout=30)
+    assert not [p for p in (tmp_path / "work" / "train").iterdir() if p.is_dir() and not p.name.endswith(".partial")]
+    checkpointed = len(metrics.read_text().splitlines())  # read after the kill; never ahead of the checkpoint
+    resumed = _calibpipe(tmp_path, "train", "--all-stages")
+    out, _ = resumed.communicate(timeout=300)
+    assert resumed.returncode == 0, out
+    assert f"resuming at epoch {checkpointed + 1} of 4" in out
+    entry = next(p for p in (tmp_path / "work" / "train").iterdir() if p.is_dir() and not p.name.endswith(".partial"))
+    lines = [json.loads(line) for line in (entry / "metrics.jsonl").read_text().splitlines()]
+    assert [r["epoch"] for r in lines] == [1, 2, 3, 4]
+    assert (entry / "model.pt").is_file() and (entry / "manifest.json").is_file()
+    evaluation = _calibpipe(tmp_path, "evaluate")
+    out, _ = evaluation.communicate(timeout=300)
+    assert evaluation.returncode == 0, out
+    assert "| after s1 |" in out and "| s1 no correction |" in out
