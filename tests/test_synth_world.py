@@ -71,6 +71,8 @@ def test_layout_counts_and_summary(world: tuple[Path, dict]) -> None:
         assert len(list((seq_dir / "vel_cloud_node_kitti_bin").glob("*.bin"))) == len(scans)
         assert len(list((seq_dir / "os1_cloud_node_color_ply").glob("frame*.ply"))) == len(scans)
         assert len(rf.read_poses_txt(seq_dir / "poses.txt")) == len(scans)
+        preview = cv2.imread(str(out / "previews" / f"{seq}.png"))
+        assert preview.shape[0] == TINY.height and preview.shape[1] > 2 * TINY.width  # os1 and vel side by side
         np.testing.assert_allclose(rf.read_poses_txt(seq_dir / "poses.txt")[0], np.eye(4), atol=1e-9)
 
 

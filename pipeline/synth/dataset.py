@@ -13,6 +13,7 @@ Layout written under ``out_dir`` (``<seq>`` = 00000, 00001, ...)::
     Rellis-3D/<seq>/camera_info.txt, transforms.yaml, vel2os1.yaml, calib.txt (identity), poses.txt
     drives/drive_NN.mcap, drives/drive_NN.truth.json                    see pipeline/synth/drive.py
     truth.json                                                          what the generator meant to write
+    previews/<seq>.png                                                  first frame of each sequence, scans drawn over it
 
 Timing, as in the real dataset: the LiDAR runs at 10 Hz and starts a few scans before the camera; the camera
 frame of a scan is stamped 5-30 ms later and is occasionally dropped, so the image counter and the scan counter
@@ -37,7 +38,8 @@ from joblib import Parallel, delayed
 from pipeline import rellis_files as rf
 from pipeline.camera import PinholeCamera
 from pipeline.config import SynthConfig
-from pipeline.geometry import euler_xyz_to_matrix, invert_transform, make_transform
+from pipeline.geometry import euler_xyz_to_matrix, invert_transform, make_transform, transform_points
+from pipeline.overlay import draw_depth_overlay, side_by_side
 from pipeline.synth.drive import write_drive
 from pipeline.synth.rig import Rig, T_base_os1, rellis_camera, sample_rig
 from pipeline.synth.scene import Scene, SceneParams, generate_scene
@@ -143,6 +145,7 @@ def write_sequence(root: Path, seq_index: int, synth: SynthConfig, jobs: int) ->
     rf.write_transforms_yaml(seq_dir / "transforms.yaml", rig.T_os1_cam)
     rf.write_vel2os1_yaml(seq_dir / "vel2os1.yaml", rig.T_os1_vel)
     rf.write_calib_txt(seq_dir / "calib.txt")
+    _write_preview(root.parent / "previews" / f"{seq}.png", seq_dir, camera, slots, lidars, rig)
     T_first = invert_transform(slots[0].T_world_os1)
     rf.write_poses_txt(seq_dir / "poses.txt", np.stack([T_first @ s.T_world_os1 for s in slots]))
     return {
@@ -156,6 +159,22 @@ def write_sequence(root: Path, seq_index: int, synth: SynthConfig, jobs: int) ->
         "images": sum(s.image_index is not None for s in slots),
         "pairs": [[s.image_index, s.scan_index] for s in slots if s.image_index is not None],
     }
+
+
+def _write_preview(path: Path, seq_dir: Path, camera: PinholeCamera, slots: list[Slot], lidars: tuple[str, ...],
+                   rig: Rig) -> None:
+    """The sequence's first camera frame with its scan drawn over it (coloured by depth) using the written
+    calibration: a picture to check the world by eye."""
+    slot = next(s for s in slots if s.image_index is not None)
+    image = cv2.imread(str(seq_dir / IMAGE_DIRS[0] / rf.image_file_name(slot.image_index, slot.image_stamp_ns)))
+    panels = []
+    for lidar in lidars:
+        points = rf.read_bin(seq_dir / f"{lidar}_cloud_node_kitti_bin" / rf.scan_file_name(slot.scan_index))
+        T = rig.T_cam_os1 if lidar == "os1" else rig.T_cam_vel
+        uv, z = camera.project(transform_points(T, points[np.any(points[:, :3] != 0, axis=1), :3].astype(np.float64)))
+        panels.append(draw_depth_overlay(image, uv, z, max_depth_m=40.0, radius_px=max(1, camera.width // 640)))
+    path.parent.mkdir(parents=True, exist_ok=True)
+    cv2.imwrite(str(path), side_by_side(*panels, labels=lidars) if len(panels) == 2 else panels[0])
 
 
 def _split_lists(sequences: list[dict]) -> dict[str, list[tuple[str, str]]]:
