@@ -102,7 +102,7 @@ train:
   color_jitter: 0.1
   init_from_previous: true
   seed: 0
-  workers: 2
+  threads: 0
   device: auto
   mixed_precision: false
 

@@ -30,5 +30,5 @@ train:
   batch_size: 16
   scl_batch_size: 2
   lr_milestones: []
-  workers: 0
+  threads: 1  # torch's OpenMP threads slow down many-fold when the 2 cores are shared
   device: cpu

@@ -176,7 +176,7 @@ class TrainConfig:
     color_jitter: float = _field(0.1, NON_NEGATIVE)  # brightness/contrast/saturation jitter (LCCNet: 0.1)
     init_from_previous: bool = True  # initialise each stage from the previous (wider) stage's weights
     seed: int = _field(0, NON_NEGATIVE)  # seed of weights, sampling and perturbations
-    workers: int = _field(2, NON_NEGATIVE)  # data-loading worker processes
+    threads: int = _field(0, NON_NEGATIVE)  # torch CPU threads (0 = torch's default); 1 is robust on a shared machine
     device: Literal["auto", "cpu", "cuda"] = "auto"  # auto = CUDA when available
     mixed_precision: bool = False  # autocast to bfloat16/float16 on CUDA
 

@@ -183,6 +183,8 @@ def train_stage(out_dir: Path, inputs_path: Path, store_path: Path, stage: Stage
                 init_weights: Path | None, stage_key: str, device: torch.device, log=print) -> dict:
     """Train (or resume training) one stage into ``out_dir``; returns the final validation figures."""
     torch.manual_seed(config.train.seed)
+    if config.train.threads:
+        torch.set_num_threads(config.train.threads)
     train = load_frames(inputs_path, store_path, "train")
     if len(train) == 0:
         raise ValueError("the train split is empty")

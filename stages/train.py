@@ -1,7 +1,7 @@
 """Stage ``train.<range>``: one LCCNet + MP + SCL network per miscalibration range (``stages`` in the config).
 
 Each range is its own cache entry (``<workdir>/train/<key>/``) keyed by that range, ``model``, ``scl``, ``train``
-(except ``train.workers``) and its upstream keys: ``precompute`` (and so everything before it), ``ingest`` (the native
+(except ``train.threads``) and its upstream keys: ``precompute`` (and so everything before it), ``ingest`` (the native
 cameras), and, with ``train.init_from_previous``, the previous (wider) range, whose weights it starts from.
 Outputs: ``model.pt`` (weights, range, key), ``metrics.jsonl`` (one line per epoch) and ``checkpoint.pt`` (written
 atomically every epoch; an interrupted training resumes from it, also when the range was initialised from another).
@@ -49,7 +49,7 @@ def _runner(index: int):
 
 
 def specs(config: Config) -> list[StageSpec]:
-    train = {k: v for k, v in to_plain(config.train).items() if k != "workers"}
+    train = {k: v for k, v in to_plain(config.train).items() if k != "threads"}
     out = []
     for i, stage in enumerate(config.stages):
         upstream = ("ingest", "precompute")
