@@ -107,3 +107,8 @@ def perturbed_depth(points_cam: np.ndarray, H: np.ndarray, camera: PinholeCamera
 def perturbation_matrix(params: np.ndarray) -> np.ndarray:
     """``H = Trans(t) @ R(rx, ry, rz)`` from ``[tx, ty, tz, rx, ry, rz]``."""
     return make_transform(euler_xyz_to_matrix(*params[3:]), params[:3])
+
+
+def perturbation_matrices(table: np.ndarray) -> np.ndarray:
+    """``(n, 4, 4)`` matrices of an ``(n, 6)`` perturbation table."""
+    return np.stack([perturbation_matrix(row) for row in table]) if len(table) else np.zeros((0, 4, 4))

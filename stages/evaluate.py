@@ -58,7 +58,7 @@ def _run(run: StageRun) -> dict:
     lines = [f"# Evaluation on {len(rows)} test frames", "", "## Single stage (each model on its own range)", "", HEADER]
     for stage, model in zip(config.stages, models):
         table = inputs[f"eval/{stage.name}/test/perturbation"][:]
-        H = np.stack([pc.perturbation_matrix(row) for row in table]) if len(table) else np.zeros((0, 4, 4))
+        H = pc.perturbation_matrices(table)
         depth = torch.from_numpy(inputs[f"eval/{stage.name}/test/depth"][:])[:, None]
         C = ev.corrections(model, rgb, depth, config.evaluate.batch_size)
         baseline = ev.summarise(ev.residual_errors(H))
@@ -67,7 +67,7 @@ def _run(run: StageRun) -> dict:
         lines += [_row(f"{stage.name} no correction", baseline), _row(f"{stage.name} model", result)]
     widest = config.stages[0]
     table = inputs[f"eval/{widest.name}/test/perturbation"][:]
-    H = np.stack([pc.perturbation_matrix(row) for row in table]) if len(table) else np.zeros((0, 4, 4))
+    H = pc.perturbation_matrices(table)
     residuals = ev.chain(models, rgb, clouds, H, cameras, (p.input_height, p.input_width), p.interpolation, p.max_depth_m,
                          config.evaluate.batch_size)
     lines += ["", f"## Chain from the {widest.name} perturbations", "", HEADER]
