@@ -37,11 +37,13 @@ from pipeline.config import Config, StageRange
 from pipeline.depth import CameraTensor, network_depth
 from pipeline.losses import scl, total_loss
 from pipeline.model.lccnet import LCCNet
+from pipeline.plots import plot_curves
 from pipeline.progress import progress_bar
 
 CHECKPOINT = "checkpoint.pt"
 MODEL = "model.pt"
 METRICS = "metrics.jsonl"
+CURVES = "curves.png"
 
 
 @dataclass
@@ -234,6 +236,7 @@ def train_stage(out_dir: Path, inputs_path: Path, store_path: Path, stage: Stage
         save_atomic({"model": model.state_dict(), "optimizer": optimizer.state_dict(), "scheduler": scheduler.state_dict(),
                      "generator": generator.get_state(), "epoch": epoch, "history": history}, checkpoint_path)
         _write_metrics(out_dir / METRICS, history)  # rewritten from the checkpoint's history: never ahead of it
+        plot_curves(history, [k for k in record if k.startswith("loss")], out_dir / CURVES, title=f"training {stage.name}")
         log(f"{stage.name}: epoch {epoch + 1}/{stage.epochs} loss {record['loss']:.4f}")
     save_atomic({"model": model.state_dict(), "stage": stage.name, "key": stage_key,
                  "max_translation_m": stage.max_translation_m, "max_rotation_deg": stage.max_rotation_deg}, out_dir / MODEL)

@@ -91,6 +91,10 @@ def test_killed_training_resumes_from_its_last_checkpoint(tmp_path: Path) -> Non
     lines = [json.loads(line) for line in (entry / "metrics.jsonl").read_text().splitlines()]
     assert [r["epoch"] for r in lines] == [1, 2, 3, 4]
     assert (entry / "model.pt").is_file() and (entry / "manifest.json").is_file()
+    import cv2
+
+    curves = cv2.imread(str(entry / "curves.png"))
+    assert curves is not None and curves.shape[1] == 720
     evaluation = _calibpipe(tmp_path, "evaluate")
     out, _ = evaluation.communicate(timeout=300)
     assert evaluation.returncode == 0, out
