@@ -12,6 +12,9 @@ images is encoded once and its features are reused for its ``b^2`` compositions.
 translation labels)`` on the L2-normalised branch embeddings (``scl.feature_layer: branch``) or on ``fc1`` for both.
 With SCL off a step takes ``train.batch_size`` pairs, each with its own perturbation.
 
+After every epoch the model is scored on the stage's fixed validation perturbations (mean absolute error per axis,
+``val_*`` in ``metrics.jsonl``; the training losses and these validation curves are drawn in ``curves.png``).
+
 Conventions: perturbations ``H`` act on camera-frame points (``p_mis = H @ p_cam``); the network predicts the
 correction ``C ≈ H^-1`` (:mod:`pipeline.geometry`). Colour jitter multiplies brightness, contrast and saturation by
 factors uniform in ``1 ± train.color_jitter`` per image (LCCNet: torchvision ColorJitter(0.1, 0.1, 0.1)).
@@ -169,6 +172,28 @@ def training_step(model: LCCNet, frames: FrameSet, items: np.ndarray, stage: Sta
     return loss, logs
 
 
+def validation_errors(model: LCCNet, inputs_path: Path, stage: StageRange, batch_size: int) -> dict[str, float]:
+    """Mean absolute per-axis errors on the stage's fixed validation perturbations (precomputed depth images)."""
+    from pipeline.evaluation import AXES_R, AXES_T, corrections, residual_errors
+    from pipeline.precompute import perturbation_matrices
+
+    inputs = zarr.open_group(str(inputs_path), mode="r")
+    rows = inputs["splits/val"][:]
+    if len(rows) == 0:
+        return {}
+    rgb = torch.from_numpy(np.stack([inputs["rgb"][int(r)] for r in rows])).permute(0, 3, 1, 2).float().div_(255.0)
+    depth = torch.from_numpy(inputs[f"eval/{stage.name}/val/depth"][:])[:, None]
+    H = perturbation_matrices(inputs[f"eval/{stage.name}/val/perturbation"][:])
+    device = next(model.parameters()).device
+    errors = residual_errors(np.einsum("nij,njk->nik", corrections(model, rgb.to(device), depth.to(device), batch_size), H))
+    model.train()
+    out = {f"val_{axis}_cm": float(errors["translation_cm"][:, i].mean()) for i, axis in enumerate(AXES_T)}
+    out.update({f"val_{axis}_deg": float(errors["rotation_deg"][:, i].mean()) for i, axis in enumerate(AXES_R)})
+    out["val_mean_translation_cm"] = float(errors["translation_cm"].mean())
+    out["val_mean_rotation_deg"] = float(errors["rotation_deg"].mean())
+    return out
+
+
 def _write_metrics(path: Path, history: list[dict]) -> None:
     tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
     tmp.write_text("".join(json.dumps(record) + "\n" for record in history))
@@ -231,12 +256,14 @@ def train_stage(out_dir: Path, inputs_path: Path, store_path: Path, stage: Stage
         bar.close()
         scheduler.step()
         record = {"epoch": epoch + 1, "lr": optimizer.param_groups[0]["lr"], "seconds": round(time.perf_counter() - t0, 2),
-                  **{k: round(v, 6) for k, v in totals.items()}}
+                  **{k: round(v, 6) for k, v in totals.items()},
+                  **{k: round(v, 4) for k, v in validation_errors(model, inputs_path, stage, config.evaluate.batch_size).items()}}
         history.append(record)
         save_atomic({"model": model.state_dict(), "optimizer": optimizer.state_dict(), "scheduler": scheduler.state_dict(),
                      "generator": generator.get_state(), "epoch": epoch, "history": history}, checkpoint_path)
         _write_metrics(out_dir / METRICS, history)  # rewritten from the checkpoint's history: never ahead of it
-        plot_curves(history, [k for k in record if k.startswith("loss")], out_dir / CURVES, title=f"training {stage.name}")
+        plot_curves(history, [k for k in record if k.startswith("loss") or k.startswith("val_mean")], out_dir / CURVES,
+                    title=f"training {stage.name}: losses and validation errors")
         log(f"{stage.name}: epoch {epoch + 1}/{stage.epochs} loss {record['loss']:.4f}")
     save_atomic({"model": model.state_dict(), "stage": stage.name, "key": stage_key,
                  "max_translation_m": stage.max_translation_m, "max_rotation_deg": stage.max_rotation_deg}, out_dir / MODEL)

@@ -90,6 +90,7 @@ def test_killed_training_resumes_from_its_last_checkpoint(tmp_path: Path) -> Non
     entry = next(p for p in (tmp_path / "work" / "train").iterdir() if p.is_dir() and not p.name.endswith(".partial"))
     lines = [json.loads(line) for line in (entry / "metrics.jsonl").read_text().splitlines()]
     assert [r["epoch"] for r in lines] == [1, 2, 3, 4]
+    assert all(r["val_mean_rotation_deg"] > 0 and r["val_x_cm"] > 0 for r in lines)  # scored on the fixed val set
     assert (entry / "model.pt").is_file() and (entry / "manifest.json").is_file()
     import cv2
 
