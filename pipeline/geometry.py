@@ -43,6 +43,7 @@ __all__ = [
     "rotation_angle",
     "sample_perturbation",
     "transform_error",
+    "describe_transform",
 ]
 
 
@@ -164,4 +165,16 @@ def transform_error(E: np.ndarray) -> dict[str, np.ndarray | float]:
         "rpy_rad": matrix_to_euler_xyz(E[:3, :3]),
         "translation_norm_m": float(np.linalg.norm(t)),
         "rotation_angle_rad": rotation_angle(E[:3, :3]),
+    }
+
+
+def describe_transform(T: np.ndarray) -> dict:
+    """A rigid transform as reports and truth files write it: ``matrix`` (4x4 rows), ``translation_m``,
+    ``quaternion_xyzw`` and ``rpy_deg`` (roll, pitch, yaw of ``R = Rz Ry Rx``, degrees)."""
+    T = np.asarray(T, dtype=np.float64)
+    return {
+        "matrix": T.tolist(),
+        "translation_m": T[:3, 3].tolist(),
+        "quaternion_xyzw": matrix_to_quaternion_xyzw(T[:3, :3]).tolist(),
+        "rpy_deg": np.rad2deg(matrix_to_euler_xyz(T[:3, :3])).tolist(),
     }

@@ -36,12 +36,7 @@ from joblib import Parallel, delayed
 
 from pipeline.config import SynthConfig
 from pipeline.drive_writer import DriveWriter
-from pipeline.geometry import (
-    invert_transform,
-    matrix_to_euler_xyz,
-    matrix_to_quaternion_xyzw,
-    sample_perturbation,
-)
+from pipeline.geometry import describe_transform, invert_transform, sample_perturbation
 from pipeline.pointcloud2 import LAYOUTS
 from pipeline.synth.rig import Rig, T_base_os1, rellis_camera, sample_rig
 from pipeline.synth.scene import Scene, SceneParams, generate_scene
@@ -82,15 +77,6 @@ def _render_frame(scene: Scene, rig: Rig, T_lidar_in_os1: np.ndarray, camera_ray
     scan = scan_lidar(scene, LIDAR_MODELS[sensor], T_world_os1 @ T_lidar_in_os1, rng)
     image = render_camera(scene, camera_rays, T_world_os1 @ rig.T_os1_cam, rng).image_bgr
     return _cloud_points(scan, layout), image
-
-
-def _rigid_summary(T: np.ndarray) -> dict:
-    return {
-        "matrix": T.tolist(),
-        "translation_m": T[:3, 3].tolist(),
-        "quaternion_xyzw": matrix_to_quaternion_xyzw(T[:3, :3]).tolist(),
-        "rpy_deg": np.rad2deg(matrix_to_euler_xyz(T[:3, :3])).tolist(),
-    }
 
 
 def write_drive(drives_dir: Path, drive_index: int, synth: SynthConfig, jobs: int) -> dict:
@@ -156,8 +142,8 @@ def write_drive(drives_dir: Path, drive_index: int, synth: SynthConfig, jobs: in
         "lidar_topic": lidar_topic,
         "image_topic": image_topic,
         "frames": frames,
-        "T_cam_lidar": _rigid_summary(T_cam_lidar),
-        "T_cam_lidar_initial": _rigid_summary(T_cam_lidar_initial),
+        "T_cam_lidar": describe_transform(T_cam_lidar),
+        "T_cam_lidar_initial": describe_transform(T_cam_lidar_initial),
         "miscalibration": {
             "H": H.tolist(),
             "translation_cm": (params[:3] * 100).tolist(),
