@@ -1,10 +1,12 @@
 """Write a :class:`~pipeline.datasets.frames.DatasetIndex` into the Zarr frame store (schema in :mod:`pipeline.store`).
 
-Frames are written in blocks. In each block, joblib workers decode the images and scans and write the image chunks
-straight into the store, one frame per chunk, so no two workers ever touch the same chunk; the points (a ragged,
-flat array) come back to the parent, which alone appends them and then records ``frames_written``. A run that was
-interrupted reopens the store, truncates the points to ``offsets[frames_written]`` and carries on from there, as
-long as the store was made for the same frame list (its ``index_digest`` attribute).
+Frames are written in blocks. In each block, joblib workers read each frame's image file, decode it once to check
+that it is an image (and to learn its size; the pixels are then dropped) and read its scan; the file's bytes and the
+points come back to the parent, which alone appends them to the flat ``image_bytes`` and ``points`` arrays and then
+records ``frames_written``, so no two processes ever write the same chunk. The stored image is the file as read,
+byte for byte, so what was checked is what is stored. A run that was interrupted reopens the store, truncates both
+flat arrays to the offsets of ``frames_written`` and carries on from there, as long as the store was made for the
+same frame list (its ``index_digest`` attribute) with the same schema.
 """
 
 from __future__ import annotations
@@ -13,14 +15,14 @@ import hashlib
 import logging
 from pathlib import Path
 
-import cv2
 import numpy as np
 from joblib import Parallel, delayed
 
 from pipeline import __version__, store
-from pipeline.datasets.frames import SPLITS, DatasetIndex, FrameRef, read_image, read_scan
+from pipeline.datasets.frames import SPLITS, DatasetIndex, FrameRef, read_scan
 from pipeline.errors import CalibpipeError, InputError
 from pipeline.progress import progress_bar
+from pipeline.rellis_files import FormatError
 
 log = logging.getLogger("calibpipe")
 BLOCK_FRAMES = 32  # frames per block (and per resume step)
@@ -34,32 +36,53 @@ def index_digest(index: DatasetIndex) -> str:
     return h.hexdigest()
 
 
-def _write_frame(images_path: str, position: int, frame: FrameRef) -> tuple[np.ndarray, np.ndarray, tuple[int, int]] | str:
-    """Worker: decode one frame, write its image chunk; return its points, or the error message."""
+def read_image_file(path: Path) -> tuple[np.ndarray, tuple[int, int]]:
+    """``(the file's bytes as uint8, (width, height))`` of a camera image, checked by decoding it with the store's
+    decoder; FormatError naming the file if it is missing, unreadable or does not decode (the messages of
+    :func:`pipeline.datasets.frames.read_image`)."""
+    if not Path(path).is_file():
+        raise FormatError(path, "image file is missing")
     try:
-        image = read_image(frame.image_path)
+        data = np.fromfile(path, dtype=np.uint8)
+    except OSError as exc:
+        raise FormatError(path, f"cannot read the image ({exc.strerror or exc})") from None
+    image = store.decode_bgr(data) if data.size else None
+    if image is None:
+        raise FormatError(path, "not a decodable image (expected JPEG or PNG)")
+    height, width = image.shape[:2]
+    return data, (width, height)
+
+
+def _read_frame(
+    frame: FrameRef, max_size: tuple[int, int]
+) -> tuple[np.ndarray, tuple[int, int], np.ndarray, np.ndarray] | str:
+    """Worker: one frame's image bytes (checked), its size, points and rings; or the error message."""
+    try:
+        data, (width, height) = read_image_file(frame.image_path)
         points, ring = read_scan(frame)
     except CalibpipeError as exc:
         return str(exc)
-    array = store.open_store(images_path, mode="r+")["images"]
-    height, width = image.shape[:2]
-    if height > array.shape[1] or width > array.shape[2]:
+    if width > max_size[0] or height > max_size[1]:
         return (f"{frame.image_path}: image is {width}x{height}, larger than its sequence's "
-                f"{array.shape[2]}x{array.shape[1]}")
-    padded = np.zeros(array.shape[1:], dtype=np.uint8)
-    padded[:height, :width] = cv2.cvtColor(image, cv2.COLOR_BGR2RGB)
-    array[position] = padded
-    return points, ring, (width, height)
+                f"{max_size[0]}x{max_size[1]}")
+    return data, (width, height), points, ring
 
 
-def write_store(path: Path, index: DatasetIndex, jobs: int, compression_level: int, skip_errors: bool) -> dict:
+def _append(array, start: int, stop: int, parts: list[np.ndarray]) -> None:
+    """Resize a flat array to ``stop`` rows and write ``parts`` (concatenated) at ``start``."""
+    array.resize((stop, *array.shape[1:]))
+    if stop > start:
+        array[start:stop] = np.concatenate(parts)
+
+
+def write_store(path: Path, index: DatasetIndex, jobs: int, skip_errors: bool) -> dict:
     """Write (or resume writing) the store at ``path``; returns its summary and the frames skipped."""
     digest = index_digest(index)
+    max_size = index.max_image_size or (max(s.image_size[0] for s in index.sequences),
+                                         max(s.image_size[1] for s in index.sequences))
     group = _open_for_resume(path, digest)
     if group is None:
-        max_size = index.max_image_size or (max(s.image_size[0] for s in index.sequences),
-                                             max(s.image_size[1] for s in index.sequences))
-        group = store.create_store(path, len(index.frames), max_size, compression_level, {
+        group = store.create_store(path, len(index.frames), {
             "dataset": index.kind, "lidar": index.lidar, "source_root": str(index.root), "calibpipe_version": __version__,
             "pairing": index.pairing, "split_source": index.split_source, "index_digest": digest,
         })
@@ -70,34 +93,41 @@ def write_store(path: Path, index: DatasetIndex, jobs: int, compression_level: i
     skipped = list(group.attrs.get("skipped_frames", []))
     bar = progress_bar(len(index.frames), desc="ingest")
     bar.update(start)
-    offsets = group["offsets"]
+    offsets, image_offsets = group["offsets"], group["image_offsets"]
     with Parallel(n_jobs=jobs) as parallel:
         for block_start in range(start, len(index.frames), BLOCK_FRAMES):
             block = range(block_start, min(block_start + BLOCK_FRAMES, len(index.frames)))
-            results = parallel(delayed(_write_frame)(str(path), i, index.frames[i]) for i in block)
-            kept_points, kept_rings = [], []
-            total = int(offsets[block_start])
+            results = parallel(delayed(_read_frame)(index.frames[i], max_size) for i in block)
+            kept_images, kept_points, kept_rings = [], [], []
+            point_start, byte_start = int(offsets[block_start]), int(image_offsets[block_start])
+            points_total, bytes_total = point_start, byte_start
             block_offsets = np.empty(len(block), dtype=np.int64)
-            for k, (i, result) in enumerate(zip(block, results)):
+            block_image_offsets = np.empty(len(block), dtype=np.int64)
+            sizes = np.zeros((len(block), 2), dtype=np.int32)
+            valid = np.zeros(len(block), dtype=bool)
+            for k, result in enumerate(results):
                 if isinstance(result, str):
                     if not skip_errors:
                         raise InputError(result)
                     skipped.append(result)
                 else:
-                    points, ring, size = result
+                    data, size, points, ring = result
+                    kept_images.append(data)
                     kept_points.append(points)
                     kept_rings.append(ring)
-                    total += len(points)
-                    group["image_size"][i] = size
-                    group["valid"][i] = True
-                block_offsets[k] = total
-            start_point = int(offsets[block_start])
-            group["points"].resize((total, 4))
-            group["ring"].resize((total,))
-            if total > start_point:
-                group["points"][start_point:total] = np.concatenate(kept_points)
-                group["ring"][start_point:total] = np.concatenate(kept_rings)
+                    bytes_total += len(data)
+                    points_total += len(points)
+                    sizes[k] = size
+                    valid[k] = True
+                block_offsets[k] = points_total
+                block_image_offsets[k] = bytes_total
+            _append(group["image_bytes"], byte_start, bytes_total, kept_images)
+            _append(group["points"], point_start, points_total, kept_points)
+            _append(group["ring"], point_start, points_total, kept_rings)
+            group["image_size"][block.start : block.stop] = sizes
+            group["valid"][block.start : block.stop] = valid
             offsets[block.start + 1 : block.stop + 1] = block_offsets
+            image_offsets[block.start + 1 : block.stop + 1] = block_image_offsets
             group.attrs.update({"frames_written": block.stop, "skipped_frames": skipped})
             bar.update(len(block))
     bar.close()
@@ -110,15 +140,15 @@ def _open_for_resume(path: Path, digest: str):
     if not (path / "zarr.json").is_file():
         return None
     try:
-        group = store.open_store(path, mode="r+")
+        group = store.open_store(path, mode="r+")  # InputError for another schema: start over
     except Exception:  # an unreadable leftover of a crash: start over
         return None
-    if group.attrs.get("index_digest") != digest or group.attrs.get("schema_version") != store.SCHEMA_VERSION:
+    if group.attrs.get("index_digest") != digest:
         return None
     written = int(group.attrs.get("frames_written", 0))
-    total = int(group["offsets"][written])
-    group["points"].resize((total, 4))
-    group["ring"].resize((total,))
+    group["points"].resize((int(group["offsets"][written]), 4))
+    group["ring"].resize((int(group["offsets"][written]),))
+    group["image_bytes"].resize((int(group["image_offsets"][written]),))
     return group
 
 

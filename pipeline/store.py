@@ -2,9 +2,10 @@
 
 One store per ingest key: ``<workdir>/ingest/<key>/store.zarr``. ``N`` frames, ``P`` points in all, ``S`` sequences::
 
-    images          (N, Hmax, Wmax, 3) uint8   RGB at native resolution, one frame per chunk, zstd; images smaller
-                                               than the largest (KITTI sizes vary) are padded right and bottom
-    image_size      (N, 2) int32               (width, height) of each frame's image before padding
+    image_bytes     (B,) uint8                 the source image files (JPEG or PNG) exactly as on disk, concatenated;
+                                               uncompressed (already compressed), chunks of IMAGE_BYTES_CHUNK bytes
+    image_offsets   (N + 1,) int64             frame i's file is image_bytes[image_offsets[i]:image_offsets[i + 1]]
+    image_size      (N, 2) int32               (width, height) of each frame's decoded image
     points          (P, 4) float32             x, y, z (m, LiDAR frame), intensity (the sensor's own scale)
     ring            (P,) int16                 beam index, 0 = top beam; -1 where unknown
     offsets         (N + 1,) int64             frame i's points are points[offsets[i]:offsets[i + 1]]
@@ -21,10 +22,20 @@ One store per ingest key: ``<workdir>/ingest/<key>/store.zarr``. ``N`` frames, `
     sequences/image_size (S, 2) int32          (width, height)
     sequences/T_cam_lidar (S, 4, 4) float64    LiDAR points into the camera optical frame (ground truth)
 
-Attributes: ``schema_version``, ``dataset`` (kind), ``lidar``, ``source_root``, ``calibpipe_version``,
-``pairing`` ("timestamp" or "index"), ``split_source``, ``frames_written`` (frames whose images and points are in
-place; an interrupted ingest resumes from there) and ``complete``. The same store opens from any fsspec URL
-(``s3://...``, ``memory://...``) with :func:`open_store`.
+Skipped frames (``valid`` False) hold no image bytes and no points (their two offsets are equal).
+
+Images are kept as their source files' bytes, not as decoded pixels: writing the decoded 1920x1200 RGB as a zstd
+chunk (schema 1) cost ingest 3-4x the decode time and 5.4 MB a frame, while the source bytes are copied as they are
+(1.2 MB for a RELLIS-3D JPEG; already compressed, so stored uncompressed). :func:`frame_image` decodes them
+(``cv2.imdecode``, ``IMREAD_COLOR``, then BGR to RGB) exactly as ingest decodes every image once to check it, so it
+returns what schema 1 stored as pixels. Another OpenCV / libjpeg-turbo build may decode a JPEG slightly differently;
+``image_decoder`` records the build that checked the images.
+
+Attributes: ``schema_version`` (2; schema 1 held decoded pixels in ``images`` and is refused by :func:`open_store`),
+``dataset`` (kind), ``lidar``, ``source_root``, ``calibpipe_version``, ``image_decoder``, ``pairing``
+("timestamp" or "index"), ``split_source``, ``frames_written`` (frames whose images and points are in place; an
+interrupted ingest resumes from there) and ``complete``. The same store opens from any fsspec URL (``s3://...``,
+``memory://...``) with :func:`open_store`.
 """
 
 from __future__ import annotations
@@ -32,25 +43,34 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
+import cv2
 import numpy as np
 import zarr
 from zarr.codecs import ZstdCodec
 
-SCHEMA_VERSION = 1
+from pipeline.errors import InputError
+
+SCHEMA_VERSION = 2
 POINTS_CHUNK = 1 << 18  # points per chunk of the flat arrays
+IMAGE_BYTES_CHUNK = 1 << 20  # bytes per chunk of image_bytes (a 1920x1200 RELLIS-3D JPEG is about 1.2 MB)
+IMAGE_DECODER = f"opencv {cv2.__version__} imdecode IMREAD_COLOR"
 
 
 def open_store(url: str | Path, mode: str = "r") -> zarr.Group:
-    """Open a frame store from a local path or an fsspec URL."""
-    return zarr.open_group(str(url), mode=mode)
+    """Open a frame store from a local path or an fsspec URL; InputError if it was written with another schema."""
+    group = zarr.open_group(str(url), mode=mode)
+    version = group.attrs.get("schema_version")
+    if version != SCHEMA_VERSION:
+        raise InputError(f"{url}: frame store schema {version}, this calibpipe reads schema {SCHEMA_VERSION} "
+                         "(re-run `calibpipe ingest`, or `calibpipe ingest --force`, to rewrite it)")
+    return group
 
 
-def create_store(path: Path, n_frames: int, max_size: tuple[int, int], compression_level: int, attrs: dict) -> zarr.Group:
-    """An empty store for ``n_frames`` frames with images up to ``max_size`` = (width, height)."""
-    width, height = max_size
+def create_store(path: Path, n_frames: int, attrs: dict) -> zarr.Group:
+    """An empty store for ``n_frames`` frames."""
     group = zarr.open_group(str(path), mode="w")
-    group.create_array("images", shape=(n_frames, height, width, 3), chunks=(1, height, width, 3), dtype="uint8",
-                       compressors=ZstdCodec(level=compression_level), fill_value=0)
+    group.create_array("image_bytes", shape=(0,), chunks=(IMAGE_BYTES_CHUNK,), dtype="uint8", compressors=None)
+    group.create_array("image_offsets", shape=(n_frames + 1,), dtype="int64", fill_value=0)
     group.create_array("image_size", shape=(n_frames, 2), dtype="int32", fill_value=0)
     group.create_array("points", shape=(0, 4), chunks=(POINTS_CHUNK, 4), dtype="float32", compressors=ZstdCodec(level=1))
     group.create_array("ring", shape=(0,), chunks=(POINTS_CHUNK,), dtype="int16", compressors=ZstdCodec(level=1))
@@ -59,7 +79,8 @@ def create_store(path: Path, n_frames: int, max_size: tuple[int, int], compressi
         group.create_array(name, shape=(n_frames,), dtype="int64", fill_value=-1)
     group.create_array("sequence", shape=(n_frames,), dtype="int32", fill_value=-1)
     group.create_array("valid", shape=(n_frames,), dtype="bool", fill_value=False)
-    group.attrs.update({"schema_version": SCHEMA_VERSION, "frames_written": 0, "complete": False, **attrs})
+    group.attrs.update({"schema_version": SCHEMA_VERSION, "image_decoder": IMAGE_DECODER, "frames_written": 0,
+                        "complete": False, **attrs})
     return group
 
 
@@ -82,10 +103,26 @@ def frame_points(group: zarr.Group, index: int) -> tuple[np.ndarray, np.ndarray]
     return group["points"][start:stop], group["ring"][start:stop]
 
 
+def decode_bgr(data: np.ndarray) -> np.ndarray | None:
+    """An encoded image (JPEG or PNG bytes, uint8) as BGR uint8 (H, W, 3); None if it does not decode. The one
+    decoder of the store: ingest checks every image with it and :func:`frame_image` reads with it."""
+    return cv2.imdecode(data, cv2.IMREAD_COLOR)
+
+
+def frame_image_bytes(group: zarr.Group, index: int) -> np.ndarray:
+    """One frame's source image file, uint8, byte for byte as it was on disk (empty for a skipped frame)."""
+    start, stop = (int(v) for v in group["image_offsets"][index : index + 2])
+    return group["image_bytes"][start:stop]
+
+
 def frame_image(group: zarr.Group, index: int) -> np.ndarray:
-    """One frame's RGB image, (H, W, 3) uint8, padding removed."""
-    width, height = (int(v) for v in group["image_size"][index])
-    return group["images"][index, :height, :width]
+    """One frame's RGB image, (H, W, 3) uint8, decoded from its source bytes."""
+    data = frame_image_bytes(group, index)
+    image = decode_bgr(data) if data.size else None
+    if image is None:
+        raise InputError(f"frame store: frame {index} ({group['source_image'][index]}) has no decodable image"
+                         + ("" if bool(group["valid"][index]) else " (it was skipped at ingest)"))
+    return cv2.cvtColor(image, cv2.COLOR_BGR2RGB)
 
 
 def summary(group: zarr.Group) -> dict[str, Any]:

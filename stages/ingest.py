@@ -4,6 +4,8 @@ Reads the config sections ``dataset`` and ``ingest`` (all but ``ingest.jobs``, w
 Upstream: ``synth`` when ``dataset.root`` is null (the synthetic world of this config); otherwise the key includes a
 fingerprint of the source files (relative paths and sizes). Output: ``<workdir>/ingest/<key>/store.zarr`` (schema in
 ``pipeline/store.py``). Resumable: an interrupted ingest continues from the frames already written.
+
+VERSION 2: store schema 2 (the source image bytes instead of decoded, zstd-compressed pixels).
 """
 
 from __future__ import annotations
@@ -22,8 +24,9 @@ from pipeline.errors import InputError
 from pipeline.ingest import write_store
 from pipeline.runner import StageRun, StageSpec
 
-VERSION = 1
+VERSION = 2  # 2: store schema 2 (source image bytes, decoded on read)
 STORE = "store.zarr"
+UNKEYED = ("jobs",)  # ingest settings that do not change the store
 
 
 def source_root(run_upstream: dict[str, Path], config: Config) -> Path:
@@ -58,15 +61,14 @@ def _run(run: StageRun) -> dict:
     index = index_dataset(source_root(run.upstream, config), config)
     for message in index.warnings:
         run.warn(message)
-    result = write_store(run.out_dir / STORE, index, config.ingest.jobs, config.ingest.image_compression_level,
-                         skip_errors=config.ingest.on_error == "skip")
+    result = write_store(run.out_dir / STORE, index, config.ingest.jobs, skip_errors=config.ingest.on_error == "skip")
     for message in index.skipped + result["skipped"]:
         run.warn(f"skipped: {message}")
     return {**result, "pairing": index.pairing, "split_source": index.split_source, "skipped": index.skipped + result["skipped"]}
 
 
 def specs(config: Config) -> list[StageSpec]:
-    ingest = {k: v for k, v in to_plain(config.ingest).items() if k != "jobs"}
+    ingest = {k: v for k, v in to_plain(config.ingest).items() if k not in UNKEYED}
     root = config.dataset.root
     return [
         StageSpec(

@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import json
+import os
+import re
 import shutil
 from pathlib import Path
 
@@ -10,8 +12,10 @@ import cv2
 import fsspec
 import numpy as np
 import pytest
+import zarr
 
 from pipeline import rellis_files as rf
+from pipeline import store
 from pipeline.camera import PinholeCamera
 from pipeline.config import SynthConfig
 from pipeline.datasets.frames import ring_from_elevation
@@ -20,7 +24,7 @@ from pipeline.datasets.rellis3d import index_rellis3d
 from pipeline.errors import InputError
 from pipeline.ingest import write_store
 from pipeline.lidar_beams import VLP32C_ELEVATIONS_DEG
-from pipeline.store import frame_image, frame_points, open_store
+from pipeline.store import frame_image, frame_image_bytes, frame_points, open_store
 from pipeline.synth.dataset import write_world
 
 SYNTH = SynthConfig(sequences=3, frames=5, drives=0, lidar="both", width=96, height=60)
@@ -43,7 +47,7 @@ def test_synthetic_tree_gives_the_right_splits_pairs_and_extrinsic(synthetic: Pa
     truth = json.loads((synthetic / "truth.json").read_text())
     index = index_rellis3d(synthetic, lidar, rf.RELLIS_DISTORTION)
     assert index.pairing == "timestamp" and index.split_source == "official lists" and not index.warnings
-    summary = write_store(tmp_path / "store.zarr", index, jobs=2, compression_level=3, skip_errors=False)
+    summary = write_store(tmp_path / "store.zarr", index, jobs=2, skip_errors=False)
     group = open_store(tmp_path / "store.zarr")
     assert summary["frames"] == 15 and summary["splits"] == truth["splits"]
     assert group.attrs["complete"] and group.attrs["lidar"] == lidar
@@ -66,7 +70,7 @@ def test_synthetic_tree_gives_the_right_splits_pairs_and_extrinsic(synthetic: Pa
     assert ring.min() == 0 and ring.max() == expected_rings - 1
     image = cv2.imread(str(synthetic / "Rellis-3D" / str(group["source_image"][0])))
     np.testing.assert_array_equal(frame_image(group, 0), image[:, :, ::-1])
-    assert group["images"].chunks == (1, 60, 96, 3)
+    assert list(group["image_size"][0]) == [96, 60] and group.attrs["schema_version"] == 2
 
 
 def test_ring_from_elevation_recovers_the_velodyne_beams(rng: np.random.Generator) -> None:
@@ -93,38 +97,184 @@ def test_interrupted_ingest_resumes_from_the_frames_written(synthetic: Path, tmp
     ingest_module.BLOCK_FRAMES, saved = 4, ingest_module.BLOCK_FRAMES
     try:
         with pytest.raises(InputError, match=rf"{late.name}: size \d+ bytes is not a multiple of 16"):
-            write_store(tmp_path / "store.zarr", index, jobs=1, compression_level=3, skip_errors=False)
+            write_store(tmp_path / "store.zarr", index, jobs=1, skip_errors=False)
         group = open_store(tmp_path / "store.zarr")
         assert group.attrs["frames_written"] == 12 and not group.attrs["complete"]
         late.write_bytes(good)
         caplog.set_level("INFO", logger="calibpipe")
-        summary = write_store(tmp_path / "store.zarr", index, jobs=1, compression_level=3, skip_errors=False)
+        summary = write_store(tmp_path / "store.zarr", index, jobs=1, skip_errors=False)
     finally:
         ingest_module.BLOCK_FRAMES = saved
     assert "resuming after 12 of 15 frames" in caplog.text
     fresh = tmp_path / "fresh.zarr"
-    write_store(fresh, index, jobs=2, compression_level=3, skip_errors=False)
+    write_store(fresh, index, jobs=2, skip_errors=False)
     a, b = open_store(tmp_path / "store.zarr"), open_store(fresh)
     assert summary["frames"] == 15
     np.testing.assert_array_equal(a["offsets"][:], b["offsets"][:])
     np.testing.assert_array_equal(a["points"][:], b["points"][:])
-    np.testing.assert_array_equal(a["images"][:], b["images"][:])
+    np.testing.assert_array_equal(a["image_offsets"][:], b["image_offsets"][:])
+    np.testing.assert_array_equal(a["image_bytes"][:], b["image_bytes"][:])
+    np.testing.assert_array_equal(a["image_size"][:], b["image_size"][:])
 
 
 def test_skip_errors_lists_bad_frames_and_keeps_the_rest(synthetic: Path, tmp_path: Path) -> None:
     tree = _copy_tree(synthetic, tmp_path / "tree")
     index = index_rellis3d(tree, "vel", rf.RELLIS_DISTORTION)
     index.frames[2].image_path.write_bytes(b"not a jpeg")
-    summary = write_store(tmp_path / "store.zarr", index, jobs=2, compression_level=3, skip_errors=True)
+    summary = write_store(tmp_path / "store.zarr", index, jobs=2, skip_errors=True)
     assert summary["frames"] == 14 and len(summary["skipped"]) == 1
     assert "not a decodable image" in summary["skipped"][0] and index.frames[2].image_path.name in summary["skipped"][0]
     group = open_store(tmp_path / "store.zarr")
     assert not group["valid"][2] and 2 not in np.concatenate([group[f"splits/{s}"][:] for s in ("train", "val", "test")])
+    assert frame_image_bytes(group, 2).size == 0 and group["image_offsets"][2] == group["image_offsets"][3]
+    with pytest.raises(InputError, match=r"frame 2 \(.*\) has no decodable image \(it was skipped at ingest\)"):
+        frame_image(group, 2)
+    for i in (1, 3):
+        assert frame_image_bytes(group, i).tobytes() == index.frames[i].image_path.read_bytes()
+
+
+def test_the_store_keeps_the_source_image_bytes_and_decodes_them_as_ingest_did(synthetic: Path, tmp_path: Path,
+                                                                              monkeypatch: pytest.MonkeyPatch) -> None:
+    index = index_rellis3d(synthetic, "os1", rf.RELLIS_DISTORTION)
+    import pipeline.ingest as ingest_module
+
+    monkeypatch.setattr(store, "IMAGE_BYTES_CHUNK", 1000)  # files span chunks, blocks start mid-chunk
+    ingest_module.BLOCK_FRAMES, saved = 4, ingest_module.BLOCK_FRAMES
+    try:
+        write_store(tmp_path / "store.zarr", index, jobs=2, skip_errors=False)
+    finally:
+        ingest_module.BLOCK_FRAMES = saved
+    group = open_store(tmp_path / "store.zarr")
+    sizes = [f.image_path.stat().st_size for f in index.frames]
+    assert list(np.diff(group["image_offsets"][:])) == sizes and group["image_bytes"].shape == (sum(sizes),)
+    assert group["image_bytes"].chunks == (1000,) and min(sizes) > 1000
+    for i, frame in enumerate(index.frames):
+        source = np.fromfile(frame.image_path, dtype=np.uint8)
+        assert frame_image_bytes(group, i).tobytes() == source.tobytes()
+        # what schema 1 stored as pixels (and so what precompute resizes): ingest's decode, BGR -> RGB
+        old_pixels = cv2.cvtColor(cv2.imdecode(source, cv2.IMREAD_COLOR), cv2.COLOR_BGR2RGB)
+        image = frame_image(group, i)
+        assert image.dtype == np.uint8 and image.shape == (60, 96, 3)
+        np.testing.assert_array_equal(image, old_pixels)
+    assert group.attrs["image_decoder"].startswith(f"opencv {cv2.__version__}")
+
+
+def test_real_rellis_jpeg_round_trips_byte_for_byte(realdata: Path, tmp_path: Path) -> None:
+    tree = _real_rellis_tree(realdata, tmp_path / "tree")
+    index = index_rellis3d(tree, "vel", rf.RELLIS_DISTORTION)
+    write_store(tmp_path / "store.zarr", index, jobs=1, skip_errors=False)
+    group = open_store(tmp_path / "store.zarr")
+    source = index.frames[0].image_path.read_bytes()
+    assert frame_image_bytes(group, 0).tobytes() == source and len(source) > store.IMAGE_BYTES_CHUNK  # spans chunks
+    expected = cv2.cvtColor(cv2.imdecode(np.frombuffer(source, np.uint8), cv2.IMREAD_COLOR), cv2.COLOR_BGR2RGB)
+    np.testing.assert_array_equal(frame_image(group, 0), expected)
+    assert expected.shape == (1200, 1920, 3) and list(group["image_size"][0]) == [1920, 1200]
+
+
+@pytest.mark.parametrize("jobs", [1, 2])
+@pytest.mark.parametrize("corrupt", [
+    lambda data: b"not a jpeg",
+    lambda data: data[: len(data) // 2],  # truncated
+    lambda data: b"",
+], ids=["garbage", "truncated", "empty"])
+def test_an_image_that_does_not_decode_is_an_error_naming_the_file(synthetic: Path, tmp_path: Path, jobs: int,
+                                                                  corrupt) -> None:
+    tree = _copy_tree(synthetic, tmp_path / "tree")
+    index = index_rellis3d(tree, "vel", rf.RELLIS_DISTORTION)
+    bad = index.frames[6].image_path
+    bad.write_bytes(corrupt(bad.read_bytes()))
+    with pytest.raises(InputError, match=rf"^{re.escape(str(bad))}: not a decodable image \(expected JPEG or PNG\)$"):
+        write_store(tmp_path / "store.zarr", index, jobs=jobs, skip_errors=False)
+    assert not open_store(tmp_path / "store.zarr").attrs["complete"]
+
+
+def test_a_missing_or_unreadable_image_is_an_error_naming_the_file(synthetic: Path, tmp_path: Path,
+                                                                  monkeypatch: pytest.MonkeyPatch) -> None:
+    tree = _copy_tree(synthetic, tmp_path / "tree")
+    index = index_rellis3d(tree, "vel", rf.RELLIS_DISTORTION)
+    missing = index.frames[1].image_path
+    missing.unlink()
+    with pytest.raises(InputError, match=rf"^{re.escape(str(missing))}: image file is missing$"):
+        write_store(tmp_path / "a.zarr", index, jobs=1, skip_errors=False)
+    summary = write_store(tmp_path / "b.zarr", index, jobs=1, skip_errors=True)
+    assert summary["frames"] == 14 and summary["skipped"] == [f"{missing}: image file is missing"]
+    shutil.copy(index.frames[0].image_path, missing)
+    unreadable = index.frames[4].image_path
+    unreadable.chmod(0)
+    if os.access(unreadable, os.R_OK):  # root reads a mode-000 file: make the read fail as it would for a user
+        import pipeline.ingest as ingest_module
+
+        fromfile = np.fromfile
+
+        def denied(path, *args, **kwargs):
+            if Path(path) == unreadable:
+                raise PermissionError(13, "Permission denied", str(path))
+            return fromfile(path, *args, **kwargs)
+
+        monkeypatch.setattr(ingest_module.np, "fromfile", denied)
+    try:
+        message = rf"^{re.escape(str(unreadable))}: cannot read the image \(Permission denied\)$"
+        with pytest.raises(InputError, match=message):
+            write_store(tmp_path / "c.zarr", index, jobs=1, skip_errors=False)
+    finally:
+        unreadable.chmod(0o644)
+
+
+@pytest.mark.parametrize("written", [7, 15])  # 15: every block was in, the crash came before the splits
+def test_resume_drops_bytes_and_points_written_after_the_last_complete_block(synthetic: Path, tmp_path: Path,
+                                                                           monkeypatch: pytest.MonkeyPatch,
+                                                                           written: int) -> None:
+    monkeypatch.setattr(store, "IMAGE_BYTES_CHUNK", 1000)  # the truncation point falls inside a chunk
+    index = index_rellis3d(synthetic, "vel", rf.RELLIS_DISTORTION)
+    fresh = tmp_path / "fresh.zarr"
+    write_store(fresh, index, jobs=1, skip_errors=False)
+    crashed = tmp_path / "crashed.zarr"
+    shutil.copytree(fresh, crashed)
+    group = open_store(crashed, mode="r+")
+    # as if the ingest died after appending to the arrays, before recording frames_written (or the splits)
+    group.attrs.update({"frames_written": written, "complete": False})
+    for name in ("image_bytes", "points", "ring"):
+        array = group[name]
+        array.resize((array.shape[0] + 1000, *array.shape[1:]))
+        array[-1000:] = 1
+    summary = write_store(crashed, index, jobs=2, skip_errors=False)
+    a, b = open_store(crashed), open_store(fresh)
+    assert summary["frames"] == 15 and a.attrs["complete"]
+    for name in ("image_bytes", "image_offsets", "image_size", "points", "ring", "offsets", "valid"):
+        np.testing.assert_array_equal(a[name][:], b[name][:], err_msg=name)
+
+
+def test_a_store_of_another_schema_is_refused_clearly_and_rewritten_by_ingest(synthetic: Path, tmp_path: Path) -> None:
+    index = index_rellis3d(synthetic, "vel", rf.RELLIS_DISTORTION)
+    path = tmp_path / "store.zarr"
+    write_store(path, index, jobs=1, skip_errors=False)
+    old = zarr.open_group(str(path), mode="r+")
+    old.attrs["schema_version"] = 1  # as a store of calibpipe's ingest stage version 1 (decoded pixels in images/)
+    old.create_array("images", shape=(15, 60, 96, 3), dtype="uint8")
+    message = rf"{re.escape(str(path))}: frame store schema 1, this calibpipe reads schema 2 \(re-run `calibpipe ingest`"
+    with pytest.raises(InputError, match=message):
+        open_store(path)
+    write_store(path, index, jobs=1, skip_errors=False)  # same frames, other schema: starts over, no resume
+    group = open_store(path)
+    assert group.attrs["schema_version"] == 2 and "images" not in group and group.attrs["complete"]
+    np.testing.assert_array_equal(frame_image(group, 2), cv2.imread(str(index.frames[2].image_path))[:, :, ::-1])
+
+
+def test_the_ingest_stage_version_changed_with_the_store_schema() -> None:
+    from pipeline.config import config_from_dict
+    from pipeline.errors import ConfigError
+    from stages import ingest as ingest_stage
+
+    # stage version 1 wrote schema 1; a cached version-1 entry must not be taken for a schema-2 store
+    assert store.SCHEMA_VERSION == 2 and ingest_stage.VERSION >= 2
+    # schema 1's zstd level of the image chunks is gone from the config, so an old config naming it is refused
+    with pytest.raises(ConfigError, match="ingest.image_compression_level: unknown key"):
+        config_from_dict({"ingest": {"image_compression_level": 1}})
 
 
 def test_store_opens_from_an_fsspec_url(synthetic: Path, tmp_path: Path) -> None:
     index = index_rellis3d(synthetic, "vel", rf.RELLIS_DISTORTION)
-    write_store(tmp_path / "store.zarr", index, jobs=1, compression_level=3, skip_errors=False)
+    write_store(tmp_path / "store.zarr", index, jobs=1, skip_errors=False)
     fs = fsspec.filesystem("memory")
     fs.put(str(tmp_path / "store.zarr"), "/calibpipe-test/store.zarr", recursive=True)
     try:
@@ -214,7 +364,7 @@ def test_real_rellis_example_ingests_and_projects_into_the_image(realdata: Path,
     index = index_rellis3d(tree, lidar, rf.RELLIS_DISTORTION)
     assert len(index.frames) == 1 and index.pairing == "timestamp"
     assert index.frames[0].image_stamp_ns - index.frames[0].scan_stamp_ns == -21_000_000
-    write_store(tmp_path / "store.zarr", index, jobs=1, compression_level=3, skip_errors=False)
+    write_store(tmp_path / "store.zarr", index, jobs=1, skip_errors=False)
     group = open_store(tmp_path / "store.zarr")
     points, ring = frame_points(group, 0)
     camera = PinholeCamera(group["sequences/K"][0], group["sequences/D"][0], 1920, 1200)
@@ -257,9 +407,12 @@ def test_real_kitti_frames_ingest_with_the_lccnet_split_and_project(realdata: Pa
     tree = _real_kitti_tree(realdata, tmp_path / "kitti")
     index = index_kitti_odometry(tree)
     assert [f.splits for f in index.frames] == [("val", "test"), ("train",), ("train",)]
-    write_store(tmp_path / "store.zarr", index, jobs=1, compression_level=3, skip_errors=False)
+    write_store(tmp_path / "store.zarr", index, jobs=1, skip_errors=False)
     group = open_store(tmp_path / "store.zarr")
-    assert list(group["image_size"][:, 0]) == [1224, 1242, 1242] and group["images"].shape[1:3] == (375, 1242)
+    assert list(group["image_size"][:, 0]) == [1224, 1242, 1242] and list(group["image_size"][:, 1]) == [370, 375, 375]
+    for i, frame in enumerate(index.frames):  # PNG: the file's bytes, and a lossless decode of them
+        assert frame_image_bytes(group, i).tobytes() == frame.image_path.read_bytes()
+        np.testing.assert_array_equal(frame_image(group, i), cv2.imread(str(frame.image_path))[:, :, ::-1])
     assert list(group["splits/val"][:]) == [0] and list(group["splits/train"][:]) == [1, 2]
     inside = []
     for i in range(3):
