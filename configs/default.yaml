@@ -33,7 +33,6 @@ dataset:
 ingest:
   jobs: 2
   on_error: fail
-  image_compression_level: 1
   split_seed: 0
 
 # Network inputs: LCCNet's 256x512, max-pooling depth interpolation (the paper's MP).
@@ -110,3 +109,17 @@ train:
 evaluate:
   batch_size: 16
   min_points: 10
+
+# Batch calibration of logged MCAP drives (calibpipe calibrate).
+calibrate:
+  pair_tolerance_ms: 25.0
+  max_frames: 100
+  min_frames: 5
+  min_points_in_view: 200
+  batch_size: 16
+  outlier_sigmas: 3.0
+  min_score_gain: 0.0
+  jobs: 1
+  backend: loky
+  threads: 0
+  device: auto

@@ -110,7 +110,6 @@ class DatasetConfig:
 class IngestConfig:
     jobs: int = _field(2, POSITIVE)  # joblib worker processes writing frames
     on_error: Literal["fail", "skip"] = "fail"  # a bad frame stops the ingest, or is skipped and listed
-    image_compression_level: int = _field(1, Range(1, 22))  # zstd level of the image chunks (photos gain little from more)
     split_seed: int = _field(0, NON_NEGATIVE)  # seed of the by-sequence split used when split lists are missing
 
 
@@ -188,6 +187,21 @@ class EvaluateConfig:
 
 
 @dataclass(frozen=True)
+class CalibrateConfig:
+    pair_tolerance_ms: float = _field(25.0, POSITIVE)  # max |image stamp - scan stamp| of a scan-image pair, ms
+    max_frames: int = _field(100, POSITIVE)  # pairs used per drive at most, taken evenly over the drive
+    min_frames: int = _field(5, POSITIVE)  # a drive with fewer usable pairs is an error
+    min_points_in_view: int = _field(200, NON_NEGATIVE)  # skip pairs with fewer LiDAR points in the image (initial guess)
+    batch_size: int = _field(16, POSITIVE)  # frames per forward pass of the chain
+    outlier_sigmas: float = _field(3.0, POSITIVE)  # per-frame estimates farther than this many robust sigmas are outliers
+    min_score_gain: float = _field(0.0, NON_NEGATIVE)  # keep the initial guess unless the edge score improves by more
+    jobs: int = _field(1, POSITIVE)  # drives calibrated in parallel (--jobs)
+    backend: str = "loky"  # joblib backend of the batch (loky, multiprocessing, threading, or a registered dask/ray one)
+    threads: int = _field(0, NON_NEGATIVE)  # torch CPU threads per drive (0 = torch's default)
+    device: Literal["auto", "cpu", "cuda"] = "auto"  # where the chain runs; auto = CUDA when available
+
+
+@dataclass(frozen=True)
 class Config:
     synth: SynthConfig = field(default_factory=SynthConfig)  # the synthetic RELLIS-3D world
     dataset: DatasetConfig = field(default_factory=DatasetConfig)  # which dataset, where, which LiDAR
@@ -198,6 +212,7 @@ class Config:
     scl: SclConfig = field(default_factory=SclConfig)  # supervised contrastive learning
     train: TrainConfig = field(default_factory=TrainConfig)  # optimisation
     evaluate: EvaluateConfig = field(default_factory=EvaluateConfig)  # metrics and tables
+    calibrate: CalibrateConfig = field(default_factory=CalibrateConfig)  # batch calibration of logged drives
 
 
 # --------------------------------------------------------------------------------------------------
