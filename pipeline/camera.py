@@ -38,7 +38,9 @@ from functools import cached_property
 
 import numpy as np
 
-__all__ = ["PinholeCamera"]
+__all__ = ["PLUMB_BOB_MODELS", "PinholeCamera", "plumb_bob_coefficients"]
+
+PLUMB_BOB_MODELS = ("plumb_bob", "")  # "" = unset, as some drivers leave it (with 5 or 0 coefficients)
 
 _CHUNK = 32768  # elements per Newton chunk in PinholeCamera.undistort
 
@@ -259,3 +261,23 @@ class PinholeCamera:
         u = np.arange(self.width, dtype=np.float64)[None, :]
         v = np.arange(self.height, dtype=np.float64)[:, None]
         return self.pixel_rays(u, v)
+
+
+def plumb_bob_coefficients(model: str, D: np.ndarray) -> np.ndarray:
+    """The 5 plumb_bob coefficients ``[k1, k2, p1, p2, k3]`` of a distortion model and its coefficients.
+
+    Accepted: ``plumb_bob`` with up to 5 coefficients (fewer are zero-padded; more are accepted when the extra ones
+    are zero), or an empty model with 5 or 0 coefficients. Any other model raises ``ValueError``."""
+    D = np.asarray(D, dtype=np.float64).reshape(-1)
+    if model not in PLUMB_BOB_MODELS or (model == "" and D.size not in (0, 5)):
+        raise ValueError(
+            f"distortion model {model!r} with {D.size} coefficients is not supported "
+            f"(expected plumb_bob with 5 coefficients k1 k2 p1 p2 k3)"
+        )
+    if D.size > 5 and np.any(D[5:]):
+        raise ValueError(f"plumb_bob has 5 coefficients, got {D.size} with non-zero extras {D[5:].tolist()}")
+    if not np.isfinite(D).all():
+        raise ValueError(f"distortion coefficients are not finite: {D.tolist()}")
+    out = np.zeros(5)
+    out[: min(D.size, 5)] = D[:5]
+    return out

@@ -23,12 +23,10 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from pipeline.camera import PinholeCamera
+from pipeline.camera import PinholeCamera, plumb_bob_coefficients
 from pipeline.errors import InputError
 
-__all__ = ["IntrinsicsError", "SUPPORTED_MODELS", "camera_from_parameters", "read_intrinsics"]
-
-SUPPORTED_MODELS = ("plumb_bob", "")  # "" = unset, as some drivers leave it with 5 (or 0) coefficients
+__all__ = ["IntrinsicsError", "camera_from_parameters", "read_intrinsics"]
 
 
 class IntrinsicsError(InputError):
@@ -38,18 +36,11 @@ class IntrinsicsError(InputError):
 def camera_from_parameters(K, D, width, height, model: str, where: str) -> PinholeCamera:
     """A :class:`PinholeCamera` from raw values; :class:`IntrinsicsError` prefixed with ``where`` when they are not
     a usable plumb_bob camera."""
-    if model not in SUPPORTED_MODELS:
-        raise IntrinsicsError(f"{where}: distortion model {model!r} is not supported (expected plumb_bob)")
     try:
         K = np.array(K, dtype=np.float64).reshape(3, 3)
-        D = np.array(D if D is not None else [], dtype=np.float64).reshape(-1)
-    except (TypeError, ValueError):
-        raise IntrinsicsError(f"{where}: K must be 9 numbers and D a list of numbers") from None
-    if len(D) > 5:
-        if np.any(D[5:] != 0):
-            raise IntrinsicsError(f"{where}: {len(D)} distortion coefficients; plumb_bob has 5")
-        D = D[:5]
-    D = np.concatenate([D, np.zeros(5 - len(D))])
+        D = plumb_bob_coefficients(model, D if D is not None else [])
+    except (TypeError, ValueError) as exc:
+        raise IntrinsicsError(f"{where}: {exc}") from None
     if width is None or height is None:
         raise IntrinsicsError(f"{where}: missing the image width and height")
     try:

@@ -190,11 +190,15 @@ def xyz_float32(points: np.ndarray) -> np.ndarray:
     (tx, ox), (ty, oy), (tz, oz) = (points.dtype.fields[axis][:2] for axis in ("x", "y", "z"))
     if tx == ty == tz and tx.kind == "f" and tx.itemsize == 4 and (oy, oz) == (ox + 4, ox + 8):
         # x, y, z adjacent (every driver layout): one strided copy of 12-byte triplets, ~2x faster than
-        # three 4-byte column copies when point_step is unaligned.
-        triplet = np.dtype(
-            {"names": ["xyz"], "formats": [(tx, (3,))], "offsets": [ox], "itemsize": points.dtype.itemsize}
-        )
-        return np.array(points.reshape(-1).view(triplet)["xyz"], dtype=np.float32)
+        # three 4-byte column copies when point_step is unaligned; in native byte order the triplets are copied as
+        # raw 12-byte records and viewed as float32 (5x faster again than a float copy of the same triplets).
+        native = tx == np.dtype(np.float32)
+        triplet = np.dtype({"names": ["xyz"], "formats": ["V12" if native else (tx, (3,))], "offsets": [ox],
+                            "itemsize": points.dtype.itemsize})
+        selected = points.reshape(-1).view(triplet)["xyz"]
+        if native:
+            return np.ascontiguousarray(selected).view(np.float32).reshape(-1, 3)
+        return np.array(selected, dtype=np.float32)
     out = np.empty((x.size, 3), dtype=np.float32)
     out[:, 0] = x.reshape(-1)
     out[:, 1] = y.reshape(-1)

@@ -78,8 +78,8 @@ def test_plain_form_pads_distortion(tmp_path):
 
 
 @pytest.mark.parametrize("content, message", [
-    (ROS_YAML.replace("plumb_bob", "equidistant"), "distortion model 'equidistant' is not supported"),
-    ("width: 10\nheight: 10\nK: [1, 0, 0, 0, 1, 0, 0, 0, 1]\nD: [0, 0, 0, 0, 0, 0.1, 0, 0]", "8 distortion coefficients"),
+    (ROS_YAML.replace("plumb_bob", "equidistant"), "distortion model .equidistant. with 5 coefficients is not supported"),
+    ("width: 10\nheight: 10\nK: [1, 0, 0, 0, 1, 0, 0, 0, 1]\nD: [0, 0, 0, 0, 0, 0.1, 0, 0]", "plumb_bob has 5 coefficients, got 8"),
     ("K: [500, 0, 320, 0, 500, 240, 0, 0, 1]", "missing the image width and height"),
     ("width: 640\nheight: 480\nK: [-5, 0, 320, 0, 500, 240, 0, 0, 1]", "focal lengths must be positive"),
     ("width: 640\nheight: 480", "missing K"),
