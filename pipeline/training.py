@@ -36,7 +36,7 @@ import zarr
 
 from pipeline import store
 from pipeline.composition import compose, compose_perturbations, sample_rotations, sample_translations
-from pipeline.config import Config, StageRange
+from pipeline.config import Config, StageRange, to_plain
 from pipeline.depth import CameraTensor, network_depth
 from pipeline.losses import scl, total_loss
 from pipeline.model.lccnet import LCCNet
@@ -206,6 +206,17 @@ def save_atomic(obj: dict, path: Path) -> None:
     os.replace(tmp, path)
 
 
+def model_file(model: LCCNet, stage: StageRange, stage_key: str, config: Config) -> dict:
+    """What ``model.pt`` holds: the weights and everything needed to run them without the training config (the
+    architecture, the network input and the range), read by :mod:`pipeline.model_chain`."""
+    p = config.precompute
+    return {"model": model.state_dict(), "stage": stage.name, "key": stage_key,
+            "max_translation_m": stage.max_translation_m, "max_rotation_deg": stage.max_rotation_deg,
+            "architecture": to_plain(config.model),
+            "input": {"height": p.input_height, "width": p.input_width, "interpolation": p.interpolation,
+                      "max_depth_m": p.max_depth_m}}
+
+
 def train_stage(out_dir: Path, inputs_path: Path, store_path: Path, stage: StageRange, config: Config,
                 init_weights: Path | None, stage_key: str, device: torch.device, log=print) -> dict:
     """Train (or resume training) one stage into ``out_dir``; returns the final validation figures."""
@@ -265,6 +276,5 @@ def train_stage(out_dir: Path, inputs_path: Path, store_path: Path, stage: Stage
         plot_curves(history, [k for k in record if k.startswith("loss") or k.startswith("val_mean")], out_dir / CURVES,
                     title=f"training {stage.name}: losses and validation errors")
         log(f"{stage.name}: epoch {epoch + 1}/{stage.epochs} loss {record['loss']:.4f}")
-    save_atomic({"model": model.state_dict(), "stage": stage.name, "key": stage_key,
-                 "max_translation_m": stage.max_translation_m, "max_rotation_deg": stage.max_rotation_deg}, out_dir / MODEL)
+    save_atomic(model_file(model, stage, stage_key, config), out_dir / MODEL)
     return {"epochs": stage.epochs, "train_frames": len(train)}

@@ -3,7 +3,7 @@
 Each range is its own cache entry (``<workdir>/train/<key>/``) keyed by that range, ``model``, ``scl``, ``train``
 (except ``train.threads``) and its upstream keys: ``precompute`` (and so everything before it), ``ingest`` (the native
 cameras), and, with ``train.init_from_previous``, the previous (wider) range, whose weights it starts from.
-Outputs: ``model.pt`` (weights, range, key), ``metrics.jsonl`` (one line per epoch), ``curves.png`` (the losses
+Outputs: ``model.pt`` (weights, range, key, architecture, network input), ``metrics.jsonl`` (one line per epoch), ``curves.png`` (the losses
 per epoch) and ``checkpoint.pt`` (written
 atomically every epoch; an interrupted training resumes from it, also when the range was initialised from another).
 """
@@ -20,7 +20,7 @@ from pipeline.errors import StageError
 from pipeline.runner import StageRun, StageSpec
 from pipeline.training import MODEL, train_stage
 
-VERSION = 1
+VERSION = 2  # 2: model.pt carries its architecture and network input
 log = logging.getLogger("calibpipe")
 
 

@@ -1,0 +1,128 @@
+"""The trained chain of calibrate: one LCCNet per miscalibration range, widest first, run from an initial guess.
+
+A ``model.pt`` written by the train stage (:func:`pipeline.training.model_file`) carries its weights, the range it
+was trained on (``max_translation_m``, ``max_rotation_deg``), its cache key, its architecture (the ``model`` config
+section) and its network input (height, width, depth interpolation, ``max_depth_m``), so a chain can be loaded from
+files alone (``calibpipe calibrate --models DIR``) without the config that trained it.
+
+Conventions (:mod:`pipeline.geometry`): clouds are ``(n, 3)`` float32 in the camera optical frame under the current
+guess; each model predicts a correction ``C`` (``p <- C @ p``), the cloud is moved and re-rendered for the next model
+(:func:`pipeline.evaluation.chain`), and the refined extrinsic is ``T = C_k @ ... @ C_1 @ T_initial``. RGB goes in as
+the network sees it in training: the camera image converted BGR -> RGB and resized to the input size with
+:func:`pipeline.precompute.resize_rgb`, in ``[0, 1]``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import cv2
+import numpy as np
+import torch
+
+from pipeline.camera import PinholeCamera
+from pipeline.config import config_from_dict
+from pipeline.errors import ConfigError, InputError
+from pipeline.evaluation import chain
+from pipeline.model.lccnet import LCCNet
+from pipeline.precompute import resize_rgb
+
+__all__ = ["ModelFileError", "TrainedModel", "ModelChain", "load_model", "find_model_files"]
+
+MODEL_FILE = "model.pt"
+
+
+class ModelFileError(InputError):
+    """A model file is missing, unreadable, or was not written by calibpipe's train stage."""
+
+
+@dataclass
+class TrainedModel:
+    path: Path  # the model.pt it came from
+    stage: str  # range name, e.g. "50cm_5deg"
+    key: str  # cache key of the train stage that wrote it
+    max_translation_m: float  # per-axis offset range it was trained on, metres
+    max_rotation_deg: float  # per-axis angle range it was trained on, degrees
+    input: dict  # {"height", "width", "interpolation", "max_depth_m"}
+    network: LCCNet
+
+
+def load_model(path: Path, device: torch.device) -> TrainedModel:
+    """A trained network from ``model.pt``; :class:`ModelFileError` naming the file and what is missing."""
+    try:
+        state = torch.load(path, map_location="cpu", weights_only=False)
+    except FileNotFoundError:
+        raise ModelFileError(f"{path}: no such model file") from None
+    except Exception as exc:  # torch raises several types for a file that is not a checkpoint
+        raise ModelFileError(f"{path}: not a calibpipe model file ({type(exc).__name__})") from None
+    missing = [k for k in ("model", "stage", "max_translation_m", "max_rotation_deg", "architecture", "input")
+               if not isinstance(state, dict) or k not in state]
+    if missing:
+        raise ModelFileError(f"{path}: not a calibpipe model file of this version (missing {', '.join(missing)}; "
+                             "retrain with calibpipe train)")
+    try:
+        architecture = config_from_dict({"model": state["architecture"]}).model
+    except ConfigError as exc:
+        raise ModelFileError(f"{path}: bad architecture ({exc})") from None
+    size = (int(state["input"]["height"]), int(state["input"]["width"]))
+    network = LCCNet(architecture, size, feature_stride=architecture.feature_stride, load_rgb_weights=False)
+    network.load_state_dict(state["model"])
+    network.to(device).eval()
+    return TrainedModel(Path(path), str(state["stage"]), str(state.get("key", "")), float(state["max_translation_m"]),
+                        float(state["max_rotation_deg"]), dict(state["input"]), network)
+
+
+def find_model_files(folder: Path) -> list[Path]:
+    """Every ``model.pt`` under ``folder`` (a train cache folder or a folder of copied model files, ``*.pt``)."""
+    if not folder.is_dir():
+        raise ModelFileError(f"--models {folder}: not a folder")
+    files = sorted(folder.rglob(MODEL_FILE)) or sorted(folder.glob("*.pt"))
+    if not files:
+        raise ModelFileError(f"--models {folder}: no model.pt (or *.pt) files in it")
+    return files
+
+
+class ModelChain:
+    """Trained models ordered widest range first; all must share one network input."""
+
+    def __init__(self, models: list[TrainedModel]) -> None:
+        if not models:
+            raise ModelFileError("no trained models to run")
+        self.models = sorted(models, key=lambda m: (-m.max_rotation_deg, -m.max_translation_m))
+        first = self.models[0].input
+        for m in self.models[1:]:
+            if m.input != first:
+                raise ModelFileError(f"{m.path}: network input {m.input} differs from {self.models[0].path}'s {first}; "
+                                     "a chain must share one input")
+        self.input_size = (int(first["height"]), int(first["width"]))
+        self.interpolation = str(first["interpolation"])
+        self.max_depth_m = float(first["max_depth_m"])
+
+    @property
+    def widest(self) -> TrainedModel:
+        return self.models[0]
+
+    def network_rgb(self, images_bgr: list[np.ndarray]) -> torch.Tensor:
+        """``(n, 3, h, w)`` float32 in [0, 1]: the images as the networks were trained on them."""
+        h, w = self.input_size
+        rgb = [resize_rgb(cv2.cvtColor(image, cv2.COLOR_BGR2RGB), w, h) for image in images_bgr]
+        if not rgb:
+            return torch.zeros((0, 3, h, w))
+        return torch.from_numpy(np.stack(rgb)).permute(0, 3, 1, 2).float().div_(255.0)
+
+    def refine(self, images_bgr: list[np.ndarray], clouds_lidar: list[np.ndarray], camera: PinholeCamera,
+               T_initial: np.ndarray, batch_size: int) -> np.ndarray:
+        """``(n, 4, 4)`` refined ``T_cam_lidar`` per frame, each from ``T_initial`` through the whole chain."""
+        clouds = [((T_initial[:3, :3] @ c.T.astype(np.float64)).T + T_initial[:3, 3]).astype(np.float32)
+                  for c in clouds_lidar]
+        n = len(clouds)
+        residuals = chain([m.network for m in self.models], self.network_rgb(images_bgr), clouds,
+                          np.tile(np.eye(4), (n, 1, 1)), [camera] * n, self.input_size, self.interpolation,
+                          self.max_depth_m, batch_size)
+        return np.einsum("nij,jk->nik", residuals[-1], T_initial)
+
+    def describe(self) -> list[dict]:
+        """The models as the report lists them."""
+        return [{"stage": m.stage, "key": m.key, "path": str(m.path), "max_translation_m": m.max_translation_m,
+                 "max_rotation_deg": m.max_rotation_deg} for m in self.models]
