@@ -153,6 +153,14 @@ def demo(session: Session, force: bool, dry_run: bool) -> None:
     if "evaluate" in outputs:
         click.echo("")
         click.echo((outputs["evaluate"] / "table.md").read_text(), nl=False)
+    if "calibrate" in outputs:
+        reports = outputs["calibrate"] / "reports"
+        click.echo("")
+        for report in sorted(reports.glob("*/report.json")):
+            overlays = ", ".join(p.name for p in sorted(report.parent.glob("*.png")))
+            click.echo(f"report: {report} (overlays beside it: {overlays})")
+        click.echo(f"summary: {reports / 'summary.json'}; errors against the synthetic truth: "
+                   f"{outputs['calibrate'] / 'truth.json'}")
 
 
 def _register_stage_commands() -> None:
