@@ -119,6 +119,7 @@ calibrate:
   batch_size: 16
   outlier_sigmas: 3.0
   min_score_gain: 0.0
+  min_score_t: 3.0
   jobs: 1
   backend: loky
   threads: 0

@@ -178,15 +178,22 @@ def alignment_score(edges: np.ndarray, points_cam: np.ndarray, camera: PinholeCa
     return float(np.sum(weight * _sample(edges, uv)) / np.sum(weight))
 
 
+def frame_scores(
+    frames: Sequence[tuple[np.ndarray, np.ndarray]], camera: PinholeCamera, T_cam_lidar: np.ndarray
+) -> np.ndarray:
+    """``(n,)`` :func:`alignment_score` of each of ``frames`` (``(edge_map, xyz_lidar (n, 3))`` pairs, one camera)
+    under ``T_cam_lidar``; NaN where it is undefined."""
+    T = np.asarray(T_cam_lidar, dtype=np.float64)
+    return np.array([
+        alignment_score(edges, transform_points(T, np.asarray(xyz, dtype=np.float64)), camera)
+        for edges, xyz in frames
+    ], dtype=np.float64).reshape(-1)
+
+
 def drive_score(
     frames: Sequence[tuple[np.ndarray, np.ndarray]], camera: PinholeCamera, T_cam_lidar: np.ndarray
 ) -> float:
-    """Mean :func:`alignment_score` of ``frames`` (``(edge_map, xyz_lidar (n, 3))`` pairs, one camera) under
-    ``T_cam_lidar``, over the frames where it is defined; NaN when it is defined for none."""
-    T = np.asarray(T_cam_lidar, dtype=np.float64)
-    scores = np.array([
-        alignment_score(edges, transform_points(T, np.asarray(xyz, dtype=np.float64)), camera)
-        for edges, xyz in frames
-    ])
+    """Mean :func:`frame_scores` over the frames where it is defined; NaN when it is defined for none."""
+    scores = frame_scores(frames, camera, T_cam_lidar)
     defined = scores[np.isfinite(scores)]
     return float(defined.mean()) if defined.size else float("nan")

@@ -5,9 +5,10 @@ Conventions (:mod:`pipeline.geometry`): the estimate is ``T_cam_lidar`` (LiDAR p
 metres and radians inside, cm and degrees in the report. Per frame the chain refines the initial guess
 (:meth:`pipeline.model_chain.ModelChain.refine`); the per-frame results are combined by
 :func:`pipeline.se3_stats.robust_mean_se3` (outlier frames rejected, per-axis spread of the inliers); the edge
-alignment score of :mod:`pipeline.alignment_score` is computed on the used frames for the initial guess and the result,
-and **the initial guess is kept** (with a warning in the report) unless the result scores higher by more than
-``calibrate.min_score_gain``: a refinement never silently ends worse than where it started.
+alignment score of :mod:`pipeline.alignment_score` judges, frame by frame against the initial guess, the refinement and
+its rotation alone and translation alone (:mod:`pipeline.refinement_gate`), and **the initial guess is kept** (with a
+warning in the report) unless one of them scores clearly higher (``calibrate.min_score_gain``,
+``calibrate.min_score_t``): a refinement never silently ends worse than where it started.
 
 Frame selection: every scan paired with a camera frame within ``calibrate.pair_tolerance_ms``
 (:func:`pipeline.pairing.pair_nearest`); pairs with fewer than ``calibrate.min_points_in_view`` LiDAR points in the
@@ -32,7 +33,7 @@ import cv2
 import numpy as np
 import torch
 
-from pipeline.alignment_score import drive_score, edge_map
+from pipeline.alignment_score import edge_map
 from pipeline.cache import write_json_atomic
 from pipeline.calibration_report import SCHEMA_VERSION, correction_section, result_section, ros_snippets
 from pipeline.camera import PinholeCamera
@@ -45,6 +46,7 @@ from pipeline.intrinsics_file import read_intrinsics
 from pipeline.model_chain import ModelChain
 from pipeline.overlay import draw_depth_overlay, side_by_side
 from pipeline.pairing import Pairs, pair_nearest, select_evenly
+from pipeline.refinement_gate import decide
 from pipeline.se3_stats import robust_mean_se3
 from pipeline.tf_tree import lookup, normalise_frame
 
@@ -110,7 +112,9 @@ def _initial(reader: DriveReader, options: DriveOptions, camera_frame: str, lida
     return T, {"source": f"/tf_static ({lidar_frame} -> {camera_frame})"}, parent, lookup(edges, parent, lidar_frame)
 
 
-def _finite(value: float) -> float | None:
+def _finite(value: float) -> float | int | None:
+    if isinstance(value, (int, np.integer)):
+        return int(value)
     return float(value) if np.isfinite(value) else None
 
 
@@ -201,13 +205,17 @@ def calibrate_drive(drive: Path, report_path: Path, chain: ModelChain, settings:
     sigma_px = max(3.0, camera.width / EDGE_SIGMA_DIVISOR)
     edges = [edge_map(image, sigma_px=sigma_px) for image in images]
     scored = list(zip(edges, clouds_xyz))
-    before = drive_score(scored, camera, T_initial)
-    after = drive_score(scored, camera, estimate.T)
-    accepted = bool(np.isfinite(after) and (not np.isfinite(before) or after > before + settings.min_score_gain))
-    T_result = estimate.T if accepted else T_initial
+    gate = decide(scored, camera, T_initial, estimate.T, settings.min_score_gain, settings.min_score_t)
+    accepted, T_result = gate.choice is not None, gate.T
+    full = gate.candidates["full"]
     if not accepted:
-        warnings.append(f"the refined extrinsic does not improve the edge alignment score (before {_shown(before)}, "
-                        f"after {_shown(after)}); keeping the initial guess")
+        warnings.append(f"the refinement does not improve the edge alignment score clearly enough (initial "
+                        f"{_shown(gate.before)}, refined {_shown(full['score'])}, paired t {full['t']:.1f}; "
+                        f"calibrate.min_score_t is {settings.min_score_t:g}); keeping the initial guess")
+    elif gate.choice != "full":
+        warnings.append(f"only the {gate.choice.replace('_', ' ')} of the refinement improves the edge alignment score "
+                        f"clearly (gain {gate.candidates[gate.choice]['gain']:+.4f}, whole refinement "
+                        f"{full['gain']:+.4f}); kept that part")
     proposed = correction_section(T_initial, estimate.T)
     widest = chain.widest
     if (max(np.abs(proposed["translation_cm"])) > widest.max_translation_m * 100.0
@@ -247,13 +255,14 @@ def calibrate_drive(drive: Path, report_path: Path, chain: ModelChain, settings:
                                  for j, i in enumerate(used)]},
         "camera": camera_section,
         "initial": {"T_cam_lidar": T_initial.tolist(), **initial_section},
-        "result": {**result_section(T_result), "refined": accepted},
+        "result": {**result_section(T_result), "refined": gate.choice},
         "correction": correction_section(T_initial, T_result),
         "uncertainty": {"spread_translation_cm": [_finite(v) for v in estimate.spread_translation_cm],
                         "spread_rotation_deg": [_finite(v) for v in estimate.spread_rotation_deg],
                         "inlier_fraction": estimate.inlier_fraction, "frames": len(used)},
         "quality": {"metric": "edge alignment (LiDAR depth edges on image edges; higher is better)",
-                    "before": _finite(before), "after": _finite(after), "accepted": accepted,
+                    "before": _finite(gate.before), "after": _finite(gate.after), "accepted": accepted,
+                    "candidates": {name: {k: _finite(v) for k, v in c.items()} for name, c in gate.candidates.items()},
                     "proposed_correction": proposed},
         "models": chain.describe(),
         "ros": ros_snippets(T_parent_lidar @ invert_transform(T_result), parent, camera_frame),

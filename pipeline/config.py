@@ -194,7 +194,8 @@ class CalibrateConfig:
     min_points_in_view: int = _field(200, NON_NEGATIVE)  # skip pairs with fewer LiDAR points in the image (initial guess)
     batch_size: int = _field(16, POSITIVE)  # frames per forward pass of the chain
     outlier_sigmas: float = _field(3.0, POSITIVE)  # per-frame estimates farther than this many robust sigmas are outliers
-    min_score_gain: float = _field(0.0, NON_NEGATIVE)  # keep the initial guess unless the edge score improves by more
+    min_score_gain: float = _field(0.0, NON_NEGATIVE)  # a refinement must raise the mean edge score by more than this
+    min_score_t: float = _field(3.0, NON_NEGATIVE)  # ... with a paired t-statistic over the frames of at least this
     jobs: int = _field(1, POSITIVE)  # drives calibrated in parallel (--jobs)
     backend: str = "loky"  # joblib backend of the batch (loky, multiprocessing, threading, or a registered dask/ray one)
     threads: int = _field(0, NON_NEGATIVE)  # torch CPU threads per drive (0 = torch's default)

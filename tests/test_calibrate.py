@@ -101,7 +101,11 @@ def test_report_of_a_synthetic_drive(drive, models, tmp_path):
     assert 0 < report["uncertainty"]["inlier_fraction"] <= 1
     # the gate: the result is the refined estimate only when it scores higher; otherwise exactly the initial guess
     q = report["quality"]
-    assert q["accepted"] == (q["after"] is not None and (q["before"] is None or q["after"] > q["before"]))
+    assert set(q["candidates"]) == {"full", "rotation_only", "translation_only"}
+    passing = {name: c["gain"] for name, c in q["candidates"].items()
+               if c["gain"] is not None and c["gain"] > 0 and c["t"] is not None and c["t"] >= SETTINGS.min_score_t}
+    assert report["result"]["refined"] == (max(passing, key=passing.get) if passing else None)
+    assert q["accepted"] == bool(passing)
     if not q["accepted"]:
         np.testing.assert_array_equal(report["result"]["T_cam_lidar"], report["initial"]["T_cam_lidar"])
         assert report["correction"]["translation_norm_cm"] < 1e-9 and any("keeping the initial" in w for w in report["warnings"])
@@ -299,3 +303,4 @@ def test_initial_guess_equals_the_written_transform_through_two_static_transform
     np.testing.assert_allclose(T, truth["T_cam_lidar_initial"]["matrix"], atol=1e-9)
     np.testing.assert_allclose(invert_transform(T), invert_transform(np.array(truth["T_cam_lidar_initial"]["matrix"])),
                                atol=1e-9)
+
