@@ -41,8 +41,7 @@ from pipeline.config import CalibrateConfig
 from pipeline.drive_reader import DriveError, DriveReader, Stamp
 from pipeline.errors import InputError
 from pipeline.geometry import invert_transform, transform_points
-from pipeline.initial_guess import read_initial_guess
-from pipeline.intrinsics_file import read_intrinsics
+from pipeline.calibration_inputs import read_initial_guess, read_intrinsics
 from pipeline.model_chain import ModelChain
 from pipeline.overlay import draw_depth_overlay, side_by_side
 from pipeline.pairing import Pairs, pair_nearest, select_evenly

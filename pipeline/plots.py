@@ -14,7 +14,7 @@ COLOURS = [(200, 60, 30), (30, 140, 30), (30, 30, 200), (160, 30, 160), (20, 140
 def plot_curves(history: list[dict], keys: list[str], path: Path, title: str = "", size: tuple[int, int] = (720, 420)) -> None:
     """Write ``path`` (PNG): ``history`` is a list of per-epoch records with an ``epoch`` field and the ``keys``."""
     width, height = size
-    left, right, top, bottom = 60, 20, 40, 40 + 18 * len(keys)
+    left, right, top = 60, 20, 40
     image = np.full((height + 18 * len(keys), width, 3), 255, np.uint8)
     plot_w, plot_h = width - left - right, height - top - 40
     cv2.rectangle(image, (left, top), (left + plot_w, top + plot_h), (0, 0, 0), 1)

@@ -17,7 +17,6 @@ The native cameras stay in the ingest store (``sequences/K``, ``sequences/D``, `
 
 from __future__ import annotations
 
-from pathlib import Path
 
 import click
 import numpy as np

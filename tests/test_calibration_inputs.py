@@ -6,8 +6,7 @@ import numpy as np
 import pytest
 
 from pipeline.geometry import euler_xyz_to_matrix, invert_transform, make_transform, matrix_to_quaternion_xyzw
-from pipeline.initial_guess import InitialGuessError, read_initial_guess
-from pipeline.intrinsics_file import IntrinsicsError, read_intrinsics
+from pipeline.calibration_inputs import InitialGuessError, IntrinsicsError, read_initial_guess, read_intrinsics
 
 T = make_transform(euler_xyz_to_matrix(-1.55, 0.02, -1.6), [0.1, -0.3, 0.05])
 

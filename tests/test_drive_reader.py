@@ -27,9 +27,10 @@ from mcap_ros2.writer import Writer as Ros2Writer
 from pipeline.camera import PinholeCamera
 from pipeline.drive_reader import DriveError, DriveReader, Stamp
 from pipeline.drive_writer import DriveWriter
-from pipeline.geometry import euler_xyz_to_matrix, make_transform, matrix_to_quaternion_xyzw
+from pipeline.geometry import matrix_to_quaternion_xyzw
 from pipeline.pointcloud2 import LAYOUTS, fields_from_dtype
 from pipeline.ros2_schemas import SCHEMAS, header_msg
+from tests.test_drive_writer import _random_points, _random_rigid
 
 T0 = 1_717_171_717_123_456_789  # a 2024 epoch time in ns, not a whole second
 LATENCY = 7_654_321  # log_time - stamp, ns
@@ -59,21 +60,6 @@ CLOUD_TOPICS = {  # topic -> (layout, height)
     "/livox/lidar": (LIVOX, 1),
     "/hesai/points": (HESAI_U8, 1),
 }
-
-
-def _rigid(rng: np.random.Generator) -> np.ndarray:
-    return make_transform(euler_xyz_to_matrix(*rng.uniform(-np.pi, np.pi, 3)), rng.uniform(-3, 3, 3))
-
-
-def _points(rng: np.random.Generator, dtype: np.dtype, n: int) -> np.ndarray:
-    points = np.zeros(n, dtype)
-    for name in dtype.names:
-        kind = dtype[name]
-        if kind.kind == "f":
-            points[name] = rng.normal(0, 20, n).astype(kind)
-        else:
-            points[name] = rng.integers(0, np.iinfo(kind).max, n, dtype=kind, endpoint=True)
-    return points
 
 
 def _xyz(points: np.ndarray) -> np.ndarray:
@@ -119,11 +105,11 @@ def ros2(tmp_path_factory):
     layouts (the second Velodyne one with NaN and inf), one empty cloud."""
     rng = np.random.default_rng(7)
     truth = {
-        "T": {"velodyne": _rigid(rng), "camera_optical": _rigid(rng)},
+        "T": {"velodyne": _random_rigid(rng), "camera_optical": _random_rigid(rng)},
         "images": [_image(rng) for _ in range(3)],
         "cam_stamps": [T0 + i * 33_333_333 for i in range(3)],
         "cloud_stamps": [T0 + 5 + i * 100_000_000 for i in range(3)],
-        "clouds": {topic: [_points(rng, dtype, 512) for _ in range(3)] for topic, (dtype, _) in CLOUD_TOPICS.items()},
+        "clouds": {topic: [_random_points(rng, dtype, 512) for _ in range(3)] for topic, (dtype, _) in CLOUD_TOPICS.items()},
     }
     velo = truth["clouds"]["/velodyne_points"][1]
     velo["x"][::7] = np.nan
@@ -592,7 +578,7 @@ def ros1(tmp_path_factory):
     pc2 = _ros1_class("sensor_msgs/PointCloud2")
     image, compressed = _ros1_class("sensor_msgs/Image"), _ros1_class("sensor_msgs/CompressedImage")
     info, tf = _ros1_class("sensor_msgs/CameraInfo"), _ros1_class("tf2_msgs/TFMessage")
-    truth = {"T": _rigid(rng), "points": [_points(rng, LAYOUTS["velodyne"], 300) for _ in range(2)],
+    truth = {"T": _random_rigid(rng), "points": [_random_points(rng, LAYOUTS["velodyne"], 300) for _ in range(2)],
              "image": _image(rng)}
     truth["points"][0]["y"][::5] = np.nan
     path = tmp_path_factory.mktemp("ros1") / "drive.mcap"
@@ -695,7 +681,7 @@ def _foxglove_cloud(xyz: np.ndarray, numeric_type: int, stamp_ns: int, extra_u8:
 @pytest.fixture(scope="module")
 def foxglove(tmp_path_factory):
     rng = np.random.default_rng(5)
-    truth = {"image": _image(rng), "T": [_rigid(rng) for _ in range(3)], "xyz": {}}
+    truth = {"image": _image(rng), "T": [_random_rigid(rng) for _ in range(3)], "xyz": {}}
     path = tmp_path_factory.mktemp("foxglove") / "drive.mcap"
     with open(path, "wb") as f, ProtobufWriter(f, chunk_size=16 * 1024) as w:
         for numeric_type, code in _FOXGLOVE_TYPES.items():
