@@ -304,3 +304,13 @@ def test_initial_guess_equals_the_written_transform_through_two_static_transform
     np.testing.assert_allclose(invert_transform(T), invert_transform(np.array(truth["T_cam_lidar_initial"]["matrix"])),
                                atol=1e-9)
 
+
+
+def test_a_truncated_drive_is_calibrated_on_what_can_be_read(drive, models, tmp_path):
+    path, _ = drive
+    data = path.read_bytes()
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(data[: int(len(data) * 0.7)])
+    report = calibrate_drive(cut, tmp_path / "r.json", _chain(models), SETTINGS, DriveOptions(), CPU)
+    assert report["drive"]["truncated"] and "truncated" in " ".join(report["warnings"])
+    assert SETTINGS.min_frames <= report["frames"]["used"] < SYNTH.drive_frames
