@@ -6,3 +6,5 @@ checks:
   - {stage: evaluate, file: metrics.json, metric: chain.after_20cm_2deg.mean_translation_cm, max: 60.0}
   - {stage: evaluate, file: metrics.json, metric: chain.after_20cm_2deg.mean_rotation_deg, max: 5.0}
   - {stage: evaluate, file: metrics.json, metric: chain.baseline.mean_translation_cm, min: 10.0}
+  - {stage: calibrate, file: metrics.json, metric: final_mean_translation_cm, max: 60.0}
+  - {stage: calibrate, file: metrics.json, metric: final_mean_rotation_deg, max: 5.0}

@@ -10,7 +10,8 @@ The cached stage ``calibrate`` (``<workdir>/calibrate/<key>/``) reads ``calibrat
 ``threads``, which do not change results) and its upstream ``synth`` and every ``train.<range>``. It calibrates every
 drive of the synthetic world into ``reports/`` and, since those drives come with their truth, writes
 ``truth.json``: per drive the initial and final errors against the true extrinsic (per axis, cm and degrees) and
-whether the reported spread covers the final error; the manifest summary holds their means.
+whether the reported spread covers the final error; ``metrics.json`` (also the manifest summary) holds their means
+over the drives (mean absolute error over the three axes, initial and final).
 """
 
 from __future__ import annotations
@@ -87,9 +88,11 @@ def _run(run: StageRun) -> dict:
     write_json_atomic(run.out_dir / "truth.json", {"drives": rows})
     initial = np.mean([r["initial_mean_abs"] for r in rows], axis=0)
     final = np.mean([r["final_mean_abs"] for r in rows], axis=0)
-    return {"drives": len(rows), "accepted": summary["accepted"],
-            "initial_mean_translation_cm": float(initial[0]), "initial_mean_rotation_deg": float(initial[1]),
-            "final_mean_translation_cm": float(final[0]), "final_mean_rotation_deg": float(final[1])}
+    metrics = {"drives": len(rows), "accepted": summary["accepted"],
+               "initial_mean_translation_cm": float(initial[0]), "initial_mean_rotation_deg": float(initial[1]),
+               "final_mean_translation_cm": float(final[0]), "final_mean_rotation_deg": float(final[1])}
+    write_json_atomic(run.out_dir / "metrics.json", metrics)
+    return metrics
 
 
 def specs(config: Config) -> list[StageSpec]:
