@@ -13,7 +13,7 @@ from types import ModuleType
 from pipeline.config import Config
 from pipeline.runner import StageSpec
 
-STAGE_MODULES: tuple[str, ...] = ("synth", "ingest", "precompute", "train", "evaluate", "calibrate")  # dependency order; each may also register a CLI command
+STAGE_MODULES: tuple[str, ...] = ("synth", "ingest", "precompute", "train", "evaluate", "calibrate", "experiment")  # dependency order; each may also register a CLI command
 
 
 def stage_modules() -> list[ModuleType]:

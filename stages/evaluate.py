@@ -33,7 +33,8 @@ def _load_model(path, config: Config) -> LCCNet:
     return model
 
 
-def _row(label: str, s: dict) -> str:
+def table_row(label: str, s: dict) -> str:
+    """One row of the paper-shaped table: mean absolute x, y, z, their mean, roll, pitch, yaw, their mean."""
     t, r = s["translation_cm"], s["rotation_deg"]
     cells = [t[a]["mean"] for a in ev.AXES_T] + [s["mean_translation_cm"]] + [r[a]["mean"] for a in ev.AXES_R] + [s["mean_rotation_deg"]]
     return f"| {label} | " + " | ".join("—" if c is None else f"{c:.2f}" for c in cells) + " |"
@@ -64,7 +65,7 @@ def _run(run: StageRun) -> dict:
         baseline = ev.summarise(ev.residual_errors(H))
         result = ev.summarise(ev.residual_errors(np.einsum("nij,njk->nik", C, H)))
         metrics["single"][stage.name] = {"baseline": baseline, "model": result}
-        lines += [_row(f"{stage.name} no correction", baseline), _row(f"{stage.name} model", result)]
+        lines += [table_row(f"{stage.name} no correction", baseline), table_row(f"{stage.name} model", result)]
     widest = config.stages[0]
     table = inputs[f"eval/{widest.name}/test/perturbation"][:]
     H = pc.perturbation_matrices(table)
@@ -73,10 +74,10 @@ def _run(run: StageRun) -> dict:
     lines += ["", f"## Chain from the {widest.name} perturbations", "", HEADER]
     baseline = ev.summarise(ev.residual_errors(H))
     metrics["chain"]["baseline"] = baseline
-    lines.append(_row("no correction", baseline))
+    lines.append(table_row("no correction", baseline))
     for stage, E in zip(config.stages, residuals):
         metrics["chain"][f"after_{stage.name}"] = ev.summarise(ev.residual_errors(E))
-        lines.append(_row(f"after {stage.name}", metrics["chain"][f"after_{stage.name}"]))
+        lines.append(table_row(f"after {stage.name}", metrics["chain"][f"after_{stage.name}"]))
     (run.out_dir / "metrics.json").write_text(json.dumps(metrics, indent=1))
     (run.out_dir / "table.md").write_text("\n".join(lines) + "\n")
     final = metrics["chain"][f"after_{config.stages[-1].name}"]

@@ -1,0 +1,56 @@
+"""``calibpipe experiment``: the paper's variants as overrides, the tables, and a dry run through the CLI."""
+
+from pathlib import Path
+
+import pytest
+
+from pipeline.cli import main
+from pipeline.config import load_config
+from pipeline.experiments import EXPERIMENTS, rows_of
+from stages.experiment import _tables
+
+
+def test_variants_are_valid_overrides_of_the_paper_setup():
+    assert [r.label for r in rows_of("scl")] == ["original", "MP", "MPSCL"]
+    assert [r.label for r in rows_of("interpolation")] == ["none", "linear", "avgpool", "maxpool", "nearest"]
+    for name in EXPERIMENTS:
+        for row in rows_of(name):
+            load_config(None, row.overrides)  # every override names a real field with a valid value
+    original, mp, mpscl = (load_config(None, r.overrides) for r in rows_of("scl"))
+    assert (original.precompute.interpolation, original.scl.enabled) == ("none", False)
+    assert (mp.precompute.interpolation, mp.scl.enabled) == ("maxpool", False)
+    assert (mpscl.precompute.interpolation, mpscl.scl.enabled) == ("maxpool", True)
+    assert [load_config(None, r.overrides).precompute.subsample_rate for r in rows_of("subsample")] == [1, 2, 4, 8]
+
+
+def _summary(value: float) -> dict:
+    axis = {"mean": value}
+    return {"translation_cm": {a: axis for a in "xyz"}, "rotation_deg": {a: axis for a in ("roll", "pitch", "yaw")},
+            "mean_translation_cm": value, "mean_rotation_deg": value}
+
+
+def test_tables_put_each_variant_beside_the_baseline():
+    config = load_config(Path(__file__).resolve().parents[1] / "configs" / "tiny.yaml")
+    metrics = {"single": {s.name: {"baseline": _summary(9.0), "model": _summary(1.0 + i)}
+                          for i, s in enumerate(config.stages)},
+               "chain": {"baseline": _summary(9.0), **{f"after_{s.name}": _summary(2.0) for s in config.stages}}}
+    scl = "\n".join(_tables("scl", [("MP", config, metrics), ("MPSCL", config, metrics)]))
+    assert scl.count("| no correction | 9.00 |") == 2 and "| MPSCL | 2.00 | 2.00 |" in scl  # second range
+    chain = "\n".join(_tables("subsample", [("rate 2", config, metrics)]))
+    assert "| rate 2 | 2.00 |" in chain and "Chain from the 50cm_5deg" in chain
+    single = "\n".join(_tables("interpolation", [("maxpool", config, metrics)]))
+    assert "## 50cm_5deg" in single and "## 20cm_2deg" not in single
+
+
+def test_dry_run_lists_every_variant(tmp_path, capsys):
+    main(["--config", "tiny", "--workdir", str(tmp_path), "experiment", "interpolation", "--dry-run"])
+    err = capsys.readouterr().err
+    for mode in ("none", "linear", "avgpool", "maxpool", "nearest"):
+        assert f"interpolation: {mode} (precompute.interpolation={mode}, scl.enabled=false)" in err
+    assert not (tmp_path / "experiments").exists()
+
+
+def test_unknown_experiment_is_a_usage_error(capsys):
+    with pytest.raises(SystemExit) as info:
+        main(["experiment", "table9"])
+    assert info.value.code == 2 and "interpolation" in capsys.readouterr().err
