@@ -33,6 +33,6 @@ def progress(iterable: Iterable[T], total: int | None = None, desc: str = "") ->
     return iter(tqdm(iterable, total=total, desc=desc, disable=is_quiet(), leave=False, dynamic_ncols=True))
 
 
-def progress_bar(total: int, desc: str = "") -> tqdm:
-    """A manually updated bar (``bar.update(n)``, ``bar.set_postfix(loss=...)``); a no-op when quiet."""
-    return tqdm(total=total, desc=desc, disable=is_quiet(), leave=False, dynamic_ncols=True)
+def progress_bar(total: int, desc: str = "", disable: bool = False) -> tqdm:
+    """A manually updated bar (``bar.update(n)``, ``bar.set_postfix(loss=...)``); a no-op when quiet or ``disable``."""
+    return tqdm(total=total, desc=desc, disable=disable or is_quiet(), leave=False, dynamic_ncols=True)

@@ -30,6 +30,7 @@ from importlib import metadata
 from pathlib import Path
 from typing import Any
 
+from pipeline import distributed
 from pipeline.cache import KEY_DIGITS, StageCache
 from pipeline.config import Config
 from pipeline.errors import StageError
@@ -72,6 +73,7 @@ class StageSpec:
     upstream: tuple[str, ...] = ()  # stages whose outputs this one reads
     inputs: Callable[[], dict] | None = None  # fingerprint of external inputs (e.g. source file paths and sizes)
     resumable: bool = False  # keep a crashed run's partial folder so run() can continue it
+    distributed: bool = False  # under torchrun every rank runs it together; rank 0 alone writes (pipeline/distributed.py)
     description: str = ""  # one line for --help and status
 
 
@@ -238,6 +240,9 @@ class Pipeline:
             manifest = self.hit(item.name)
             log.info("%s: cached (key %s, computed %s): nothing to do", spec.name, key[:KEY_DIGITS], manifest["ended"])
             return self.entry_dir(item.name)
+        ctx = distributed.context(cuda=distributed.trains_on_cuda(self.config)) if spec.distributed else None
+        if ctx is not None and ctx.enabled and not ctx.is_writer:
+            return self._join_distributed(spec, key, outputs)
 
         def waiting() -> None:
             log.info("%s: another process is computing key %s; waiting for it", spec.name, key[:KEY_DIGITS])
@@ -248,6 +253,8 @@ class Pipeline:
                 log.info("%s: computed by another process meanwhile (key %s); reusing it", spec.name, key[:KEY_DIGITS])
                 return self.entry_dir(item.name)
             out_dir = self.cache.prepare_partial(spec.folder, key, resume=spec.resumable)
+            if ctx is not None:
+                distributed.barrier()  # the other ranks may now read the partial folder (a checkpoint to resume)
             log.info("%s: running (%s) -> %s", spec.name, item.reason, self.entry_dir(item.name))
             started, t0 = _now(), time.perf_counter()
             stage_run = StageRun(spec.name, key, out_dir, self.config, {u: outputs[u] for u in spec.upstream})
@@ -266,6 +273,17 @@ class Pipeline:
                 "pid": os.getpid(),
             }
             entry = self.cache.commit(spec.folder, key, manifest)
+            if ctx is not None:
+                distributed.barrier()  # committed: the other ranks may return
             log.info("%s: done in %.1f s", spec.name, manifest["duration_s"])
             return entry
+
+    def _join_distributed(self, spec: StageSpec, key: str, outputs: dict[str, Path]) -> Path:
+        """A rank other than 0 trains with rank 0 in its partial folder, writes nothing, returns after the commit."""
+        distributed.barrier()
+        stage_run = StageRun(spec.name, key, self.cache.partial(spec.folder, key), self.config,
+                             {u: outputs[u] for u in spec.upstream})
+        spec.run(stage_run)
+        distributed.barrier()
+        return self.cache.entry(spec.folder, key)
 

@@ -32,9 +32,10 @@ from pathlib import Path
 import numpy as np
 import torch
 import torch.nn.functional as F
+from torch.nn.parallel import DistributedDataParallel
 import zarr
 
-from pipeline import store
+from pipeline import distributed, store
 from pipeline.composition import compose, compose_perturbations, sample_rotations, sample_translations
 from pipeline.config import Config, StageRange, to_plain
 from pipeline.depth import CameraTensor, network_depth
@@ -131,9 +132,23 @@ def _random_perturbations(n: int, stage: StageRange, generator: torch.Generator)
     return H
 
 
-def training_step(model: LCCNet, frames: FrameSet, items: np.ndarray, stage: StageRange, config: Config,
+class StepNetwork(torch.nn.Module):
+    """One training forward pass as a module: encode the step's distinct images once, then run the network on every
+    (image index, depth) sample. A module so that :class:`~torch.nn.parallel.DistributedDataParallel` can wrap the
+    whole pass (it synchronises gradients only for what runs inside a wrapped ``forward``)."""
+
+    def __init__(self, model: LCCNet) -> None:
+        super().__init__()
+        self.model = model
+
+    def forward(self, rgb: torch.Tensor, depth: torch.Tensor, rgb_index: torch.Tensor) -> dict[str, torch.Tensor]:
+        return self.model.forward_from_rgb_features(self.model.encode_rgb(rgb), depth, rgb_index=rgb_index)
+
+
+def training_step(network: torch.nn.Module, frames: FrameSet, items: np.ndarray, stage: StageRange, config: Config,
                   generator: torch.Generator, device: torch.device) -> tuple[torch.Tensor, dict[str, float]]:
-    """Loss of one step on the pairs ``items`` (indices into ``frames``)."""
+    """Loss of one step on the pairs ``items`` (indices into ``frames``); ``network`` is a :class:`StepNetwork`
+    (possibly wrapped in DistributedDataParallel)."""
     p, t = config.precompute, config.train
     b = len(items)
     if config.scl.enabled:
@@ -154,7 +169,7 @@ def training_step(model: LCCNet, frames: FrameSet, items: np.ndarray, stage: Sta
     depth = network_depth(moved, sample, _cameras(frames, items, pair, device), (p.input_height, p.input_width),
                           p.interpolation, p.max_depth_m)
     rgb = color_jitter(frames.rgb[torch.as_tensor(items)], t.color_jitter, generator).to(device)
-    out = model.forward_from_rgb_features(model.encode_rgb(rgb), depth, rgb_index=pair.to(device))
+    out = network(rgb, depth, pair.to(device))
     parts = total_loss(out["translation"], out["quaternion_xyzw"], H_dev, points, sample,
                        t.weight_translation, t.weight_rotation, t.weight_point_cloud)
     loss = parts["total"]
@@ -217,9 +232,26 @@ def model_file(model: LCCNet, stage: StageRange, stage_key: str, config: Config)
                       "max_depth_m": p.max_depth_m}}
 
 
+def _epoch_generator(seed: int, epoch: int, ctx: distributed.Context, shared: torch.Generator) -> torch.Generator:
+    """The generator of an epoch's perturbations and colour jitter: the shared one when training alone (as before
+    torchrun support: one stream for everything), else one per (seed, epoch, rank), so ranks draw different
+    perturbations and a resumed epoch draws the same ones."""
+    if not ctx.enabled:
+        return shared
+    return torch.Generator().manual_seed(int(np.random.SeedSequence([seed, epoch, ctx.rank]).generate_state(1)[0]))
+
+
 def train_stage(out_dir: Path, inputs_path: Path, store_path: Path, stage: StageRange, config: Config,
                 init_weights: Path | None, stage_key: str, device: torch.device, log=print) -> dict:
-    """Train (or resume training) one stage into ``out_dir``; returns the final validation figures."""
+    """Train (or resume training) one stage into ``out_dir``; returns the final validation figures.
+
+    Under ``torchrun`` every rank calls this with the same ``out_dir`` (:mod:`pipeline.distributed`): the network is
+    wrapped in DistributedDataParallel, each rank trains on its own block of every step's pairs, and rank 0 alone
+    validates and writes. With ``train.mixed_precision`` on CUDA the forward pass and the losses run under bfloat16
+    autocast (no gradient scaling is needed for bfloat16)."""
+    ctx = distributed.context(cuda=device.type == "cuda")
+    if ctx.enabled and device.type == "cuda":
+        device = torch.device("cuda", ctx.local_rank)
     torch.manual_seed(config.train.seed)
     if config.train.threads:
         torch.set_num_threads(config.train.threads)
@@ -234,29 +266,35 @@ def train_stage(out_dir: Path, inputs_path: Path, store_path: Path, stage: Stage
     history: list[dict] = []
     checkpoint_path = out_dir / CHECKPOINT
     if checkpoint_path.is_file():
-        state = torch.load(checkpoint_path, weights_only=False)
+        state = torch.load(checkpoint_path, weights_only=False, map_location=device)
         model.load_state_dict(state["model"])
         optimizer.load_state_dict(state["optimizer"])
         scheduler.load_state_dict(state["scheduler"])
-        generator.set_state(state["generator"])
+        generator.set_state(state["generator"].cpu())
         history = state["history"]
         start_epoch = state["epoch"] + 1
         log(f"resuming at epoch {start_epoch + 1} of {stage.epochs} from {checkpoint_path}")
     elif init_weights is not None:
-        model.load_state_dict(torch.load(init_weights, weights_only=False)["model"])
+        model.load_state_dict(torch.load(init_weights, weights_only=False, map_location=device)["model"])
         log(f"initialised from {init_weights}")
+    network: torch.nn.Module = StepNetwork(model)
+    if ctx.enabled:
+        network = DistributedDataParallel(network, device_ids=[device.index] if device.type == "cuda" else None)
+    autocast = config.train.mixed_precision and device.type == "cuda"
     step_size = config.train.scl_batch_size if config.scl.enabled else config.train.batch_size
-    step_size = min(step_size, len(train))
-    steps = max(1, len(train) // step_size)
+    step_size = min(step_size, max(1, len(train) // ctx.world_size))
+    steps = distributed.steps_per_epoch(len(train), step_size, ctx)
     for epoch in range(start_epoch, stage.epochs):
         model.train()
         order = torch.randperm(len(train), generator=generator).numpy()
+        sampling = _epoch_generator(config.train.seed, epoch, ctx, generator)
         totals: dict[str, float] = {}
-        bar = progress_bar(steps, desc=f"{stage.name} epoch {epoch + 1}/{stage.epochs}")
+        bar = progress_bar(steps, desc=f"{stage.name} epoch {epoch + 1}/{stage.epochs}", disable=not ctx.is_writer)
         t0 = time.perf_counter()
         for s in range(steps):
-            items = order[s * step_size : (s + 1) * step_size]
-            loss, logs = training_step(model, train, items, stage, config, generator, device)
+            items = distributed.shard(order, s, step_size, ctx)
+            with torch.autocast("cuda", dtype=torch.bfloat16, enabled=autocast):
+                loss, logs = training_step(network, train, items, stage, config, sampling, device)
             optimizer.zero_grad(set_to_none=True)
             loss.backward()
             optimizer.step()
@@ -266,6 +304,9 @@ def train_stage(out_dir: Path, inputs_path: Path, store_path: Path, stage: Stage
             bar.update(1)
         bar.close()
         scheduler.step()
+        totals = {k: distributed.average(v, ctx) for k, v in totals.items()}
+        if not ctx.is_writer:
+            continue
         record = {"epoch": epoch + 1, "lr": optimizer.param_groups[0]["lr"], "seconds": round(time.perf_counter() - t0, 2),
                   **{k: round(v, 6) for k, v in totals.items()},
                   **{k: round(v, 4) for k, v in validation_errors(model, inputs_path, stage, config.evaluate.batch_size).items()}}
@@ -276,5 +317,7 @@ def train_stage(out_dir: Path, inputs_path: Path, store_path: Path, stage: Stage
         plot_curves(history, [k for k in record if k.startswith("loss") or k.startswith("val_mean")], out_dir / CURVES,
                     title=f"training {stage.name}: losses and validation errors")
         log(f"{stage.name}: epoch {epoch + 1}/{stage.epochs} loss {record['loss']:.4f}")
+    if not ctx.is_writer:
+        return {}
     save_atomic(model_file(model, stage, stage_key, config), out_dir / MODEL)
-    return {"epochs": stage.epochs, "train_frames": len(train)}
+    return {"epochs": stage.epochs, "train_frames": len(train), "processes": ctx.world_size}

@@ -64,6 +64,7 @@ def specs(config: Config) -> list[StageSpec]:
             run=_runner(i),
             upstream=upstream,
             resumable=True,
+            distributed=True,
             description=f"train the {stage.name} network",
         ))
     return out

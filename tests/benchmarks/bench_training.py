@@ -28,7 +28,7 @@ import torch
 from pipeline.config import load_config
 from pipeline.model.lccnet import LCCNet
 from pipeline.synth.rig import rellis_camera
-from pipeline.training import FrameSet, training_step
+from pipeline.training import FrameSet, StepNetwork, training_step
 
 REPO = Path(__file__).resolve().parents[2]
 NATIVE = {"tiny": (384, 240), "default": (1920, 1200)}
@@ -61,6 +61,7 @@ def bench(size: str, scl: bool, args, device: torch.device) -> None:
     rng = np.random.default_rng(0)
     data = frames(config, NATIVE[size], max(pairs, 4), rng)
     model = LCCNet.from_config(config).to(device)
+    network = StepNetwork(model)
     optimizer = torch.optim.Adam(model.parameters(), lr=config.train.lr)
     generator = torch.Generator().manual_seed(0)
     stage = config.stages[0]
@@ -73,7 +74,7 @@ def bench(size: str, scl: bool, args, device: torch.device) -> None:
             torch.cuda.synchronize(device)
         t0 = time.perf_counter()
         with torch.autocast("cuda", dtype=torch.bfloat16, enabled=args.mixed_precision and device.type == "cuda"):
-            loss, _ = training_step(model, data, items, stage, config, generator, device)
+            loss, _ = training_step(network, data, items, stage, config, generator, device)
         optimizer.zero_grad(set_to_none=True)
         loss.backward()
         optimizer.step()
