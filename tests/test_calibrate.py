@@ -314,3 +314,68 @@ def test_a_truncated_drive_is_calibrated_on_what_can_be_read(drive, models, tmp_
     report = calibrate_drive(cut, tmp_path / "r.json", _chain(models), SETTINGS, DriveOptions(), CPU)
     assert report["drive"]["truncated"] and "truncated" in " ".join(report["warnings"])
     assert SETTINGS.min_frames <= report["frames"]["used"] < SYNTH.drive_frames
+
+
+def _as_foxglove(path: Path, dst: Path) -> Path:
+    """The same drive re-recorded with Foxglove's protobuf schemas: the same points (x, y, z float32), JPEG bytes,
+    intrinsics, static transforms, header stamps and log times."""
+    from foxglove_schemas_protobuf.CameraCalibration_pb2 import CameraCalibration
+    from foxglove_schemas_protobuf.CompressedImage_pb2 import CompressedImage
+    from foxglove_schemas_protobuf.FrameTransform_pb2 import FrameTransform
+    from foxglove_schemas_protobuf.FrameTransforms_pb2 import FrameTransforms
+    from foxglove_schemas_protobuf.PackedElementField_pb2 import PackedElementField
+    from foxglove_schemas_protobuf.PointCloud_pb2 import PointCloud
+    from mcap_protobuf.writer import Writer as ProtobufWriter
+    from mcap_ros2.decoder import DecoderFactory
+
+    from pipeline.geometry import matrix_to_quaternion_xyzw
+    from pipeline.pointcloud2 import cloud_to_array, xyz_float32
+    from pipeline.ros2_schemas import ns_from_time_msg
+    from pipeline.ros2_transforms import rigid_from_tf_message
+
+    with open(path, "rb") as f_in, open(dst, "wb") as f_out, ProtobufWriter(f_out) as out:
+        for _, channel, message, msg in make_reader(f_in, decoder_factories=[DecoderFactory()]).iter_decoded_messages(
+                log_time_order=True):
+            stamp = ns_from_time_msg(msg.header.stamp) if hasattr(msg, "header") else 0
+            if channel.topic == "/tf_static":
+                transforms = []
+                for parent, child, T, t_ns in rigid_from_tf_message(msg):
+                    ft = FrameTransform(parent_frame_id=parent, child_frame_id=child)
+                    ft.translation.x, ft.translation.y, ft.translation.z = T[:3, 3]
+                    ft.rotation.x, ft.rotation.y, ft.rotation.z, ft.rotation.w = matrix_to_quaternion_xyzw(T[:3, :3])
+                    ft.timestamp.FromNanoseconds(t_ns)
+                    transforms.append(ft)
+                new = FrameTransforms(transforms=transforms)
+            elif channel.topic.endswith("camera_info"):
+                new = CameraCalibration(frame_id=msg.header.frame_id, width=msg.width, height=msg.height,
+                                        distortion_model=msg.distortion_model, D=list(msg.d), K=list(msg.k))
+                new.timestamp.FromNanoseconds(stamp)
+            elif channel.topic.endswith("/compressed"):
+                new = CompressedImage(frame_id=msg.header.frame_id, format=msg.format, data=msg.data)
+                new.timestamp.FromNanoseconds(stamp)
+            else:
+                xyz = np.ascontiguousarray(xyz_float32(cloud_to_array(msg)))
+                new = PointCloud(frame_id=msg.header.frame_id, point_stride=12, data=xyz.tobytes())
+                for k, name in enumerate("xyz"):
+                    new.fields.append(PackedElementField(name=name, offset=4 * k, type=PackedElementField.FLOAT32))
+                new.timestamp.FromNanoseconds(stamp)
+            out.write_message(channel.topic, new, log_time=message.log_time, publish_time=message.publish_time)
+    return dst
+
+
+def test_the_same_drive_in_the_foxglove_profile_gives_the_same_report(drive, models, tmp_path):
+    path, _ = drive
+    ros2 = calibrate_drive(path, tmp_path / "ros2.json", _chain(models), SETTINGS, DriveOptions(), CPU)
+    fox = calibrate_drive(_as_foxglove(path, tmp_path / "foxglove.mcap"), tmp_path / "fox.json", _chain(models),
+                          SETTINGS, DriveOptions(), CPU)
+    assert {t["schema"] for t in fox["drive"]["topics"]} == {"foxglove.FrameTransforms", "foxglove.CameraCalibration",
+                                                            "foxglove.CompressedImage", "foxglove.PointCloud"}
+    np.testing.assert_allclose(fox["initial"]["T_cam_lidar"], ros2["initial"]["T_cam_lidar"], atol=1e-12)
+    assert fox["camera"]["K"] == ros2["camera"]["K"]
+    # the transforms went through quaternions once more: equal to rounding, which the network may amplify a little
+    same = ("scan", "image", "stamp_ns", "points_in_view", "inlier")
+    assert [{k: f[k] for k in same} for f in fox["frames"]["per_frame"]] == \
+        [{k: f[k] for k in same} for f in ros2["frames"]["per_frame"]]
+    np.testing.assert_allclose(fox["result"]["T_cam_lidar"], ros2["result"]["T_cam_lidar"], atol=1e-6)
+    assert fox["quality"]["accepted"] == ros2["quality"]["accepted"]
+    np.testing.assert_allclose(fox["quality"]["before"], ros2["quality"]["before"], atol=1e-6)
