@@ -68,6 +68,7 @@ from mcap_ros1.decoder import DecoderFactory as Ros1DecoderFactory
 from mcap_ros2.decoder import DecoderFactory as Ros2DecoderFactory
 
 from pipeline.camera import PinholeCamera, plumb_bob_coefficients
+from pipeline.cdr_pointcloud2 import PointCloud2Factory
 from pipeline.drive_messages import (
     FAMILIES,
     KINDS,
@@ -443,8 +444,10 @@ class DriveReader:
             truncated=index.truncated,
         )
         self._topics = {info.topic: info for info in topics}
+        ros2 = Ros2DecoderFactory()
         self._factories: list[DecoderFactory] = [
-            Ros2DecoderFactory(),
+            PointCloud2Factory(ros2),  # PointCloud2 without copying the points (pipeline/cdr_pointcloud2.py)
+            ros2,
             Ros1DecoderFactory(),
             ProtobufDecoderFactory(),
         ]
