@@ -120,6 +120,7 @@ calibrate:
   outlier_sigmas: 3.0
   min_score_gain: 0.0
   min_score_t: 3.0
+  min_axis_gain: 0.1
   jobs: 1
   backend: loky
   threads: 0

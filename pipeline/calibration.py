@@ -42,7 +42,7 @@ from pipeline.drive_reader import DriveError, DriveReader, Stamp
 from pipeline.errors import InputError
 from pipeline.geometry import invert_transform, transform_points
 from pipeline.calibration_inputs import read_initial_guess, read_intrinsics
-from pipeline.model_chain import ModelChain
+from pipeline.model_chain import AXES, ModelChain
 from pipeline.overlay import draw_depth_overlay, side_by_side
 from pipeline.pairing import Pairs, pair_nearest, select_evenly
 from pipeline.refinement_gate import decide
@@ -197,6 +197,10 @@ def calibrate_drive(drive: Path, report_path: Path, chain: ModelChain, settings:
             f"({n_scans} scans, {len(pairs)} paired within {settings.pair_tolerance_ms:g} ms, {too_few} with fewer "
             f"than {settings.min_points_in_view} points in view, {undecodable} images that do not decode)")
 
+    held = chain.held_axes
+    if held:
+        warnings.append(f"no model of the chain learned {', '.join(held)} on its validation set (calibrate.min_axis_gain "
+                        f"= {settings.min_axis_gain:g}); {'they keep' if len(held) > 1 else 'it keeps'} the initial guess")
     per_frame = chain.refine(images, clouds_xyz, camera, T_initial, settings.batch_size)
     estimate = robust_mean_se3(per_frame, outlier_sigmas=settings.outlier_sigmas)
     estimate_done = time.perf_counter()
@@ -256,9 +260,11 @@ def calibrate_drive(drive: Path, report_path: Path, chain: ModelChain, settings:
         "initial": {"T_cam_lidar": T_initial.tolist(), **initial_section},
         "result": {**result_section(T_result), "refined": gate.choice},
         "correction": correction_section(T_initial, T_result),
-        "uncertainty": {"spread_translation_cm": [_finite(v) for v in estimate.spread_translation_cm],
-                        "spread_rotation_deg": [_finite(v) for v in estimate.spread_rotation_deg],
-                        "inlier_fraction": estimate.inlier_fraction, "frames": len(used)},
+        "uncertainty": {"spread_translation_cm": [None if axis in held else _finite(v)
+                                                  for axis, v in zip(AXES[:3], estimate.spread_translation_cm)],
+                        "spread_rotation_deg": [None if axis in held else _finite(v)
+                                                for axis, v in zip(AXES[3:], estimate.spread_rotation_deg)],
+                        "held_axes": held, "inlier_fraction": estimate.inlier_fraction, "frames": len(used)},
         "quality": {"metric": "edge alignment (LiDAR depth edges on image edges; higher is better)",
                     "before": _finite(gate.before), "after": _finite(gate.after), "accepted": accepted,
                     "candidates": {name: {k: _finite(v) for k, v in c.items()} for name, c in gate.candidates.items()},

@@ -24,7 +24,7 @@ from pipeline.geometry import (
 
 __all__ = ["SCHEMA_VERSION", "result_section", "correction_section", "ros_snippets"]
 
-SCHEMA_VERSION = 1
+SCHEMA_VERSION = 2
 
 
 def result_section(T_cam_lidar: np.ndarray) -> dict:

@@ -19,7 +19,7 @@ import numpy as np
 import torch
 
 from pipeline.depth import CameraTensor, network_depth
-from pipeline.geometry import transform_error
+from pipeline.geometry import keep_axes, transform_error
 from pipeline.losses import quaternion_xyzw_to_matrix
 from pipeline.model.lccnet import LCCNet
 
@@ -78,18 +78,24 @@ def summarise(errors: dict[str, np.ndarray]) -> dict:
 
 
 def chain(models: list[LCCNet], rgb: torch.Tensor, clouds: list[np.ndarray], H: np.ndarray, cameras: list,
-          out_size: tuple[int, int], mode: str, max_depth_m: float, batch_size: int) -> list[np.ndarray]:
-    """Residuals after each model of the chain (widest first): a list of ``(n, 4, 4)``, one per model."""
+          out_size: tuple[int, int], mode: str, max_depth_m: float, batch_size: int,
+          axis_masks: list[np.ndarray] | None = None) -> list[np.ndarray]:
+    """Residuals after each model of the chain (widest first): a list of ``(n, 4, 4)``, one per model.
+
+    ``axis_masks`` (one per model, six booleans x, y, z, roll, pitch, yaw) restricts each model's corrections to
+    its axes (:func:`pipeline.geometry.keep_axes`); None applies every correction whole."""
     E = H.copy()
     current = [((H[i][:3, :3] @ c.T.astype(np.float64)).T + H[i][:3, 3]) for i, c in enumerate(clouds)]
     results = []
-    for model in models:
+    for k, model in enumerate(models):
         depth = torch.stack([
             network_depth(torch.from_numpy(c.astype(np.float32)), None, CameraTensor.from_camera(cam), out_size, mode,
                           max_depth_m)[0]
             for c, cam in zip(current, cameras)
         ]) if current else torch.zeros((0, 1, *out_size))
         C = corrections(model, rgb, depth, batch_size)
+        if axis_masks is not None:
+            C = keep_axes(C, axis_masks[k])
         E = np.einsum("nij,njk->nik", C, E)
         current = [(C[i][:3, :3] @ c.T).T + C[i][:3, 3] for i, c in enumerate(current)]
         results.append(E.copy())

@@ -44,6 +44,7 @@ __all__ = [
     "sample_perturbation",
     "transform_error",
     "describe_transform",
+    "keep_axes",
 ]
 
 
@@ -178,3 +179,24 @@ def describe_transform(T: np.ndarray) -> dict:
         "quaternion_xyzw": matrix_to_quaternion_xyzw(T[:3, :3]).tolist(),
         "rpy_deg": np.rad2deg(matrix_to_euler_xyz(T[:3, :3])).tolist(),
     }
+
+
+def keep_axes(T: np.ndarray, keep: np.ndarray) -> np.ndarray:
+    """``T`` (4x4 or ``(n, 4, 4)``) with the axes not in ``keep`` set to zero.
+
+    ``keep`` is six booleans in the order of the error readings (x, y, z, roll, pitch, yaw): a dropped offset is set
+    to 0 in ``T[:3, 3]`` and a dropped angle to 0 among the ``(roll, pitch, yaw)`` of ``R = Rz Ry Rx``, the same
+    decomposition :func:`transform_error` reads. Keeping all six returns ``T`` unchanged; keeping none gives the
+    identity."""
+    keep = np.asarray(keep, dtype=bool)
+    if keep.shape != (6,):
+        raise ValueError(f"keep must be 6 booleans (x, y, z, roll, pitch, yaw), got shape {keep.shape}")
+    T = np.asarray(T, dtype=np.float64)
+    batch = T.reshape(-1, 4, 4)
+    if keep.all():
+        return T.copy()
+    out = np.tile(np.eye(4), (len(batch), 1, 1))
+    out[:, :3, 3] = batch[:, :3, 3] * keep[:3]
+    for i, matrix in enumerate(batch):
+        out[i, :3, :3] = euler_xyz_to_matrix(*(matrix_to_euler_xyz(matrix[:3, :3]) * keep[3:]))
+    return out.reshape(T.shape)

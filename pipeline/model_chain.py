@@ -7,7 +7,14 @@ files alone (``calibpipe calibrate --models DIR``) without the config that train
 
 Conventions (:mod:`pipeline.geometry`): clouds are ``(n, 3)`` float32 in the camera optical frame under the current
 guess; each model predicts a correction ``C`` (``p <- C @ p``), the cloud is moved and re-rendered for the next model
-(:func:`pipeline.evaluation.chain`), and the refined extrinsic is ``T = C_k @ ... @ C_1 @ T_initial``. RGB goes in as
+(:func:`pipeline.evaluation.chain`), and the refined extrinsic is ``T = C_k @ ... @ C_1 @ T_initial``.
+
+Axes a model has not learned are held: ``model.pt`` records the final validation error of each axis (x, y, z in cm,
+roll, pitch, yaw in degrees) beside the no-correction error of the same perturbations, and a model moves an axis
+only where its error is at least ``min_axis_gain`` (``calibrate.min_axis_gain``) below that baseline
+(:meth:`TrainedModel.applied_axes`). A network that left, say, the forward offset unlearned predicts noise there;
+applying it would make the result worse than the guess it started from. Axes that no model of the chain moves keep
+the initial guess (:attr:`ModelChain.held_axes`) and the report says so. RGB goes in as
 the network sees it in training: the camera image converted BGR -> RGB and resized to the input size with
 :func:`pipeline.precompute.resize_rgb`, in ``[0, 1]``.
 """
@@ -28,9 +35,10 @@ from pipeline.evaluation import chain
 from pipeline.model.lccnet import LCCNet
 from pipeline.precompute import resize_rgb
 
-__all__ = ["ModelFileError", "TrainedModel", "ModelChain", "load_model", "find_model_files"]
+__all__ = ["AXES", "ModelFileError", "TrainedModel", "ModelChain", "load_model", "find_model_files"]
 
 MODEL_FILE = "model.pt"
+AXES = ("x", "y", "z", "roll", "pitch", "yaw")  # order of the six booleans of an axis mask
 
 
 class ModelFileError(InputError):
@@ -45,7 +53,15 @@ class TrainedModel:
     max_translation_m: float  # per-axis offset range it was trained on, metres
     max_rotation_deg: float  # per-axis angle range it was trained on, degrees
     input: dict  # {"height", "width", "interpolation", "max_depth_m"}
+    validation: dict  # {"error": {axis: value}, "baseline": {axis: value}}, cm and degrees; {} if none was run
     network: LCCNet
+
+    def applied_axes(self, min_axis_gain: float) -> np.ndarray:
+        """Six booleans (:data:`AXES`): where the validation error is at least ``min_axis_gain`` (a fraction) below
+        the no-correction baseline. An axis without figures is not applied."""
+        error, baseline = self.validation.get("error", {}), self.validation.get("baseline", {})
+        return np.array([axis in error and axis in baseline and error[axis] <= (1.0 - min_axis_gain) * baseline[axis]
+                         for axis in AXES])
 
 
 def load_model(path: Path, device: torch.device) -> TrainedModel:
@@ -56,7 +72,8 @@ def load_model(path: Path, device: torch.device) -> TrainedModel:
         raise ModelFileError(f"{path}: no such model file") from None
     except Exception as exc:  # torch raises several types for a file that is not a checkpoint
         raise ModelFileError(f"{path}: not a calibpipe model file ({type(exc).__name__})") from None
-    missing = [k for k in ("model", "stage", "max_translation_m", "max_rotation_deg", "architecture", "input")
+    missing = [k for k in ("model", "stage", "max_translation_m", "max_rotation_deg", "architecture", "input",
+                           "validation")
                if not isinstance(state, dict) or k not in state]
     if missing:
         raise ModelFileError(f"{path}: not a calibpipe model file of this version (missing {', '.join(missing)}; "
@@ -70,7 +87,7 @@ def load_model(path: Path, device: torch.device) -> TrainedModel:
     network.load_state_dict(state["model"])
     network.to(device).eval()
     return TrainedModel(Path(path), str(state["stage"]), str(state.get("key", "")), float(state["max_translation_m"]),
-                        float(state["max_rotation_deg"]), dict(state["input"]), network)
+                        float(state["max_rotation_deg"]), dict(state["input"]), dict(state["validation"]), network)
 
 
 def find_model_files(folder: Path) -> list[Path]:
@@ -84,12 +101,15 @@ def find_model_files(folder: Path) -> list[Path]:
 
 
 class ModelChain:
-    """Trained models ordered widest range first; all must share one network input."""
+    """Trained models ordered widest range first; all must share one network input. Each model moves only its
+    :meth:`~TrainedModel.applied_axes` at ``min_axis_gain``."""
 
-    def __init__(self, models: list[TrainedModel]) -> None:
+    def __init__(self, models: list[TrainedModel], min_axis_gain: float) -> None:
         if not models:
             raise ModelFileError("no trained models to run")
         self.models = sorted(models, key=lambda m: (-m.max_rotation_deg, -m.max_translation_m))
+        self.min_axis_gain = float(min_axis_gain)
+        self.axis_masks = [m.applied_axes(self.min_axis_gain) for m in self.models]
         first = self.models[0].input
         for m in self.models[1:]:
             if m.input != first:
@@ -102,6 +122,11 @@ class ModelChain:
     @property
     def widest(self) -> TrainedModel:
         return self.models[0]
+
+    @property
+    def held_axes(self) -> list[str]:
+        """The axes (:data:`AXES`) that no model of the chain moves: they keep the initial guess."""
+        return [axis for axis, moved in zip(AXES, np.any(self.axis_masks, axis=0)) if not moved]
 
     def network_rgb(self, images_bgr: list[np.ndarray]) -> torch.Tensor:
         """``(n, 3, h, w)`` float32 in [0, 1]: the images as the networks were trained on them."""
@@ -119,10 +144,12 @@ class ModelChain:
         n = len(clouds)
         residuals = chain([m.network for m in self.models], self.network_rgb(images_bgr), clouds,
                           np.tile(np.eye(4), (n, 1, 1)), [camera] * n, self.input_size, self.interpolation,
-                          self.max_depth_m, batch_size)
+                          self.max_depth_m, batch_size, self.axis_masks)
         return np.einsum("nij,jk->nik", residuals[-1], T_initial)
 
     def describe(self) -> list[dict]:
         """The models as the report lists them."""
         return [{"stage": m.stage, "key": m.key, "path": str(m.path), "max_translation_m": m.max_translation_m,
-                 "max_rotation_deg": m.max_rotation_deg} for m in self.models]
+                 "max_rotation_deg": m.max_rotation_deg, "validation": m.validation,
+                 "applied_axes": [axis for axis, on in zip(AXES, mask) if on]}
+                for m, mask in zip(self.models, self.axis_masks)]

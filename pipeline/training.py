@@ -187,26 +187,55 @@ def training_step(network: torch.nn.Module, frames: FrameSet, items: np.ndarray,
     return loss, logs
 
 
-def validation_errors(model: LCCNet, inputs_path: Path, stage: StageRange, batch_size: int) -> dict[str, float]:
-    """Mean absolute per-axis errors on the stage's fixed validation perturbations (precomputed depth images)."""
-    from pipeline.evaluation import AXES_R, AXES_T, corrections, residual_errors
+def _validation_set(inputs_path: Path, stage: StageRange) -> tuple[zarr.Group, np.ndarray, np.ndarray]:
+    """``(inputs, rows, H)``: the validation rows of ``inputs.zarr`` and the stage's fixed perturbations of them."""
     from pipeline.precompute import perturbation_matrices
 
     inputs = zarr.open_group(str(inputs_path), mode="r")
     rows = inputs["splits/val"][:]
+    H = perturbation_matrices(inputs[f"eval/{stage.name}/val/perturbation"][:]) if len(rows) else np.zeros((0, 4, 4))
+    return inputs, rows, H
+
+
+def _axis_means(errors: dict[str, np.ndarray]) -> dict[str, float]:
+    from pipeline.evaluation import AXES_R, AXES_T
+
+    out = {f"val_{axis}_cm": float(errors["translation_cm"][:, i].mean()) for i, axis in enumerate(AXES_T)}
+    out.update({f"val_{axis}_deg": float(errors["rotation_deg"][:, i].mean()) for i, axis in enumerate(AXES_R)})
+    return out
+
+
+def validation_errors(model: LCCNet, inputs_path: Path, stage: StageRange, batch_size: int) -> dict[str, float]:
+    """Mean absolute per-axis errors on the stage's fixed validation perturbations (precomputed depth images)."""
+    from pipeline.evaluation import corrections, residual_errors
+
+    inputs, rows, H = _validation_set(inputs_path, stage)
     if len(rows) == 0:
         return {}
     rgb = torch.from_numpy(np.stack([inputs["rgb"][int(r)] for r in rows])).permute(0, 3, 1, 2).float().div_(255.0)
     depth = torch.from_numpy(inputs[f"eval/{stage.name}/val/depth"][:])[:, None]
-    H = perturbation_matrices(inputs[f"eval/{stage.name}/val/perturbation"][:])
     device = next(model.parameters()).device
     errors = residual_errors(np.einsum("nij,njk->nik", corrections(model, rgb.to(device), depth.to(device), batch_size), H))
     model.train()
-    out = {f"val_{axis}_cm": float(errors["translation_cm"][:, i].mean()) for i, axis in enumerate(AXES_T)}
-    out.update({f"val_{axis}_deg": float(errors["rotation_deg"][:, i].mean()) for i, axis in enumerate(AXES_R)})
+    out = _axis_means(errors)
     out["val_mean_translation_cm"] = float(errors["translation_cm"].mean())
     out["val_mean_rotation_deg"] = float(errors["rotation_deg"].mean())
     return out
+
+
+def validation_summary(history: list[dict], inputs_path: Path, stage: StageRange) -> dict:
+    """What ``model.pt`` records of the final model's validation: ``{"error": {axis: value}, "baseline": {axis:
+    value}}`` with axes ``x, y, z`` (cm) and ``roll, pitch, yaw`` (degrees), ``error`` from the last epoch and
+    ``baseline`` the no-correction error of the same perturbations; ``{}`` without a validation split."""
+    from pipeline.evaluation import residual_errors
+
+    _, rows, H = _validation_set(inputs_path, stage)
+    if len(rows) == 0 or not history:
+        return {}
+    baseline = _axis_means(residual_errors(H))
+    name = {key: key.split("_")[1] for key in baseline}
+    return {"error": {name[k]: history[-1][k] for k in baseline if k in history[-1]},
+            "baseline": {name[k]: round(v, 4) for k, v in baseline.items()}}
 
 
 def _write_metrics(path: Path, history: list[dict]) -> None:
@@ -221,11 +250,12 @@ def save_atomic(obj: dict, path: Path) -> None:
     os.replace(tmp, path)
 
 
-def model_file(model: LCCNet, stage: StageRange, stage_key: str, config: Config) -> dict:
+def model_file(model: LCCNet, stage: StageRange, stage_key: str, config: Config, validation: dict) -> dict:
     """What ``model.pt`` holds: the weights and everything needed to run them without the training config (the
-    architecture, the network input and the range), read by :mod:`pipeline.model_chain`."""
+    architecture, the network input and the range) and the final validation figures (:func:`validation_summary`),
+    read by :mod:`pipeline.model_chain`."""
     p = config.precompute
-    return {"model": model.state_dict(), "stage": stage.name, "key": stage_key,
+    return {"model": model.state_dict(), "stage": stage.name, "key": stage_key, "validation": validation,
             "max_translation_m": stage.max_translation_m, "max_rotation_deg": stage.max_rotation_deg,
             "architecture": to_plain(config.model),
             "input": {"height": p.input_height, "width": p.input_width, "interpolation": p.interpolation,
@@ -319,5 +349,6 @@ def train_stage(out_dir: Path, inputs_path: Path, store_path: Path, stage: Stage
         log(f"{stage.name}: epoch {epoch + 1}/{stage.epochs} loss {record['loss']:.4f}")
     if not ctx.is_writer:
         return {}
-    save_atomic(model_file(model, stage, stage_key, config), out_dir / MODEL)
+    save_atomic(model_file(model, stage, stage_key, config, validation_summary(history, inputs_path, stage)),
+                out_dir / MODEL)
     return {"epochs": stage.epochs, "train_frames": len(train), "processes": ctx.world_size}

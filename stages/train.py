@@ -20,7 +20,7 @@ from pipeline.errors import StageError
 from pipeline.runner import StageRun, StageSpec
 from pipeline.training import MODEL, train_stage
 
-VERSION = 2  # 2: model.pt carries its architecture and network input
+VERSION = 3  # 2: model.pt carries its architecture and network input; 3: and its validation figures
 log = logging.getLogger("calibpipe")
 
 

@@ -31,6 +31,9 @@ from pipeline.synth.drive import write_drive
 from pipeline.tf_tree import TransformTreeError
 from pipeline.training import model_file
 
+AXES = ("x", "y", "z", "roll", "pitch", "yaw")
+# validation figures that count every axis as learned, so these untrained models move all six
+LEARNED = {"error": {axis: 1.0 for axis in AXES}, "baseline": {axis: 25.0 for axis in AXES}}
 SYNTH = SynthConfig(seed=3, drive_frames=6, width=192, height=120, drive_lidar_layout="velodyne", drive_image="jpeg")
 SETTINGS = CalibrateConfig(min_frames=3, min_points_in_view=50, batch_size=4, threads=1, device="cpu")
 CPU = torch.device("cpu")
@@ -52,12 +55,12 @@ def models(tmp_path_factory) -> Path:
         torch.manual_seed(i)
         network = LCCNet.from_config(config, load_rgb_weights=False)
         (folder / stage.name).mkdir()
-        torch.save(model_file(network, stage, f"key{i}", config), folder / stage.name / "model.pt")
+        torch.save(model_file(network, stage, f"key{i}", config, LEARNED), folder / stage.name / "model.pt")
     return folder
 
 
 def _chain(models: Path) -> ModelChain:
-    return ModelChain([load_model(p, CPU) for p in sorted(models.rglob("model.pt"))])
+    return ModelChain([load_model(p, CPU) for p in sorted(models.rglob("model.pt"))], SETTINGS.min_axis_gain)
 
 
 def _rewrite(src: Path, dst: Path, drop: tuple[str, ...] = (), edit=None) -> Path:
@@ -118,6 +121,65 @@ def test_report_of_a_synthetic_drive(drive, models, tmp_path):
         image = cv2.imread(str(report_path.parent / name))
         assert image.shape == (SYNTH.height, 2 * SYNTH.width + 8, 3)
     assert len(report["overlays"]) == 3
+    assert report["uncertainty"]["held_axes"] == [] and None not in report["uncertainty"]["spread_rotation_deg"]
+    assert report["models"][0]["applied_axes"] == list(AXES) and report["models"][0]["validation"] == LEARNED
+
+
+def _rewrite_validation(models: Path, out: Path, validation: dict) -> Path:
+    """Copies of the model files under ``models`` into ``out`` with other validation figures."""
+    for path in sorted(models.rglob("model.pt")):
+        state = torch.load(path, weights_only=False)
+        state["validation"] = validation
+        target = out / path.relative_to(models)
+        target.parent.mkdir(parents=True, exist_ok=True)
+        torch.save(state, target)
+    return out
+
+
+def test_axes_a_model_did_not_learn_keep_the_initial_guess(drive, models, tmp_path):
+    # the first model learned only pitch and the vertical offset y, the second only yaw; x, z and roll are held
+    figures = {"50cm_5deg": {"error": {"x": 25.0, "y": 11.0, "z": 24.0, "roll": 2.4, "pitch": 0.7, "yaw": 2.5},
+                             "baseline": {"x": 25.0, "y": 25.0, "z": 25.0, "roll": 2.5, "pitch": 2.5, "yaw": 2.5}},
+               "20cm_2deg": {"error": {"x": 10.0, "y": 10.0, "z": 10.0, "roll": 1.0, "pitch": 1.0, "yaw": 0.5},
+                             "baseline": {"x": 10.0, "y": 10.0, "z": 10.0, "roll": 1.0, "pitch": 1.0, "yaw": 1.0}}}
+    folder = tmp_path / "models"
+    for stage, validation in figures.items():
+        _rewrite_validation(models / stage, folder / stage, validation)
+    chain = _chain(folder)
+    assert [list(m) for m in chain.axis_masks] == [[False, True, False, False, True, False],
+                                                     [False, False, False, False, False, True]]
+    assert chain.held_axes == ["x", "z", "roll"]
+    path, _ = drive
+    report = calibrate_drive(path, tmp_path / "report.json", chain, SETTINGS, DriveOptions(), CPU)
+    proposed = report["quality"]["proposed_correction"]
+    # per frame the held roll stays exactly 0 (Rz(yaw) @ Ry(pitch) has no roll); the SE(3) mean of the frames mixes
+    # pitch and yaw only at second order (their product, under 0.1 degree here)
+    for frame in report["frames"]["per_frame"]:
+        assert abs(frame["correction"]["rotation_deg"][0]) < 1e-9
+    assert abs(proposed["rotation_deg"][0]) < 0.1
+    u = report["uncertainty"]
+    assert u["held_axes"] == ["x", "z", "roll"]
+    assert u["spread_translation_cm"][0] is None and u["spread_translation_cm"][2] is None
+    assert u["spread_rotation_deg"][0] is None and u["spread_translation_cm"][1] is not None
+    assert any("no model of the chain learned x, z, roll" in w for w in report["warnings"])
+    assert [m["applied_axes"] for m in report["models"]] == [["y", "pitch"], ["yaw"]]
+
+
+def test_a_chain_that_learned_nothing_returns_the_initial_guess_exactly(drive, models, tmp_path):
+    chain = _chain(_rewrite_validation(models, tmp_path / "models", {}))
+    assert chain.held_axes == list(AXES)
+    path, _ = drive
+    report = calibrate_drive(path, tmp_path / "report.json", chain, SETTINGS, DriveOptions(), CPU)
+    np.testing.assert_array_equal(report["result"]["T_cam_lidar"], report["initial"]["T_cam_lidar"])
+    assert report["quality"]["proposed_correction"]["translation_norm_cm"] < 1e-9
+
+
+def test_a_model_file_without_validation_figures_is_refused(models, tmp_path):
+    state = torch.load(next(models.rglob("model.pt")), weights_only=False)
+    del state["validation"]
+    torch.save(state, tmp_path / "old.pt")
+    with pytest.raises(InputError, match=r"old\.pt: not a calibpipe model file of this version \(missing validation"):
+        load_model(tmp_path / "old.pt", CPU)
 
 
 def test_initial_file_overrides_tf_static(drive, models, tmp_path):

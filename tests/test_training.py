@@ -92,6 +92,11 @@ def test_killed_training_resumes_from_its_last_checkpoint(tmp_path: Path) -> Non
     assert [r["epoch"] for r in lines] == [1, 2, 3, 4]
     assert all(r["val_mean_rotation_deg"] > 0 and r["val_x_cm"] > 0 for r in lines)  # scored on the fixed val set
     assert (entry / "model.pt").is_file() and (entry / "manifest.json").is_file()
+    validation = torch.load(entry / "model.pt", weights_only=False)["validation"]  # what calibrate's axis mask reads
+    assert validation["error"] == {"x": lines[-1]["val_x_cm"], "y": lines[-1]["val_y_cm"], "z": lines[-1]["val_z_cm"],
+                                   "roll": lines[-1]["val_roll_deg"], "pitch": lines[-1]["val_pitch_deg"],
+                                   "yaw": lines[-1]["val_yaw_deg"]}
+    assert set(validation["baseline"]) == set(validation["error"]) and all(v > 0 for v in validation["baseline"].values())
     import cv2
 
     curves = cv2.imread(str(entry / "curves.png"))

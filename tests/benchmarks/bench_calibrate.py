@@ -30,12 +30,14 @@ from pipeline.calibration import DriveOptions, calibrate_drive
 from pipeline.config import load_config
 from pipeline.drive_reader import DriveReader
 from pipeline.model.lccnet import LCCNet
-from pipeline.model_chain import ModelChain, load_model
+from pipeline.model_chain import AXES, ModelChain, load_model
 from pipeline.pairing import pair_nearest
 from pipeline.synth.drive import write_drive
 from pipeline.training import model_file
 
 REPO = Path(__file__).resolve().parents[2]
+# untrained models with validation figures that let them move every axis: the benchmark times the whole path
+ALL_AXES_LEARNED = {"error": {axis: 0.0 for axis in AXES}, "baseline": {axis: 1.0 for axis in AXES}}
 
 
 def best_of(repeat: int, run) -> float:
@@ -63,9 +65,10 @@ def main() -> None:
         for i, stage in enumerate(config.stages):
             torch.manual_seed(i)
             path = tmp / f"{stage.name}.pt"
-            torch.save(model_file(LCCNet.from_config(config, load_rgb_weights=False), stage, "bench", config), path)
+            torch.save(model_file(LCCNet.from_config(config, load_rgb_weights=False), stage, "bench", config,
+                                  ALL_AXES_LEARNED), path)
             models.append(load_model(path, torch.device("cpu")))
-        chain = ModelChain(models)
+        chain = ModelChain(models, settings.min_axis_gain)
 
         def raw() -> None:
             with open(drive, "rb") as f:
