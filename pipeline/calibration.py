@@ -216,9 +216,10 @@ def calibrate_drive(drive: Path, report_path: Path, chain: ModelChain, settings:
                         f"{_shown(gate.before)}, refined {_shown(full['score'])}, paired t {full['t']:.1f}; "
                         f"calibrate.min_score_t is {settings.min_score_t:g}); keeping the initial guess")
     elif gate.choice != "full":
-        warnings.append(f"only the {gate.choice.replace('_', ' ')} of the refinement improves the edge alignment score "
-                        f"clearly (gain {gate.candidates[gate.choice]['gain']:+.4f}, whole refinement "
-                        f"{full['gain']:+.4f}); kept that part")
+        part = (f"a {gate.choice[5:]} step along the refinement" if gate.choice.startswith("step_")
+                else f"the {gate.choice.replace('_', ' ')} of the refinement")
+        warnings.append(f"{part} improves the edge alignment score most (gain "
+                        f"{gate.candidates[gate.choice]['gain']:+.4f}, whole refinement {full['gain']:+.4f}); kept that")
     proposed = correction_section(T_initial, estimate.T)
     widest = chain.widest
     if (max(np.abs(proposed["translation_cm"])) > widest.max_translation_m * 100.0

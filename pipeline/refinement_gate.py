@@ -1,10 +1,12 @@
 """The score gate of calibrate: keep a refinement (or the part of it) only when the drive says it aligns better.
 
-Candidates (:func:`refinement_candidates`): the whole refinement ``T_refined``, its rotation alone and its translation
-alone. With the correction ``Delta = T_refined @ inv(T_initial)`` (a transform of the camera frame, see
-:mod:`pipeline.geometry`), rotation alone is ``[R_Delta | 0] @ T_initial`` and translation alone
-``[I | t_Delta] @ T_initial``; a refinement that gets the rotation right and the translation wrong can keep the
-good half.
+Candidates (:func:`refinement_candidates`): the whole refinement ``T_refined``, shorter steps along it, its rotation
+alone and its translation alone. With the correction ``Delta = T_refined @ inv(T_initial)`` (a transform of the camera
+frame, see :mod:`pipeline.geometry`), the step of fraction ``s`` (:data:`STEP_FRACTIONS`; candidate ``step_<s>``) is
+``[exp(s log R_Delta) | s t_Delta] @ T_initial``, rotation alone is ``[R_Delta | 0] @ T_initial`` and translation
+alone ``[I | t_Delta] @ T_initial``. A refinement that gets the rotation right and the translation wrong can keep the
+good half; one that overshoots (an under-trained network often predicts the right direction with the wrong size)
+can keep part of the way.
 
 Each candidate is scored on every used frame (:func:`pipeline.alignment_score.frame_scores`) and compared with the
 initial guess *frame by frame* on the frames where both scores are defined: the mean gain ``d = s_candidate -
@@ -23,20 +25,29 @@ import numpy as np
 from pipeline.alignment_score import frame_scores
 from pipeline.camera import PinholeCamera
 from pipeline.geometry import invert_transform
+from pipeline.se3_stats import so3_exp, so3_log
 
-__all__ = ["CANDIDATES", "GateDecision", "refinement_candidates", "decide"]
+__all__ = ["CANDIDATES", "STEP_FRACTIONS", "GateDecision", "refinement_candidates", "decide"]
 
-CANDIDATES = ("full", "rotation_only", "translation_only")
+STEP_FRACTIONS = (0.75, 0.5, 0.25)  # shorter steps along the refinement that are scored too
+CANDIDATES = ("full", *(f"step_{s:g}" for s in STEP_FRACTIONS), "rotation_only", "translation_only")
 
 
 def refinement_candidates(T_initial: np.ndarray, T_refined: np.ndarray) -> dict[str, np.ndarray]:
-    """The initial guess and the three candidates of the module docstring, by name."""
+    """The initial guess and the candidates of the module docstring (:data:`CANDIDATES`), by name."""
     delta = T_refined @ invert_transform(T_initial)
     rotation_only, translation_only = np.eye(4), np.eye(4)
     rotation_only[:3, :3] = delta[:3, :3]
     translation_only[:3, 3] = delta[:3, 3]
-    return {"initial": T_initial, "full": T_refined, "rotation_only": rotation_only @ T_initial,
-            "translation_only": translation_only @ T_initial}
+    out = {"initial": T_initial, "full": T_refined}
+    phi = so3_log(delta[:3, :3])
+    for fraction in STEP_FRACTIONS:
+        step = np.eye(4)
+        step[:3, :3] = so3_exp(fraction * phi)
+        step[:3, 3] = fraction * delta[:3, 3]
+        out[f"step_{fraction:g}"] = step @ T_initial
+    out.update(rotation_only=rotation_only @ T_initial, translation_only=translation_only @ T_initial)
+    return out
 
 
 @dataclass(frozen=True)

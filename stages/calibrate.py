@@ -10,7 +10,7 @@ The cached stage ``calibrate`` (``<workdir>/calibrate/<key>/``) reads ``calibrat
 ``threads``, which do not change results) and its upstream ``synth`` and every ``train.<range>``. It calibrates every
 drive of the synthetic world into ``reports/`` and, since those drives come with their truth, writes
 ``truth.json``: per drive the initial and final errors against the true extrinsic (per axis, cm and degrees) and
-whether the reported spread covers the final error; ``metrics.json`` (also the manifest summary) holds their means
+whether the reported spread covers the final error (on the axes the chain moved; held axes claim no spread); ``metrics.json`` (also the manifest summary) holds their means
 over the drives (mean absolute error over the three axes, initial and final).
 """
 
@@ -30,12 +30,12 @@ from pipeline.calibration_batch import calibrate_batch, calibrate_one, expand_dr
 from pipeline.config import Config, to_plain
 from pipeline.errors import StageError
 from pipeline.geometry import invert_transform, matrix_to_euler_xyz
-from pipeline.model_chain import find_model_files
+from pipeline.model_chain import AXES, find_model_files
 from pipeline.runner import Pipeline, StageRun, StageSpec
 from pipeline.training import MODEL
 from stages.train import stage_name
 
-VERSION = 1
+VERSION = 2  # 2: truth.json rows name the held axes; the spread check skips them
 UNHASHED = ("jobs", "backend", "threads")
 log = logging.getLogger("calibpipe")
 
@@ -63,11 +63,13 @@ def _truth_row(report_path: Path, truth_path: Path) -> dict:
     T_true = np.array(truth["T_cam_lidar"]["matrix"])
     initial = _axis_errors(np.array(report["initial"]["T_cam_lidar"]), T_true)
     final = _axis_errors(np.array(report["result"]["T_cam_lidar"]), T_true)
-    spread = report["uncertainty"]
-    covered = bool(np.all(np.abs(final["translation_cm"]) <= 3 * np.array(spread["spread_translation_cm"]))
-                   and np.all(np.abs(final["rotation_deg"]) <= 3 * np.array(spread["spread_rotation_deg"])))
+    u = report["uncertainty"]
+    errors = np.abs(np.concatenate([final["translation_cm"], final["rotation_deg"]]))
+    spreads = u["spread_translation_cm"] + u["spread_rotation_deg"]  # null on a held axis (and where undefined)
+    covered = all(spread is not None and error <= 3 * spread
+                  for axis, error, spread in zip(AXES, errors, spreads) if axis not in u["held_axes"])
     return {"drive": truth["drive"], "initial_error": initial, "final_error": final, "accepted": report["quality"]["accepted"],
-            "spread_covers_final_error_3sigma": covered,
+            "held_axes": u["held_axes"], "spread_covers_final_error_3sigma": covered,
             "initial_mean_abs": [float(np.mean(np.abs(initial["translation_cm"]))), float(np.mean(np.abs(initial["rotation_deg"])))],
             "final_mean_abs": [float(np.mean(np.abs(final["translation_cm"]))), float(np.mean(np.abs(final["rotation_deg"])))]}
 

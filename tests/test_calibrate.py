@@ -27,6 +27,7 @@ from pipeline.errors import InputError
 from pipeline.geometry import invert_transform
 from pipeline.model.lccnet import LCCNet
 from pipeline.model_chain import ModelChain, load_model
+from pipeline.refinement_gate import CANDIDATES
 from pipeline.synth.drive import write_drive
 from pipeline.tf_tree import TransformTreeError
 from pipeline.training import model_file
@@ -104,7 +105,7 @@ def test_report_of_a_synthetic_drive(drive, models, tmp_path):
     assert 0 < report["uncertainty"]["inlier_fraction"] <= 1
     # the gate: the result is the refined estimate only when it scores higher; otherwise exactly the initial guess
     q = report["quality"]
-    assert set(q["candidates"]) == {"full", "rotation_only", "translation_only"}
+    assert set(q["candidates"]) == set(CANDIDATES)
     passing = {name: c["gain"] for name, c in q["candidates"].items()
                if c["gain"] is not None and c["gain"] > 0 and c["t"] is not None and c["t"] >= SETTINGS.min_score_t}
     assert report["result"]["refined"] == (max(passing, key=passing.get) if passing else None)

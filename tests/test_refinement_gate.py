@@ -3,7 +3,7 @@
 import numpy as np
 
 from pipeline.geometry import euler_xyz_to_matrix, invert_transform, make_transform
-from pipeline.refinement_gate import _paired, decide, refinement_candidates
+from pipeline.refinement_gate import CANDIDATES, _paired, decide, refinement_candidates
 from tests.test_alignment_score import CAMERA, _rectangle_image, _rectangle_points
 
 from pipeline.alignment_score import edge_map
@@ -18,6 +18,14 @@ def test_candidates_split_the_correction_in_the_camera_frame():
     np.testing.assert_allclose(c["translation_only"], t @ T_initial, atol=1e-12)
     np.testing.assert_allclose(c["full"], t @ R @ T_initial, atol=0)
     np.testing.assert_array_equal(c["initial"], T_initial)
+    # a step of fraction s: the same rotation axis at s times the angle (two half turns make the whole), s times the
+    # offset
+    half = c["step_0.5"] @ invert_transform(T_initial)
+    np.testing.assert_allclose(half[:3, :3] @ half[:3, :3], (t @ R)[:3, :3], atol=1e-12)
+    np.testing.assert_allclose(half[:3, 3], 0.5 * (t @ R)[:3, 3], atol=1e-15)
+    quarter = c["step_0.25"] @ invert_transform(T_initial)
+    np.testing.assert_allclose(np.linalg.matrix_power(quarter[:3, :3], 4), (t @ R)[:3, :3], atol=1e-12)
+    assert list(c) == ["initial", *CANDIDATES]
 
 
 def test_paired_statistics_exact():
@@ -71,3 +79,12 @@ def test_a_tiny_gain_needs_the_threshold():
     T_initial = make_transform(np.eye(3), [0.004, 0.0, 0.0])
     frames = _frames(np.eye(4))
     assert decide(frames, CAMERA, T_initial, np.eye(4), min_gain=0.5, min_t=0.0).choice is None
+
+
+def test_an_overshooting_refinement_keeps_the_part_of_the_way_that_scores_best():
+    """The initial guess is 2 degrees off in pitch; the "refinement" turns 4 degrees: half of it lands on the truth."""
+    T_initial = make_transform(euler_xyz_to_matrix(0.0, np.deg2rad(2.0), 0.0), [0.0, 0.0, 0.0])
+    T_refined = make_transform(euler_xyz_to_matrix(0.0, np.deg2rad(-2.0), 0.0), [0.0, 0.0, 0.0])
+    decision = decide(_frames(np.eye(4)), CAMERA, T_initial, T_refined, min_gain=0.0, min_t=3.0)
+    assert decision.choice == "step_0.5"
+    np.testing.assert_allclose(decision.T, np.eye(4), atol=1e-12)
