@@ -60,7 +60,7 @@ from pipeline.pointcloud2 import (
     UINT16,
     UINT32,
     cloud_to_array,
-    xyz_float32,
+    finite_xyz_float32,
 )
 from pipeline.ros2_schemas import ns_from_time_msg
 from pipeline.ros2_transforms import rigid_from_tf_message, transform_msg_to_rigid
@@ -190,13 +190,14 @@ def _foxglove_pose(msg: Any) -> np.ndarray | None:
     return None if np.array_equal(T, np.eye(4)) else T
 
 
-def cloud_xyz(msg: Any, type_name: str) -> np.ndarray:
-    """``(N, 3)`` float32 coordinates in the cloud's frame of a PointCloud2 (ROS 1 or 2) or foxglove.PointCloud."""
+def cloud_xyz(msg: Any, type_name: str) -> tuple[np.ndarray, int]:
+    """``((M, 3) float32, dropped)``: the finite points' coordinates in the cloud's frame of a PointCloud2 (ROS 1 or 2)
+    or foxglove.PointCloud, and the number of points with a NaN or infinite coordinate left out."""
     if type_name != "foxglove.PointCloud":
-        return xyz_float32(cloud_to_array(msg))
-    xyz = xyz_float32(_foxglove_points(msg))
+        return finite_xyz_float32(cloud_to_array(msg))
+    xyz, dropped = finite_xyz_float32(_foxglove_points(msg))
     T = _foxglove_pose(msg)
-    return xyz if T is None else transform_points(T, xyz.astype(np.float64)).astype(np.float32)
+    return (xyz if T is None else transform_points(T, xyz.astype(np.float64)).astype(np.float32)), dropped
 
 
 def _raw_bgr(height: int, width: int, encoding: str, step: int, data: bytes) -> np.ndarray:

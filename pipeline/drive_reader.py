@@ -82,7 +82,6 @@ from pipeline.drive_messages import (
     transforms,
 )
 from pipeline.errors import InputError
-from pipeline.pointcloud2 import finite_mask
 
 __all__ = [
     "DriveError",
@@ -109,8 +108,6 @@ _KIND_LABELS = {
 }
 _KIND_OPTIONS = {"cloud": "--lidar-topic", "image": "--image-topic", "camera_info": "--camera-info-topic"}
 _STAMPED_KINDS = ("cloud", "image", "camera_info")
-_XYZ_ROW = np.dtype([("x", np.float32), ("y", np.float32), ("z", np.float32)])  # one row of an (n, 3) float32 array
-_ROW_BYTES = np.dtype("V12")  # the same row as opaque bytes
 
 MessageTuple = tuple[Schema | None, Channel, Message]
 
@@ -597,15 +594,9 @@ class DriveReader:
         decoded, type_name, family = self._decode(topic, index, item)
         stamp = self._stamp(topic, index, item, decoded, family)
         try:
-            xyz = cloud_xyz(decoded, type_name)
+            xyz, dropped = cloud_xyz(decoded, type_name)
         except ValueError as exc:
             raise DriveError(f"{self.path}: cloud {index} of topic {topic}: {exc}") from exc
-        # On an (n, 3) array finite_mask's row reduction and boolean row indexing are ~10x slower than on one
-        # record per row: the mask is taken on x/y/z records, the rows are kept as 12-byte blobs.
-        finite = finite_mask(xyz.view(_XYZ_ROW).reshape(-1))
-        dropped = int(finite.size - np.count_nonzero(finite))
-        if dropped:
-            xyz = xyz.view(_ROW_BYTES).reshape(-1)[finite].view(np.float32).reshape(-1, 3)
         return Cloud(stamp, xyz, dropped)
 
     def images(self, topic: str, indices: Iterable[int]) -> Iterator[CameraImage | None]:

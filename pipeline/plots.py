@@ -8,7 +8,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-COLOURS = [(200, 60, 30), (30, 140, 30), (30, 30, 200), (160, 30, 160), (20, 140, 200), (90, 90, 90)]  # BGR
+COLOURS = [(200, 60, 30), (30, 140, 30), (30, 30, 200), (160, 30, 160), (20, 140, 200), (90, 90, 90),
+           (0, 200, 200), (120, 60, 0), (0, 90, 160), (200, 0, 120), (60, 160, 120), (0, 0, 0)]  # BGR, all distinct
 
 
 def plot_curves(history: list[dict], keys: list[str], path: Path, title: str = "", size: tuple[int, int] = (720, 420)) -> None:

@@ -65,6 +65,7 @@ __all__ = [
     "dtype_from_fields",
     "cloud_to_array",
     "xyz_float32",
+    "finite_xyz_float32",
     "finite_mask",
     "fields_from_dtype",
     "make_cloud_message",
@@ -182,28 +183,46 @@ def _xyz_fields(points: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]
     return columns  # type: ignore[return-value]
 
 
+def _native_triplets(points: np.ndarray) -> np.ndarray | None:
+    """The x, y, z of each point as one opaque 12-byte record (a strided view, no copy) when they are adjacent native
+    float32 (every driver layout on a little-endian host), else None."""
+    _xyz_fields(points)
+    (tx, ox), (ty, oy), (tz, oz) = (points.dtype.fields[axis][:2] for axis in ("x", "y", "z"))
+    if not (tx == ty == tz == np.dtype(np.float32) and (oy, oz) == (ox + 4, ox + 8)):
+        return None
+    triplet = np.dtype({"names": ["xyz"], "formats": ["V12"], "offsets": [ox], "itemsize": points.dtype.itemsize})
+    return points.reshape(-1).view(triplet)["xyz"]
+
+
 def xyz_float32(points: np.ndarray) -> np.ndarray:
     """``(N, 3)`` native float32 coordinates of a structured point array (a fresh, writable array).
 
-    NaNs are kept; combine with :func:`finite_mask` to drop invalid points."""
+    NaNs are kept; :func:`finite_xyz_float32` drops invalid points while copying."""
+    triplets = _native_triplets(points)
+    if triplets is not None:
+        # one strided copy of raw 12-byte records viewed as float32: ~2x faster than three 4-byte column copies when
+        # point_step is unaligned, and 5x faster again than a float copy of the same triplets
+        return np.ascontiguousarray(triplets).view(np.float32).reshape(-1, 3)
     x, y, z = _xyz_fields(points)
-    (tx, ox), (ty, oy), (tz, oz) = (points.dtype.fields[axis][:2] for axis in ("x", "y", "z"))
-    if tx == ty == tz and tx.kind == "f" and tx.itemsize == 4 and (oy, oz) == (ox + 4, ox + 8):
-        # x, y, z adjacent (every driver layout): one strided copy of 12-byte triplets, ~2x faster than
-        # three 4-byte column copies when point_step is unaligned; in native byte order the triplets are copied as
-        # raw 12-byte records and viewed as float32 (5x faster again than a float copy of the same triplets).
-        native = tx == np.dtype(np.float32)
-        triplet = np.dtype({"names": ["xyz"], "formats": ["V12" if native else (tx, (3,))], "offsets": [ox],
-                            "itemsize": points.dtype.itemsize})
-        selected = points.reshape(-1).view(triplet)["xyz"]
-        if native:
-            return np.ascontiguousarray(selected).view(np.float32).reshape(-1, 3)
-        return np.array(selected, dtype=np.float32)
     out = np.empty((x.size, 3), dtype=np.float32)
     out[:, 0] = x.reshape(-1)
     out[:, 1] = y.reshape(-1)
     out[:, 2] = z.reshape(-1)
     return out
+
+
+def finite_xyz_float32(points: np.ndarray) -> tuple[np.ndarray, int]:
+    """``((M, 3) native float32, dropped)``: the coordinates of the points whose x, y and z are all finite, and how many
+    were not. The mask is taken on the message's own fields and the kept points are gathered from it in one copy
+    (no intermediate (N, 3) array), which halves the cost of reading a cloud from an uncompressed file."""
+    finite = finite_mask(points)
+    dropped = int(finite.size - np.count_nonzero(finite))
+    triplets = _native_triplets(points)
+    if triplets is None:
+        xyz = xyz_float32(points)
+        return (xyz[finite] if dropped else xyz), dropped
+    kept = triplets[finite] if dropped else np.ascontiguousarray(triplets)
+    return kept.view(np.float32).reshape(-1, 3), dropped
 
 
 def finite_mask(points: np.ndarray) -> np.ndarray:

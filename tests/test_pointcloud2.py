@@ -22,6 +22,7 @@ from pipeline.pointcloud2 import (
     fields_from_dtype,
     finite_mask,
     make_cloud_message,
+    finite_xyz_float32,
     xyz_float32,
 )
 
@@ -122,6 +123,23 @@ def test_big_endian_flag_selects_byte_order():
     xyz = xyz_float32(arr)
     assert xyz.dtype == np.dtype(np.float32) and xyz.dtype.isnative
     np.testing.assert_array_equal(xyz, np.array([p[:3] for p in LIVOX_POINTS], np.float32))
+
+
+@pytest.mark.parametrize("order", ["<", ">"], ids=["native", "big-endian"])
+def test_finite_xyz_drops_non_finite_points_in_one_copy(order):
+    nan, inf = float("nan"), float("inf")
+    points = [(1.5, -2.0, 3.25, 10.0, 7, 1, 0.5), (nan, 0.0, 1.0, 11.0, 0, 2, 0.6), (4.0, inf, 1.0, 12.0, 0, 3, 0.7),
+              (0.5, 0.25, -1.0, 13.0, 9, 4, 0.8), (1.0, 2.0, -inf, 14.0, 0, 5, 0.9)]
+    data = _pack(LIVOX_STRUCT, points, order=order)
+    arr = cloud_to_array(_cloud(LIVOX_FIELDS, 26, data, width=5, is_bigendian=order == ">"))
+    xyz, dropped = finite_xyz_float32(arr)
+    assert dropped == 3 and xyz.dtype == np.dtype(np.float32) and xyz.dtype.isnative and xyz.flags.c_contiguous
+    np.testing.assert_array_equal(xyz, np.array([points[0][:3], points[3][:3]], np.float32))
+    xyz[0, 0] = 99.0  # a fresh array, never a view into the message
+    assert cloud_to_array(_cloud(LIVOX_FIELDS, 26, data, width=5, is_bigendian=order == ">"))["x"][0] == 1.5
+    clean, none_dropped = finite_xyz_float32(arr[[0, 3]])
+    assert none_dropped == 0
+    np.testing.assert_array_equal(clean, np.array([points[0][:3], points[3][:3]], np.float32))
 
 
 def test_row_step_padding_is_skipped():
