@@ -214,7 +214,7 @@ def xyz_float32(points: np.ndarray) -> np.ndarray:
 def finite_xyz_float32(points: np.ndarray) -> tuple[np.ndarray, int]:
     """``((M, 3) native float32, dropped)``: the coordinates of the points whose x, y and z are all finite, and how many
     were not. The mask is taken on the message's own fields and the kept points are gathered from it in one copy
-    (no intermediate (N, 3) array), which halves the cost of reading a cloud from an uncompressed file."""
+    (no intermediate (N, 3) array; measured no faster than copy-then-filter, but one path for every reader)."""
     finite = finite_mask(points)
     dropped = int(finite.size - np.count_nonzero(finite))
     triplets = _native_triplets(points)
