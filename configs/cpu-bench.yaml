@@ -1,7 +1,8 @@
-# A learning benchmark for a CPU: about 40 minutes for `calibpipe --config cpu-bench train --all-stages` on 2 cores
-# (train.threads 1), the paper's chain of ranges 100 cm / 10 deg -> 50 cm / 5 deg -> 20 cm / 2 deg on a synthetic world
-# five times the tiny one, at the tiny network size. `calibpipe --config cpu-bench experiment scl` adds the SCL-off
-# variants (a few minutes each: without the b^3 composition an epoch holds 4x fewer samples).
+# A learning benchmark for a CPU: `calibpipe --config cpu-bench train --all-stages` took 49 minutes on 2 cores
+# (train.threads 1; other trainings shared the cores for part of it), the paper's chain of ranges 100 cm / 10 deg ->
+# 50 cm / 5 deg -> 20 cm / 2 deg on a synthetic world five times the tiny one, at the tiny network size.
+# `calibpipe --config cpu-bench experiment scl` adds the SCL-off variants (about 15 minutes each: without the b^3
+# composition an epoch holds 4x fewer samples).
 # Keys not given here keep the defaults of configs/default.yaml. Measured figures: README, "Status".
 
 synth:

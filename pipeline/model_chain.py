@@ -31,14 +31,14 @@ import torch
 from pipeline.camera import PinholeCamera
 from pipeline.config import config_from_dict
 from pipeline.errors import ConfigError, InputError
-from pipeline.evaluation import chain
+from pipeline.evaluation import AXES_R, AXES_T, chain
 from pipeline.model.lccnet import LCCNet
 from pipeline.precompute import resize_rgb
 
 __all__ = ["AXES", "ModelFileError", "TrainedModel", "ModelChain", "load_model", "find_model_files"]
 
 MODEL_FILE = "model.pt"
-AXES = ("x", "y", "z", "roll", "pitch", "yaw")  # order of the six booleans of an axis mask
+AXES = AXES_T + AXES_R  # x, y, z, roll, pitch, yaw: the order of the six booleans of an axis mask
 
 
 class ModelFileError(InputError):

@@ -39,9 +39,11 @@ from pipeline import distributed, store
 from pipeline.composition import compose, compose_perturbations, sample_rotations, sample_translations
 from pipeline.config import Config, StageRange, to_plain
 from pipeline.depth import CameraTensor, network_depth
+from pipeline.evaluation import AXES_R, AXES_T, corrections, residual_errors
 from pipeline.losses import scl, total_loss
 from pipeline.model.lccnet import LCCNet
 from pipeline.plots import plot_curves
+from pipeline.precompute import perturbation_matrices
 from pipeline.progress import progress_bar
 
 CHECKPOINT = "checkpoint.pt"
@@ -189,8 +191,6 @@ def training_step(network: torch.nn.Module, frames: FrameSet, items: np.ndarray,
 
 def _validation_set(inputs_path: Path, stage: StageRange) -> tuple[zarr.Group, np.ndarray, np.ndarray]:
     """``(inputs, rows, H)``: the validation rows of ``inputs.zarr`` and the stage's fixed perturbations of them."""
-    from pipeline.precompute import perturbation_matrices
-
     inputs = zarr.open_group(str(inputs_path), mode="r")
     rows = inputs["splits/val"][:]
     H = perturbation_matrices(inputs[f"eval/{stage.name}/val/perturbation"][:]) if len(rows) else np.zeros((0, 4, 4))
@@ -198,17 +198,19 @@ def _validation_set(inputs_path: Path, stage: StageRange) -> tuple[zarr.Group, n
 
 
 def _axis_means(errors: dict[str, np.ndarray]) -> dict[str, float]:
-    from pipeline.evaluation import AXES_R, AXES_T
-
-    out = {f"val_{axis}_cm": float(errors["translation_cm"][:, i].mean()) for i, axis in enumerate(AXES_T)}
-    out.update({f"val_{axis}_deg": float(errors["rotation_deg"][:, i].mean()) for i, axis in enumerate(AXES_R)})
+    """Mean absolute error per axis name (x, y, z in cm; roll, pitch, yaw in degrees)."""
+    out = {axis: float(errors["translation_cm"][:, i].mean()) for i, axis in enumerate(AXES_T)}
+    out.update({axis: float(errors["rotation_deg"][:, i].mean()) for i, axis in enumerate(AXES_R)})
     return out
+
+
+def _metric_key(axis: str) -> str:
+    """The ``metrics.jsonl`` key of an axis's validation error: ``val_x_cm`` ... ``val_yaw_deg``."""
+    return f"val_{axis}_{'cm' if axis in AXES_T else 'deg'}"
 
 
 def validation_errors(model: LCCNet, inputs_path: Path, stage: StageRange, batch_size: int) -> dict[str, float]:
     """Mean absolute per-axis errors on the stage's fixed validation perturbations (precomputed depth images)."""
-    from pipeline.evaluation import corrections, residual_errors
-
     inputs, rows, H = _validation_set(inputs_path, stage)
     if len(rows) == 0:
         return {}
@@ -217,7 +219,7 @@ def validation_errors(model: LCCNet, inputs_path: Path, stage: StageRange, batch
     device = next(model.parameters()).device
     errors = residual_errors(np.einsum("nij,njk->nik", corrections(model, rgb.to(device), depth.to(device), batch_size), H))
     model.train()
-    out = _axis_means(errors)
+    out = {_metric_key(axis): value for axis, value in _axis_means(errors).items()}
     out["val_mean_translation_cm"] = float(errors["translation_cm"].mean())
     out["val_mean_rotation_deg"] = float(errors["rotation_deg"].mean())
     return out
@@ -227,15 +229,13 @@ def validation_summary(history: list[dict], inputs_path: Path, stage: StageRange
     """What ``model.pt`` records of the final model's validation: ``{"error": {axis: value}, "baseline": {axis:
     value}}`` with axes ``x, y, z`` (cm) and ``roll, pitch, yaw`` (degrees), ``error`` from the last epoch and
     ``baseline`` the no-correction error of the same perturbations; ``{}`` without a validation split."""
-    from pipeline.evaluation import residual_errors
-
     _, rows, H = _validation_set(inputs_path, stage)
     if len(rows) == 0 or not history:
         return {}
     baseline = _axis_means(residual_errors(H))
-    name = {key: key.split("_")[1] for key in baseline}
-    return {"error": {name[k]: history[-1][k] for k in baseline if k in history[-1]},
-            "baseline": {name[k]: round(v, 4) for k, v in baseline.items()}}
+    last = history[-1]
+    return {"error": {axis: last[_metric_key(axis)] for axis in baseline if _metric_key(axis) in last},
+            "baseline": {axis: round(value, 4) for axis, value in baseline.items()}}
 
 
 def _write_metrics(path: Path, history: list[dict]) -> None:

@@ -10,8 +10,9 @@ The cached stage ``calibrate`` (``<workdir>/calibrate/<key>/``) reads ``calibrat
 ``threads``, which do not change results) and its upstream ``synth`` and every ``train.<range>``. It calibrates every
 drive of the synthetic world into ``reports/`` and, since those drives come with their truth, writes
 ``truth.json``: per drive the initial and final errors against the true extrinsic (per axis, cm and degrees) and
-whether the reported spread covers the final error (on the axes the chain moved; held axes claim no spread); ``metrics.json`` (also the manifest summary) holds their means
-over the drives (mean absolute error over the three axes, initial and final).
+whether the reported spread covers the final error (on the axes the chain moved; held axes claim no spread);
+``metrics.json`` (also the manifest summary) holds their means over the drives (mean absolute error over the three
+axes, initial and final).
 """
 
 from __future__ import annotations
