@@ -87,13 +87,21 @@ def _run(run: StageRun) -> dict:
             "mean_points_per_frame": round(offsets[-1] / max(1, len(frames)), 1)}
 
 
+def _stage_ranges(config: Config) -> list[dict]:
+    """What the precompute reads of each stage: its name and ranges, in order (the culling cone and the fixed
+    perturbations). Not its ``epochs``: a longer training must not invalidate the inputs, and with them every
+    trained stage downstream."""
+    return [{"name": s.name, "max_translation_m": s.max_translation_m, "max_rotation_deg": s.max_rotation_deg}
+            for s in config.stages]
+
+
 def specs(config: Config) -> list[StageSpec]:
     return [
         StageSpec(
             name="precompute",
             folder="precompute",
             version=VERSION,
-            config={"precompute": to_plain(config.precompute), "stages": to_plain(config.stages)},
+            config={"precompute": to_plain(config.precompute), "stages": _stage_ranges(config)},
             run=_run,
             upstream=("ingest",),
             description="network inputs, subsampled clouds, fixed evaluation perturbations",

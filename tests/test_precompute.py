@@ -133,3 +133,23 @@ def test_precompute_on_a_tree_built_from_the_real_rellis_example(realdata: Path,
     row_points = int(inputs["offsets"][1] - inputs["offsets"][0])
     assert 4879 <= row_points < 37334
     assert inputs["eval/150cm_20deg/test/depth"].shape == (1, 128, 256)
+
+
+def test_precompute_key_ignores_epochs_but_not_ranges(tmp_path):
+    """Training a stage longer must not invalidate the inputs (and with them every trained stage); its range must."""
+    from pipeline.config import config_from_dict
+    from pipeline.runner import Pipeline
+    from stages import build_specs
+
+    def keys(stages):
+        config = config_from_dict({"stages": stages})
+        pipeline = Pipeline(config, tmp_path, build_specs(config))
+        return [pipeline.key(name) for name in ("precompute", *(f"train.{s['name']}" for s in stages))]
+
+    wide = {"name": "50cm_5deg", "max_translation_m": 0.5, "max_rotation_deg": 5.0, "epochs": 3}
+    narrow = {"name": "20cm_2deg", "max_translation_m": 0.2, "max_rotation_deg": 2.0, "epochs": 3}
+    base = keys([wide, narrow])
+    longer = keys([wide, {**narrow, "epochs": 9}])
+    assert longer[:2] == base[:2] and longer[2] != base[2]  # only the retrained stage changes
+    assert keys([wide, {**narrow, "max_rotation_deg": 1.0}])[0] != base[0]
+    assert keys([wide, {**narrow, "name": "20cm_1deg"}])[0] != base[0]
