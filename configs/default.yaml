@@ -100,6 +100,7 @@ train:
   weight_point_cloud: 0.5
   color_jitter: 0.1
   init_from_previous: true
+  init_weights: null
   seed: 0
   threads: 0
   device: auto

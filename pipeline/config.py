@@ -174,6 +174,7 @@ class TrainConfig:
     weight_point_cloud: float = _field(0.5, FRACTION)  # w_pc: total = (1-w)*pose + w*cloud distance (LCCNet: 0.5)
     color_jitter: float = _field(0.1, NON_NEGATIVE)  # brightness/contrast/saturation jitter (LCCNet: 0.1)
     init_from_previous: bool = True  # initialise each stage from the previous (wider) stage's weights
+    init_weights: str | None = None  # a calibpipe model.pt the first range starts from (fine-tuning); null = fresh
     seed: int = _field(0, NON_NEGATIVE)  # seed of weights, sampling and perturbations
     threads: int = _field(0, NON_NEGATIVE)  # torch CPU threads (0 = torch's default); 1 is robust on a shared machine
     device: Literal["auto", "cpu", "cuda"] = "auto"  # auto = CUDA when available

@@ -2,7 +2,10 @@
 
 Each range is its own cache entry (``<workdir>/train/<key>/``) keyed by that range, ``model``, ``scl``, ``train``
 (except ``train.threads``) and its upstream keys: ``precompute`` (and so everything before it), ``ingest`` (the native
-cameras), and, with ``train.init_from_previous``, the previous (wider) range, whose weights it starts from.
+cameras), and, with ``train.init_from_previous``, the previous (wider) range, whose weights it starts from. With
+``train.init_weights`` the first range starts from that ``model.pt`` instead of fresh weights (fine-tuning, or a
+curriculum across configs); the file's SHA-256 joins that range's key, and a file whose weights do not fit the
+configured network is refused before anything runs.
 Outputs: ``model.pt`` (weights, range, key, architecture, network input), ``metrics.jsonl`` (one line per epoch), ``curves.png`` (the losses
 per epoch) and ``checkpoint.pt`` (written
 atomically every epoch; an interrupted training resumes from it, also when the range was initialised from another).
@@ -10,13 +13,17 @@ atomically every epoch; an interrupted training resumes from it, also when the r
 
 from __future__ import annotations
 
+import hashlib
 import logging
+from pathlib import Path
 
 import click
 import torch
 
 from pipeline.config import Config, to_plain
 from pipeline.errors import StageError
+from pipeline.model.lccnet import LCCNet
+from pipeline.model_chain import ModelFileError, load_model
 from pipeline.runner import StageRun, StageSpec
 from pipeline.training import MODEL, train_stage
 
@@ -35,14 +42,33 @@ def device_for(config: Config) -> torch.device:
     return torch.device("cuda" if wanted in ("cuda", "auto") and torch.cuda.is_available() else "cpu")
 
 
+def init_weights_fingerprint(config: Config) -> dict:
+    """The key material of ``train.init_weights``: its path and SHA-256, after checking that its weights fit the
+    network this config builds (:class:`~pipeline.model_chain.ModelFileError` naming the file otherwise)."""
+    path = Path(config.train.init_weights)
+    trained = load_model(path, torch.device("cpu"))
+    expected = LCCNet.from_config(config, load_rgb_weights=False).state_dict()
+    found = trained.network.state_dict()
+    for name, tensor in expected.items():
+        if name not in found or found[name].shape != tensor.shape:
+            got = tuple(found[name].shape) if name in found else "missing"
+            raise ModelFileError(f"train.init_weights: {path} does not fit this config's network ({name}: {got} in "
+                                 f"the file, {tuple(tensor.shape)} here; check model.* and precompute.input_*)")
+    return {"init_weights": str(path.resolve()), "sha256": hashlib.sha256(path.read_bytes()).hexdigest()}
+
+
 def _runner(index: int):
     def run(run: StageRun) -> dict:
         config = run.config
         stage = config.stages[index]
         previous = run.upstream.get(stage_name(config.stages[index - 1].name)) if index > 0 else None
+        if previous is not None:
+            init = previous / MODEL
+        else:
+            init = Path(config.train.init_weights) if index == 0 and config.train.init_weights else None
         return train_stage(
             run.out_dir, run.upstream["precompute"] / "inputs.zarr", run.upstream["ingest"] / "store.zarr", stage, config,
-            previous / MODEL if previous is not None else None, run.key, device_for(config),
+            init, run.key, device_for(config),
             log=lambda message: log.info("%s: %s", run.name, message),
         )
 
@@ -63,6 +89,7 @@ def specs(config: Config) -> list[StageSpec]:
             config={"stage": to_plain(stage), "model": to_plain(config.model), "scl": to_plain(config.scl), "train": train},
             run=_runner(i),
             upstream=upstream,
+            inputs=(lambda: init_weights_fingerprint(config)) if i == 0 and config.train.init_weights else None,
             resumable=True,
             distributed=True,
             description=f"train the {stage.name} network",

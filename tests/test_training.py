@@ -1,4 +1,5 @@
-"""Training and evaluation: metrics per axis, colour jitter, a training killed with SIGKILL resumes from its checkpoint."""
+"""Training and evaluation: metrics per axis, colour jitter, a training killed with SIGKILL resumes from its checkpoint,
+and a first range started from a given model file (``train.init_weights``)."""
 
 from __future__ import annotations
 
@@ -105,3 +106,39 @@ def test_killed_training_resumes_from_its_last_checkpoint(tmp_path: Path) -> Non
     out, _ = evaluation.communicate(timeout=300)
     assert evaluation.returncode == 0, out
     assert "| after s1 |" in out and "| s1 no correction |" in out
+
+    # train.init_weights: the finished model starts a new first range, which is a new cache entry.
+    tuned = _calibpipe(tmp_path, "--set", f"train.init_weights={entry / 'model.pt'}", "train", "--all-stages")
+    out, _ = tuned.communicate(timeout=300)
+    assert tuned.returncode == 0, out
+    assert f"initialised from {entry / 'model.pt'}" in out
+    assert len([p for p in (tmp_path / "work" / "train").iterdir() if p.is_dir()]) == 2
+    missing = _calibpipe(tmp_path, "--set", "train.init_weights=nowhere/model.pt", "train", "--all-stages")
+    out, _ = missing.communicate(timeout=300)
+    assert missing.returncode == 1 and out.strip().splitlines() == ["error: nowhere/model.pt: no such model file"]
+
+
+def test_init_weights_must_fit_the_configured_network(tmp_path: Path) -> None:
+    from pipeline.config import config_from_dict
+    from pipeline.model.lccnet import LCCNet
+    from pipeline.model_chain import ModelFileError
+    from pipeline.training import model_file
+    from stages.train import init_weights_fingerprint
+
+    def write(config, name: str) -> Path:
+        torch.manual_seed(0)
+        path = tmp_path / name
+        torch.save(model_file(LCCNet.from_config(config), config.stages[0], "k", config, {}), path)
+        return path
+
+    small = {"precompute": {"input_height": 32, "input_width": 48}, "model": {"width_multiplier": 0.25}}
+    config = config_from_dict(small)
+    path = write(config, "fits.pt")
+    first = init_weights_fingerprint(config_from_dict({**small, "train": {"init_weights": str(path)}}))
+    assert first["init_weights"] == str(path.resolve()) and len(first["sha256"]) == 64
+    torch.save({**torch.load(path, weights_only=False), "stage": "other"}, path)  # same weights, new file content
+    assert init_weights_fingerprint(config_from_dict({**small, "train": {"init_weights": str(path)}}))["sha256"] != first["sha256"]
+    wide = write(config_from_dict({**small, "model": {"width_multiplier": 0.5}}), "wide.pt")
+    with pytest.raises(ModelFileError, match=r"train.init_weights: .*wide.pt does not fit this config's network "
+                                             r"\(rgb_encoder.conv1.weight: \(32, 3, 7, 7\) in the file, \(16, 3, 7, 7\) here"):
+        init_weights_fingerprint(config_from_dict({**small, "train": {"init_weights": str(wide)}}))
