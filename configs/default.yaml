@@ -101,6 +101,8 @@ train:
   color_jitter: 0.1
   init_from_previous: true
   init_weights: null
+  pretrain_epochs: 0
+  pretrain_translation_m: 1.5
   seed: 0
   threads: 0
   device: auto

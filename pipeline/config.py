@@ -148,6 +148,8 @@ class ModelConfig:
     width_multiplier: float = _field(1.0, POSITIVE)  # scales every encoder/decoder channel count (1.0 = LCCNet)
     max_displacement: int = _field(4, Range(1, 8))  # correlation search radius; (2d+1)^2 channels (LCCNet: 4)
     feature_stride: Literal[16, 32] = 32  # correlate layer4 (stride 32, LCCNet) or layer3 (16, for small inputs)
+    decoder_context: Literal["none", "lidar", "both"] = "none"
+    # ^ encoder feature maps concatenated to the correlation at the decoder input (PWC-Net style); none = LCCNet
     rgb_weights: str | None = None  # local file with torchvision resnet18 ImageNet weights; null = random init
     dropout: float = _field(0.0, FRACTION)  # dropout before the fully connected head (LCCNet: 0.0)
 
@@ -175,6 +177,8 @@ class TrainConfig:
     color_jitter: float = _field(0.1, NON_NEGATIVE)  # brightness/contrast/saturation jitter (LCCNet: 0.1)
     init_from_previous: bool = True  # initialise each stage from the previous (wider) stage's weights
     init_weights: str | None = None  # a calibpipe model.pt the first range starts from (fine-tuning); null = fresh
+    pretrain_epochs: int = _field(0, NON_NEGATIVE)  # epochs on offsets alone before the first range; 0 = none
+    pretrain_translation_m: float = _field(1.5, POSITIVE)  # per-axis offset range of that pretraining (no rotation), m
     seed: int = _field(0, NON_NEGATIVE)  # seed of weights, sampling and perturbations
     threads: int = _field(0, NON_NEGATIVE)  # torch CPU threads (0 = torch's default); 1 is robust on a shared machine
     device: Literal["auto", "cpu", "cuda"] = "auto"  # auto = CUDA when available
@@ -336,6 +340,21 @@ def _from_mapping(cls: type, data: Any, path: str) -> Any:
 
 # --------------------------------------------------------------------------------------------------
 # Public API
+
+
+PRETRAIN_RANGE = "offsets_pretrain"  # name of the offsets-only range trained before the chain (train.pretrain_epochs)
+
+
+def trained_ranges(config: Config) -> tuple[StageRange, ...]:
+    """Every range a network is trained on: the chain's ``stages``, then, with ``train.pretrain_epochs``, the
+    offsets-only pretraining range (last, so the fixed perturbations of the chain's ranges keep their seeds). The
+    pretraining network only initialises the first range; it is not part of the chain."""
+    t = config.train
+    if t.pretrain_epochs == 0:
+        return config.stages
+    if any(s.name == PRETRAIN_RANGE for s in config.stages):
+        raise ConfigError(f"stages: the name {PRETRAIN_RANGE!r} is reserved for train.pretrain_epochs")
+    return config.stages + (StageRange(PRETRAIN_RANGE, t.pretrain_translation_m, 0.0, t.pretrain_epochs),)
 
 
 def config_from_dict(data: dict | None) -> Config:

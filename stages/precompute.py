@@ -1,6 +1,7 @@
 """Stage ``precompute``: the frame store -> network inputs, subsampled clouds and fixed evaluation perturbations.
 
-Reads ``precompute`` and ``stages`` (the ranges, for culling and the evaluation perturbations). Upstream: ``ingest``.
+Reads ``precompute`` and the trained ranges (``stages`` and the offsets pretraining of ``train.pretrain_*``, for
+culling and the evaluation perturbations). Upstream: ``ingest``.
 Output ``<workdir>/precompute/<key>/inputs.zarr``, for the frames of every split (``M`` frames)::
 
     frames        (M,) int64            the store frame each row comes from
@@ -25,7 +26,7 @@ from zarr.codecs import ZstdCodec
 
 from pipeline import precompute as pc
 from pipeline import store
-from pipeline.config import Config, to_plain
+from pipeline.config import Config, to_plain, trained_ranges
 from pipeline.datasets.frames import SPLITS
 from pipeline.progress import progress
 from pipeline.runner import StageRun, StageSpec
@@ -44,8 +45,9 @@ def _run(run: StageRun) -> dict:
     out = zarr.open_group(str(run.out_dir / INPUTS), mode="w")
     h, w = p.input_height, p.input_width
     out.create_array("rgb", shape=(len(frames), h, w, 3), chunks=(1, h, w, 3), dtype="uint8", compressors=ZstdCodec(level=3))
-    widest_rot = max(np.deg2rad(s.max_rotation_deg) for s in config.stages)
-    widest_t = max(s.max_translation_m for s in config.stages)
+    ranges = trained_ranges(config)
+    widest_rot = max(np.deg2rad(s.max_rotation_deg) for s in ranges)
+    widest_t = max(s.max_translation_m for s in ranges)
     clouds, offsets = [], [0]
     for row, frame in enumerate(progress(frames, total=len(frames), desc="precompute")):
         camera = pc.frame_camera(source, int(frame))
@@ -65,7 +67,7 @@ def _run(run: StageRun) -> dict:
         store.write_array(splits, split, np.array([row_of[int(f)] for f in members], dtype=np.int64))
     csv_dir = run.out_dir / "lccnet"
     csv_dir.mkdir(exist_ok=True)
-    for stage_index, stage in enumerate(config.stages):
+    for stage_index, stage in enumerate(ranges):
         for split_index, split in enumerate(("val", "test")):
             rows = splits[split][:]
             table = pc.fixed_perturbations(len(rows), stage.max_translation_m, stage.max_rotation_deg,
@@ -81,7 +83,7 @@ def _run(run: StageRun) -> dict:
             store.write_array(group, "depth", depth)
             pc.write_lccnet_csv(csv_dir / f"{split}_RT_{stage.name}.csv", frames[rows], table)
     out.attrs.update({"input_size": [h, w], "interpolation": p.interpolation, "max_depth_m": p.max_depth_m,
-                      "subsample": [p.subsample_rate, p.subsample_mode], "stages": [s.name for s in config.stages]})
+                      "subsample": [p.subsample_rate, p.subsample_mode], "stages": [s.name for s in ranges]})
     return {"frames": int(len(frames)), "points": int(offsets[-1]),
             "splits": {s: int(len(r)) for s, r in split_rows.items()},
             "mean_points_per_frame": round(offsets[-1] / max(1, len(frames)), 1)}
@@ -92,7 +94,7 @@ def _stage_ranges(config: Config) -> list[dict]:
     perturbations). Not its ``epochs``: a longer training must not invalidate the inputs, and with them every
     trained stage downstream."""
     return [{"name": s.name, "max_translation_m": s.max_translation_m, "max_rotation_deg": s.max_rotation_deg}
-            for s in config.stages]
+            for s in trained_ranges(config)]
 
 
 def specs(config: Config) -> list[StageSpec]:

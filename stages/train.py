@@ -5,7 +5,10 @@ Each range is its own cache entry (``<workdir>/train/<key>/``) keyed by that ran
 cameras), and, with ``train.init_from_previous``, the previous (wider) range, whose weights it starts from. With
 ``train.init_weights`` the first range starts from that ``model.pt`` instead of fresh weights (fine-tuning, or a
 curriculum across configs); the file's SHA-256 joins that range's key, and a file whose weights do not fit the
-configured network is refused before anything runs.
+configured network is refused before anything runs. With ``train.pretrain_epochs`` a stage ``train.offsets_pretrain``
+first trains a network on offsets alone (``train.pretrain_translation_m`` per axis, no rotation) and the first range
+starts from it; it is not part of the chain (README, "Status": without rotation the sideways offset learns, and with
+``model.decoder_context: lidar`` the first range keeps it).
 Outputs: ``model.pt`` (weights, range, key, architecture, network input), ``metrics.jsonl`` (one line per epoch), ``curves.png`` (the losses
 per epoch) and ``checkpoint.pt`` (written
 atomically every epoch; an interrupted training resumes from it, also when the range was initialised from another).
@@ -20,7 +23,7 @@ from pathlib import Path
 import click
 import torch
 
-from pipeline.config import Config, to_plain
+from pipeline.config import PRETRAIN_RANGE, Config, StageRange, to_plain, trained_ranges
 from pipeline.errors import StageError
 from pipeline.model.lccnet import LCCNet
 from pipeline.model_chain import ModelFileError, load_model
@@ -57,15 +60,26 @@ def init_weights_fingerprint(config: Config) -> dict:
     return {"init_weights": str(path.resolve()), "sha256": hashlib.sha256(path.read_bytes()).hexdigest()}
 
 
-def _runner(index: int):
+def training_order(config: Config) -> list[tuple[StageRange, str | None]]:
+    """Every trained range in training order (the offsets pretraining first, then the chain's ``stages``), each
+    with the train stage whose ``model.pt`` it starts from: the pretraining for the first range, the previous range
+    with ``train.init_from_previous``, else ``None`` (fresh weights, or ``train.init_weights`` for the very first)."""
+    ranges = trained_ranges(config)
+    order, previous = [], None
+    for stage in ranges[len(config.stages):] + config.stages:
+        order.append((stage, previous))
+        starts_next = config.train.init_from_previous or stage.name == PRETRAIN_RANGE
+        previous = stage_name(stage.name) if starts_next else None
+    return order
+
+
+def _runner(stage: StageRange, previous: str | None, first: bool):
     def run(run: StageRun) -> dict:
         config = run.config
-        stage = config.stages[index]
-        previous = run.upstream.get(stage_name(config.stages[index - 1].name)) if index > 0 else None
         if previous is not None:
-            init = previous / MODEL
+            init = run.upstream[previous] / MODEL
         else:
-            init = Path(config.train.init_weights) if index == 0 and config.train.init_weights else None
+            init = Path(config.train.init_weights) if first and config.train.init_weights else None
         return train_stage(
             run.out_dir, run.upstream["precompute"] / "inputs.zarr", run.upstream["ingest"] / "store.zarr", stage, config,
             init, run.key, device_for(config),
@@ -78,21 +92,20 @@ def _runner(index: int):
 def specs(config: Config) -> list[StageSpec]:
     train = {k: v for k, v in to_plain(config.train).items() if k != "threads"}
     out = []
-    for i, stage in enumerate(config.stages):
-        upstream = ("ingest", "precompute")
-        if config.train.init_from_previous and i > 0:
-            upstream += (stage_name(config.stages[i - 1].name),)
+    for i, (stage, previous) in enumerate(training_order(config)):
+        first = i == 0
         out.append(StageSpec(
             name=stage_name(stage.name),
             folder="train",
             version=VERSION,
             config={"stage": to_plain(stage), "model": to_plain(config.model), "scl": to_plain(config.scl), "train": train},
-            run=_runner(i),
-            upstream=upstream,
-            inputs=(lambda: init_weights_fingerprint(config)) if i == 0 and config.train.init_weights else None,
+            run=_runner(stage, previous, first),
+            upstream=("ingest", "precompute") + ((previous,) if previous else ()),
+            inputs=(lambda: init_weights_fingerprint(config)) if first and config.train.init_weights else None,
             resumable=True,
             distributed=True,
-            description=f"train the {stage.name} network",
+            description=("pretrain the first network on offsets alone" if stage.name == PRETRAIN_RANGE
+                         else f"train the {stage.name} network"),
         ))
     return out
 

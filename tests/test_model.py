@@ -405,6 +405,24 @@ def test_lccnet_tiny_shapes(stride, fmap):
     assert model.rgb_encoder(torch.zeros(1, 3, *TINY)).shape == (1, 64 if stride == 16 else 128, *fmap)
 
 
+@pytest.mark.parametrize("context, extra", [("none", 0), ("lidar", 64), ("both", 128)])
+def test_decoder_context_joins_the_correlation(context, extra):
+    """``decoder_context`` concatenates the stride-16 feature maps (64 channels at width 0.25) to the 81 correlation
+    channels; the LiDAR features then reach the head directly, so scaling the depth changes the output even where
+    every correlation is zero (an all-zero RGB feature map)."""
+    torch.manual_seed(0)
+    model = LCCNet(ModelConfig(width_multiplier=0.25, decoder_context=context), TINY, feature_stride=16).eval()
+    assert model.decoder.convs[0].in_channels == 81 + extra
+    assert model.flat_features == (81 + extra + 32 + 32 + 24 + 16 + 8) * 6 * 10
+    _, depth = _inputs(1)
+    zero_rgb = torch.zeros(1, 64, 6, 10)
+    a = model.forward_from_rgb_features(zero_rgb, depth)["translation"]
+    b = model.forward_from_rgb_features(zero_rgb, depth * 2.0)["translation"]
+    assert torch.equal(a, b) == (context == "none")
+    with pytest.raises(ValueError, match="decoder_context"):
+        LCCNet(ModelConfig(width_multiplier=0.25, decoder_context="rgb"), TINY, feature_stride=16)
+
+
 def test_lccnet_lccnet_size_and_parameter_count():
     torch.manual_seed(0)
     model = LCCNet(ModelConfig(), (256, 512))

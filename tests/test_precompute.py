@@ -113,6 +113,15 @@ def test_precompute_stage_on_the_synthetic_world(tmp_path: Path) -> None:
     states = {line.split(maxsplit=1)[0]: line.split(maxsplit=1)[1] for line in changed.stdout.splitlines()}
     assert states["precompute"] == "stale (precompute.interpolation)"
     assert states["ingest"].startswith("cached")
+    # The offsets pretraining gets fixed perturbations too (offsets only); the chain's ranges keep theirs.
+    pretrain = run("--set", "train.pretrain_epochs=2", "--set", "train.pretrain_translation_m=1.0", "precompute")
+    assert pretrain.returncode == 0, pretrain.stderr
+    with_pretrain = zarr.open_group(str(tmp_path / pretrain.stdout.strip().split(": ", 1)[1]), mode="r")
+    table = with_pretrain["eval/offsets_pretrain/val/perturbation"][:]
+    assert table.shape == (len(with_pretrain["splits/val"][:]), 6)
+    assert np.all(table[:, 3:] == 0) and np.all(np.abs(table[:, :3]) <= 1.0) and np.abs(table[:, :3]).max() > 0.5
+    for stage in ("50cm_5deg", "20cm_2deg"):
+        assert np.array_equal(with_pretrain[f"eval/{stage}/test/perturbation"][:], inputs[f"eval/{stage}/test/perturbation"][:])
 
 
 def test_precompute_on_a_tree_built_from_the_real_rellis_example(realdata: Path, tmp_path: Path) -> None:

@@ -142,3 +142,41 @@ def test_init_weights_must_fit_the_configured_network(tmp_path: Path) -> None:
     with pytest.raises(ModelFileError, match=r"train.init_weights: .*wide.pt does not fit this config's network "
                                              r"\(rgb_encoder.conv1.weight: \(32, 3, 7, 7\) in the file, \(16, 3, 7, 7\) here"):
         init_weights_fingerprint(config_from_dict({**small, "train": {"init_weights": str(wide)}}))
+
+
+def test_training_order_puts_the_offsets_pretraining_first_and_outside_the_chain() -> None:
+    from pipeline.config import ConfigError, config_from_dict, trained_ranges
+    from stages.train import training_order
+
+    stages = [{"name": "a", "max_translation_m": 0.5, "max_rotation_deg": 5.0}, {"name": "b", "max_translation_m": 0.2,
+                                                                                  "max_rotation_deg": 2.0}]
+    plain = config_from_dict({"stages": stages})
+    assert [(s.name, p) for s, p in training_order(plain)] == [("a", None), ("b", "train.a")]
+    config = config_from_dict({"stages": stages, "train": {"pretrain_epochs": 7, "pretrain_translation_m": 1.2}})
+    assert [(s.name, p) for s, p in training_order(config)] == [
+        ("offsets_pretrain", None), ("a", "train.offsets_pretrain"), ("b", "train.a")]
+    pretrain = trained_ranges(config)[-1]  # last, so the chain's fixed perturbations keep their seeds
+    assert (pretrain.max_translation_m, pretrain.max_rotation_deg, pretrain.epochs) == (1.2, 0.0, 7)
+    alone = config_from_dict({"stages": stages, "train": {"pretrain_epochs": 7, "init_from_previous": False}})
+    assert [(s.name, p) for s, p in training_order(alone)] == [
+        ("offsets_pretrain", None), ("a", "train.offsets_pretrain"), ("b", None)]
+    clash = config_from_dict({"stages": [{**stages[0], "name": "offsets_pretrain"}], "train": {"pretrain_epochs": 1}})
+    with pytest.raises(ConfigError, match="stages: the name 'offsets_pretrain' is reserved for train.pretrain_epochs"):
+        trained_ranges(clash)
+
+
+def test_offsets_pretraining_initialises_the_first_range_and_stays_out_of_the_chain(tmp_path: Path) -> None:
+    options = ["--set", "train.pretrain_epochs=1", "--set", "stages.0.epochs=1"]
+    train = _calibpipe(tmp_path, *options, "train", "--all-stages")
+    out, _ = train.communicate(timeout=300)
+    assert train.returncode == 0, out
+    assert "train.offsets_pretrain: running" in out
+    entries = {json.loads(p.read_text())["stage"]: p.parent for p in (tmp_path / "work" / "train").glob("*/manifest.json")}
+    assert set(entries) == {"train.offsets_pretrain", "train.s1"}
+    assert f"initialised from work/train/{entries['train.offsets_pretrain'].name}/model.pt" in out
+    state = torch.load(entries["train.offsets_pretrain"] / "model.pt", weights_only=False)
+    assert state["max_rotation_deg"] == 0.0 and state["max_translation_m"] == 1.5
+    evaluation = _calibpipe(tmp_path, *options, "evaluate")
+    out, _ = evaluation.communicate(timeout=300)
+    assert evaluation.returncode == 0, out
+    assert "| after s1 |" in out and "| offsets_pretrain" not in out and "after offsets_pretrain" not in out

@@ -5,6 +5,7 @@ Data flow for an input of ``H x W`` (LCCNet: 256 x 512) at width 1.0 and feature
     rgb (B,3,H,W) in [0,1] -> ImageNet mean/std -> ResNet-18 (layer4)            -> (B,512,H/32,W/32)  f_rgb
     depth (B,1,H,W) = z/80 -> BN-free 1-ch stem + ResNet-18 stages (layer4)       -> (B,512,H/32,W/32)  f_lidar
     correlation(f_rgb, f_lidar, d=4) -> LeakyReLU(0.1)                            -> (B,81,...)
+        [decoder_context "lidar": cat f_lidar (+512 ch), "both": cat f_lidar, f_rgb (+1024); LCCNet: none]
     dense decoder: 5x [conv3x3 (bias) + LeakyReLU(0.1)], outputs 128/128/96/64/32, each output concatenated
         in front of its input                                                     -> (B,529,...)
     flatten (529*8*16 = 67,712) -> dropout -> fc1 512 + LeakyReLU(0.1)            -> fc1 (B,512)
@@ -45,6 +46,12 @@ Deviations from LCCNet's released code (``models/LCCNet.py``), all deliberate:
   LCCNet's ``Res_f1`` default), and the correlation is pure PyTorch (:mod:`pipeline.model.correlation`), not the
   FlowNet2 CUDA extension; same definition and normalisation.
 - ``width_multiplier`` and ``feature_stride=16`` are calibpipe options (1.0 and 32 are LCCNet).
+- ``decoder_context`` (default ``none``, LCCNet) is a calibpipe option: ``lidar`` concatenates the LiDAR feature map
+  to the correlation before the decoder (``both`` the RGB one too), as PWC-Net's flow estimator sees the features
+  beside its cost volume. The correlation alone says how far each cell moved but not how deep it is, and a sideways
+  offset moves near cells more than far ones while the rotation about the vertical axis moves all alike; with the
+  depth features beside it, a network trained first on offsets alone kept the sideways offset when rotations were
+  added (README, "Status"), where LCCNet's decoder traded it for that rotation.
 - The fc1 input size is computed from the input size (``C * ceil(H/s) * ceil(W/s)``), which equals LCCNet's
   hard-coded value at 256 x 512; other sizes are checked at ``forward``.
 """
@@ -76,6 +83,7 @@ DECODER_CHANNELS = (128, 128, 96, 64, 32)  # LCCNet's level-6 dense block at wid
 FC1_FEATURES = 512
 BRANCH_FEATURES = 256
 FEATURE_STRIDES = (16, 32)
+DECODER_CONTEXTS = ("none", "lidar", "both")  # index = how many encoder feature maps join the correlation
 LEAKY_SLOPE = 0.1
 
 
@@ -144,7 +152,12 @@ class LCCNet(nn.Module):
         self.lidar_encoder = LidarResNetEncoder(in_channels=1, width_multiplier=w, num_stages=num_stages)
         self.corr_act = nn.LeakyReLU(LEAKY_SLOPE)
         corr_channels = correlation_channels(self.max_displacement)
-        self.decoder = DenseDecoder(corr_channels, tuple(scaled_channels(c, w) for c in DECODER_CHANNELS))
+        self.decoder_context = str(config.decoder_context)
+        if self.decoder_context not in DECODER_CONTEXTS:
+            raise ValueError(f"decoder_context must be one of {DECODER_CONTEXTS}, got {self.decoder_context!r}")
+        context_channels = self.lidar_encoder.out_channels * DECODER_CONTEXTS.index(self.decoder_context)
+        self.decoder = DenseDecoder(corr_channels + context_channels,
+                                    tuple(scaled_channels(c, w) for c in DECODER_CHANNELS))
 
         self.feature_map_size = (_feature_size(height, feature_stride), _feature_size(width, feature_stride))
         self.flat_features = self.decoder.out_channels * self.feature_map_size[0] * self.feature_map_size[1]
@@ -211,6 +224,8 @@ class LCCNet(nn.Module):
                 f"{tuple(lidar_features.shape)} (pass rgb_index to pair a few images with many depth images)"
             )
         x = self.corr_act(correlation(rgb_features, lidar_features, self.max_displacement))
+        if self.decoder_context != "none":
+            x = torch.cat([x, lidar_features] + ([rgb_features] if self.decoder_context == "both" else []), dim=1)
         x = self.decoder(x)
         x = self.dropout(torch.flatten(x, 1))
         fc1 = self.act(self.fc1(x))

@@ -1,0 +1,45 @@
+# The sideways offset learned on a CPU: `calibpipe --config cpu-offsets train --all-stages` on the cpu-bench world.
+# Two departures from cpu-bench, both from what was measured (README, "Status"): the first network is pretrained on
+# offsets alone (no rotation), because with rotations in the perturbations the network explains every sideways image
+# shift by the rotation about the vertical axis; and the decoder sees the LiDAR features beside the correlation
+# (model.decoder_context: lidar), which is what let the first range keep the offset once rotations came in.
+# SCL is off to fit the budget (without b^3 an epoch is 420 samples instead of 1680).
+# Keys not given here keep the defaults of configs/default.yaml. Measured figures: README, "Status".
+
+synth:
+  sequences: 10  # 600 frames: 420 train, 90 val, 90 test (the cpu-bench world)
+  frames: 60
+  drives: 2
+  drive_frames: 12
+  lidar: both
+  width: 384
+  height: 240
+
+dataset:
+  lidar: vel
+
+precompute:
+  input_height: 96
+  input_width: 160
+
+stages:
+  - {name: 100cm_10deg, max_translation_m: 1.0, max_rotation_deg: 10.0, epochs: 60}
+  - {name: 50cm_5deg, max_translation_m: 0.5, max_rotation_deg: 5.0, epochs: 40}
+  - {name: 20cm_2deg, max_translation_m: 0.2, max_rotation_deg: 2.0, epochs: 40}
+
+model:
+  width_multiplier: 0.25
+  feature_stride: 16
+  decoder_context: lidar
+
+scl:
+  enabled: false
+
+train:
+  batch_size: 16
+  lr: 1.0e-3
+  lr_milestones: []
+  pretrain_epochs: 60  # offsets alone, up to 1.5 m per axis: the sideways offset starts to learn after about 35 epochs
+  pretrain_translation_m: 1.5
+  threads: 1
+  device: cpu
