@@ -1,4 +1,5 @@
-# The sideways offset learned on a CPU: `calibpipe --config cpu-offsets train --all-stages` on the cpu-bench world.
+# The sideways offset learned on a CPU: `calibpipe --config cpu-offsets train --all-stages` on the cpu-bench world
+# (37 minutes on 2 cores, shared for part of it).
 # Two departures from cpu-bench, both from what was measured (README, "Status"): the first network is pretrained on
 # offsets alone (no rotation), because with rotations in the perturbations the network explains every sideways image
 # shift by the rotation about the vertical axis; and the decoder sees the LiDAR features beside the correlation
