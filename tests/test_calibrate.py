@@ -8,6 +8,7 @@ what the score gate is for. Error drives are rewritten copies of the synthetic o
 from __future__ import annotations
 
 import json
+import shutil
 from dataclasses import replace
 from pathlib import Path
 
@@ -58,6 +59,17 @@ def models(tmp_path_factory) -> Path:
         (folder / stage.name).mkdir()
         torch.save(model_file(network, stage, f"key{i}", config, LEARNED), folder / stage.name / "model.pt")
     return folder
+
+
+def test_the_offsets_pretraining_network_is_never_chained(models: Path, tmp_path: Path) -> None:
+    """A train cache folder passed as --models also holds train.offsets_pretrain's model.pt; the chain skips it."""
+    folder = tmp_path / "train"
+    shutil.copytree(models, folder)
+    state = torch.load(folder / "20cm_2deg" / "model.pt", weights_only=False)
+    (folder / "pretrain").mkdir()
+    torch.save({**state, "stage": "offsets_pretrain", "max_translation_m": 1.5, "max_rotation_deg": 0.0},
+               folder / "pretrain" / "model.pt")
+    assert [m.stage for m in _chain(folder).models] == ["50cm_5deg", "20cm_2deg"]
 
 
 def _chain(models: Path) -> ModelChain:
