@@ -47,7 +47,8 @@ precompute:
   eval_seed: 1
 
 # One network per miscalibration range, widest first, chained at inference (paper, LCCNet).
-# Epochs as LCCNet: 120 for the first stage, 50 for the others.
+# Epochs as LCCNet: 120 for the first stage, 50 for the others. A stage may also give translation_axes
+# (default [x, y, z]: the camera axes whose offsets are sampled; the others stay 0).
 stages:
 - name: 150cm_20deg
   max_translation_m: 1.5
@@ -103,6 +104,7 @@ train:
   init_weights: null
   pretrain_epochs: 0
   pretrain_translation_m: 1.5
+  pretrain_axes: [x, y, z]
   seed: 0
   threads: 0
   device: auto

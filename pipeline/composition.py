@@ -38,6 +38,8 @@ from dataclasses import dataclass
 
 import torch
 
+from pipeline.geometry import axis_mask
+
 __all__ = [
     "Composition",
     "compose",
@@ -185,9 +187,12 @@ def sample_translations(
     max_translation_m: float,
     generator: torch.Generator | None = None,
     *,
+    axes: tuple[str, ...] = ("x", "y", "z"),
     dtype: torch.dtype | None = None,
     device: torch.device | str | None = None,
 ) -> torch.Tensor:
-    """``b`` translations ``(b, 3)``: each of ``tx, ty, tz`` uniform in ``[-max, max)`` metres."""
+    """``b`` translations ``(b, 3)``: each of ``tx, ty, tz`` uniform in ``[-max, max)`` metres, and 0 on the camera
+    axes not in ``axes`` (drawn all the same, so leaving an axis out does not change the others' values)."""
     _check_b(b)
-    return _uniform((b, 3), max_translation_m, generator, dtype, device)
+    offsets = _uniform((b, 3), max_translation_m, generator, dtype, device)
+    return offsets * torch.as_tensor(axis_mask(axes), dtype=offsets.dtype, device=offsets.device)

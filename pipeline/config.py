@@ -61,12 +61,23 @@ class Range:
         return f"a {kind} with {lo}value{hi}"
 
 
+@dataclass(frozen=True)
+class Distinct:
+    """A list with at least one item and no item twice."""
+
+    def ok(self, value: tuple) -> bool:
+        return len(value) > 0 and len(set(value)) == len(value)
+
+    def describe(self, kind: str) -> str:
+        return f"a non-empty list, no item twice, each {kind}"
+
+
 POSITIVE = Range(low=0, low_open=True)
 NON_NEGATIVE = Range(low=0)
 FRACTION = Range(low=0, high=1)
 
 
-def _field(default: Any, check: Range | None = None) -> Any:
+def _field(default: Any, check: Range | Distinct | None = None) -> Any:
     if isinstance(default, (list, dict)):
         raise TypeError("use tuples for sequence defaults (configs are frozen)")
     return field(default=default, metadata={"check": check})
@@ -132,6 +143,8 @@ class StageRange:
     max_translation_m: float = _field(1.5, POSITIVE)  # per-axis offset range: U(-max, max), metres
     max_rotation_deg: float = _field(20.0, POSITIVE)  # per-axis angle range: U(-max, max), degrees
     epochs: int = _field(120, POSITIVE)  # training epochs of this stage
+    translation_axes: tuple[Literal["x", "y", "z"], ...] = _field(("x", "y", "z"), Distinct())
+    # ^ camera axes whose offsets are sampled (training and the fixed perturbations); the others stay 0
 
 
 PAPER_STAGES = (
@@ -179,6 +192,8 @@ class TrainConfig:
     init_weights: str | None = None  # a calibpipe model.pt the first range starts from (fine-tuning); null = fresh
     pretrain_epochs: int = _field(0, NON_NEGATIVE)  # epochs on offsets alone before the first range; 0 = none
     pretrain_translation_m: float = _field(1.5, POSITIVE)  # per-axis offset range of that pretraining (no rotation), m
+    pretrain_axes: tuple[Literal["x", "y", "z"], ...] = _field(("x", "y", "z"), Distinct())
+    # ^ camera axes offset in that pretraining; ["x", "z"] leaves out the height, which else blocks the forward offset
     seed: int = _field(0, NON_NEGATIVE)  # seed of weights, sampling and perturbations
     threads: int = _field(0, NON_NEGATIVE)  # torch CPU threads (0 = torch's default); 1 is robust on a shared machine
     device: Literal["auto", "cpu", "cuda"] = "auto"  # auto = CUDA when available
@@ -237,7 +252,7 @@ def _fail(path: str, expected: str, value: Any) -> ConfigError:
     return ConfigError(f"{path}: expected {expected}, got {_got(value)}")
 
 
-def _describe(tp: Any, check: Range | None = None) -> str:
+def _describe(tp: Any, check: Range | Distinct | None = None) -> str:
     origin = typing.get_origin(tp)
     if tp is bool:
         return "true or false"
@@ -255,14 +270,14 @@ def _describe(tp: Any, check: Range | None = None) -> str:
     if origin is tuple:
         args = typing.get_args(tp)
         if len(args) == 2 and args[1] is Ellipsis:
-            return f"a list of {_describe(args[0])}"
+            return check.describe(_describe(args[0])) if check else f"a list of {_describe(args[0])}"
         return f"a list of {len(args)} numbers" if all(a is float for a in args) else f"a list of {len(args)} items"
     if dataclasses.is_dataclass(tp):
         return "a mapping"
     return str(tp)
 
 
-def _convert(tp: Any, value: Any, path: str, check: Range | None = None) -> Any:
+def _convert(tp: Any, value: Any, path: str, check: Range | Distinct | None = None) -> Any:
     origin = typing.get_origin(tp)
     if origin in (Union, types.UnionType):
         args = [a for a in typing.get_args(tp) if a is not type(None)]
@@ -284,7 +299,10 @@ def _convert(tp: Any, value: Any, path: str, check: Range | None = None) -> Any:
             raise _fail(path, _describe(tp), value)
         args = typing.get_args(tp)
         if len(args) == 2 and args[1] is Ellipsis:
-            return tuple(_convert(args[0], v, f"{path}.{i}") for i, v in enumerate(value))
+            items = tuple(_convert(args[0], v, f"{path}.{i}") for i, v in enumerate(value))
+            if check is not None and not check.ok(items):
+                raise _fail(path, _describe(tp, check), value)
+            return items
         if len(value) != len(args):
             raise _fail(path, _describe(tp), value)
         return tuple(_convert(a, v, f"{path}.{i}") for i, (a, v) in enumerate(zip(args, value)))
@@ -354,7 +372,8 @@ def trained_ranges(config: Config) -> tuple[StageRange, ...]:
         return config.stages
     if any(s.name == PRETRAIN_RANGE for s in config.stages):
         raise ConfigError(f"stages: the name {PRETRAIN_RANGE!r} is reserved for train.pretrain_epochs")
-    return config.stages + (StageRange(PRETRAIN_RANGE, t.pretrain_translation_m, 0.0, t.pretrain_epochs),)
+    return config.stages + (StageRange(PRETRAIN_RANGE, t.pretrain_translation_m, 0.0, t.pretrain_epochs,
+                                       t.pretrain_axes),)
 
 
 def config_from_dict(data: dict | None) -> Config:

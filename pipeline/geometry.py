@@ -32,7 +32,11 @@ from __future__ import annotations
 
 import numpy as np
 
+TRANSLATION_AXES = ("x", "y", "z")  # names of the camera-frame offset axes, in array order
+
 __all__ = [
+    "TRANSLATION_AXES",
+    "axis_mask",
     "make_transform",
     "invert_transform",
     "transform_points",
@@ -143,13 +147,23 @@ def rotation_angle(rotation: np.ndarray) -> float:
     return float(2.0 * np.arctan2(np.linalg.norm(q[:3]), abs(q[3])))
 
 
+def axis_mask(axes: tuple[str, ...]) -> np.ndarray:
+    """``(3,)`` float64: 1 for each camera axis (``"x"``, ``"y"``, ``"z"``) in ``axes``, else 0."""
+    unknown = set(axes) - set(TRANSLATION_AXES)
+    if unknown:
+        raise ValueError(f"unknown axes {sorted(unknown)}; expected some of {TRANSLATION_AXES}")
+    return np.array([1.0 if axis in axes else 0.0 for axis in TRANSLATION_AXES])
+
+
 def sample_perturbation(
-    rng: np.random.Generator, max_rotation_rad: float, max_translation_m: float
+    rng: np.random.Generator, max_rotation_rad: float, max_translation_m: float,
+    translation_axes: tuple[str, ...] = TRANSLATION_AXES,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Draw ``H = Trans(t) @ R(rx, ry, rz)`` with each angle in ``U(-max_r, max_r)`` and each offset in
-    ``U(-max_t, max_t)``. Returns ``(H, params)`` where ``params = [tx, ty, tz, rx, ry, rz]`` (m, rad)."""
+    ``U(-max_t, max_t)``, the offsets of the camera axes not in ``translation_axes`` then set to 0 (the draws stay
+    the same). Returns ``(H, params)`` where ``params = [tx, ty, tz, rx, ry, rz]`` (m, rad)."""
     angles = rng.uniform(-max_rotation_rad, max_rotation_rad, size=3)
-    offsets = rng.uniform(-max_translation_m, max_translation_m, size=3)
+    offsets = rng.uniform(-max_translation_m, max_translation_m, size=3) * axis_mask(translation_axes)
     H = make_transform(euler_xyz_to_matrix(*angles), offsets)
     return H, np.concatenate([offsets, angles])
 

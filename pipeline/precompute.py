@@ -64,10 +64,13 @@ def camera_frame_cloud(points_lidar: np.ndarray, T_cam_lidar: np.ndarray) -> np.
     return transform_points(T_cam_lidar, points_lidar[:, :3].astype(np.float64)).astype(np.float32)
 
 
-def fixed_perturbations(n: int, max_translation_m: float, max_rotation_deg: float, seed: tuple[int, ...]) -> np.ndarray:
-    """``(n, 6)`` seeded perturbations ``[tx, ty, tz, rx, ry, rz]`` (m, rad), one per evaluation frame."""
+def fixed_perturbations(n: int, max_translation_m: float, max_rotation_deg: float, seed: tuple[int, ...],
+                        translation_axes: tuple[str, ...] = ("x", "y", "z")) -> np.ndarray:
+    """``(n, 6)`` seeded perturbations ``[tx, ty, tz, rx, ry, rz]`` (m, rad), one per evaluation frame; offsets only
+    on ``translation_axes``."""
     rng = np.random.default_rng(seed)
-    return np.stack([sample_perturbation(rng, np.deg2rad(max_rotation_deg), max_translation_m)[1] for _ in range(n)]) \
+    return np.stack([sample_perturbation(rng, np.deg2rad(max_rotation_deg), max_translation_m, translation_axes)[1]
+                     for _ in range(n)]) \
         if n else np.zeros((0, 6))
 
 

@@ -127,7 +127,7 @@ def _cameras(frames: FrameSet, items: np.ndarray, pair: torch.Tensor, device: to
 
 def _random_perturbations(n: int, stage: StageRange, generator: torch.Generator) -> torch.Tensor:
     R = sample_rotations(n, math.radians(stage.max_rotation_deg), generator, dtype=torch.float64)
-    t = sample_translations(n, stage.max_translation_m, generator, dtype=torch.float64)
+    t = sample_translations(n, stage.max_translation_m, generator, axes=stage.translation_axes, dtype=torch.float64)
     H = torch.eye(4, dtype=torch.float64).repeat(n, 1, 1)
     H[:, :3, :3] = R
     H[:, :3, 3] = t
@@ -156,7 +156,7 @@ def training_step(network: torch.nn.Module, frames: FrameSet, items: np.ndarray,
     if config.scl.enabled:
         composition = compose(b)
         R = sample_rotations(b, math.radians(stage.max_rotation_deg), generator, dtype=torch.float64)
-        T = sample_translations(b, stage.max_translation_m, generator, dtype=torch.float64)
+        T = sample_translations(b, stage.max_translation_m, generator, axes=stage.translation_axes, dtype=torch.float64)
         H = compose_perturbations(R, T, composition)
         pair = composition.pair
     else:

@@ -71,7 +71,7 @@ def _run(run: StageRun) -> dict:
         for split_index, split in enumerate(("val", "test")):
             rows = splits[split][:]
             table = pc.fixed_perturbations(len(rows), stage.max_translation_m, stage.max_rotation_deg,
-                                           (p.eval_seed, stage_index, split_index))
+                                           (p.eval_seed, stage_index, split_index), stage.translation_axes)
             group = out.require_group(f"eval/{stage.name}/{split}")
             store.write_array(group, "perturbation", table)
             depth = np.zeros((len(rows), h, w), dtype=np.float32)
@@ -93,8 +93,8 @@ def _stage_ranges(config: Config) -> list[dict]:
     """What the precompute reads of each stage: its name and ranges, in order (the culling cone and the fixed
     perturbations). Not its ``epochs``: a longer training must not invalidate the inputs, and with them every
     trained stage downstream."""
-    return [{"name": s.name, "max_translation_m": s.max_translation_m, "max_rotation_deg": s.max_rotation_deg}
-            for s in trained_ranges(config)]
+    return [{"name": s.name, "max_translation_m": s.max_translation_m, "max_rotation_deg": s.max_rotation_deg,
+             "translation_axes": list(s.translation_axes)} for s in trained_ranges(config)]
 
 
 def specs(config: Config) -> list[StageSpec]:

@@ -140,6 +140,15 @@ def test_sample_rotations_and_translations():
     assert sample_rotations(2, max_r).dtype == torch.get_default_dtype()
 
 
+def test_sample_translations_leaves_the_unlisted_axes_at_zero_and_the_others_as_drawn():
+    full = sample_translations(32, 1.5, torch.Generator().manual_seed(9), dtype=F64)
+    xz = sample_translations(32, 1.5, torch.Generator().manual_seed(9), axes=("x", "z"), dtype=F64)
+    assert torch.all(xz[:, 1] == 0)
+    assert torch.equal(xz[:, [0, 2]], full[:, [0, 2]])
+    with pytest.raises(ValueError, match="unknown axes"):
+        sample_translations(2, 1.0, axes=("up",))
+
+
 def test_expand_per_pair_shapes_and_gradient():
     b = 3
     c = compose(b)

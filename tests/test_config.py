@@ -57,6 +57,11 @@ def test_dump_then_load_round_trips(tmp_path: Path) -> None:
         ({"train": 3}, "train: expected a mapping, got 3"),
         ({"train": {"dropout": 0.1}}, "train.dropout: unknown key"),
         ({"model": {"dropout": 1.5}}, "model.dropout: expected a float with 0 <= value <= 1, got 1.5"),
+        ({"train": {"pretrain_axes": ["x", "x"]}},
+         'train.pretrain_axes: expected a non-empty list, no item twice, each one of "x", "y", "z", got ["x", "x"]'),
+        ({"train": {"pretrain_axes": []}}, "train.pretrain_axes: expected a non-empty list, no item twice"),
+        ({"stages": [{"name": "s", "translation_axes": ["w"]}]},
+         'stages.0.translation_axes.0: expected one of "x", "y", "z", got "w"'),
     ],
 )
 def test_invalid_values_name_the_key_and_what_was_expected(data: dict, message: str) -> None:

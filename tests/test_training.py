@@ -157,12 +157,25 @@ def test_training_order_puts_the_offsets_pretraining_first_and_outside_the_chain
         ("offsets_pretrain", None), ("a", "train.offsets_pretrain"), ("b", "train.a")]
     pretrain = trained_ranges(config)[-1]  # last, so the chain's fixed perturbations keep their seeds
     assert (pretrain.max_translation_m, pretrain.max_rotation_deg, pretrain.epochs) == (1.2, 0.0, 7)
+    assert pretrain.translation_axes == ("x", "y", "z")
+    xz = config_from_dict({"stages": stages, "train": {"pretrain_epochs": 7, "pretrain_axes": ["x", "z"]}})
+    assert trained_ranges(xz)[-1].translation_axes == ("x", "z") and xz.stages[0].translation_axes == ("x", "y", "z")
     alone = config_from_dict({"stages": stages, "train": {"pretrain_epochs": 7, "init_from_previous": False}})
     assert [(s.name, p) for s, p in training_order(alone)] == [
         ("offsets_pretrain", None), ("a", "train.offsets_pretrain"), ("b", None)]
     clash = config_from_dict({"stages": [{**stages[0], "name": "offsets_pretrain"}], "train": {"pretrain_epochs": 1}})
     with pytest.raises(ConfigError, match="stages: the name 'offsets_pretrain' is reserved for train.pretrain_epochs"):
         trained_ranges(clash)
+
+
+def test_training_perturbations_offset_only_the_stage_translation_axes() -> None:
+    from pipeline.config import StageRange
+    from pipeline.training import _random_perturbations
+
+    stage = StageRange("xz", 1.0, 5.0, 1, ("x", "z"))
+    H = _random_perturbations(64, stage, torch.Generator().manual_seed(3))
+    assert torch.all(H[:, 1, 3] == 0) and torch.all(H[:, [0, 2], 3] != 0)
+    assert torch.all(torch.diagonal(H[:, :3, :3], dim1=1, dim2=2) < 1.0)  # the rotations are still drawn
 
 
 def test_offsets_pretraining_initialises_the_first_range_and_stays_out_of_the_chain(tmp_path: Path) -> None:
