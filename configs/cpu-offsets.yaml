@@ -40,7 +40,9 @@ train:
   batch_size: 16
   lr: 1.0e-3
   lr_milestones: []
-  pretrain_epochs: 60  # offsets alone, up to 1.5 m per axis: the sideways offset starts to learn after about 35 epochs
-  pretrain_translation_m: 1.5
+  pretrain:  # offsets alone, up to 1.5 m per axis, no rotation; the first range starts from the second phase
+    - {name: pretrain_xz, max_translation_m: 1.5, epochs: 60, translation_axes: [x, z]}
+    # ^ without the height y, which learns first from the ground plane and keeps z from learning at all
+    - {name: pretrain_xyz, max_translation_m: 1.5, epochs: 40}
   threads: 1
   device: cpu

@@ -102,9 +102,9 @@ train:
   color_jitter: 0.1
   init_from_previous: true
   init_weights: null
-  pretrain_epochs: 0
-  pretrain_translation_m: 1.5
-  pretrain_axes: [x, y, z]
+  # Offsets-only networks trained before the first range, e.g.
+  # [{name: pretrain_xz, max_translation_m: 1.5, epochs: 60, translation_axes: [x, z]}]; none in the paper.
+  pretrain: []
   seed: 0
   threads: 0
   device: auto

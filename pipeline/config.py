@@ -147,6 +147,15 @@ class StageRange:
     # ^ camera axes whose offsets are sampled (training and the fixed perturbations); the others stay 0
 
 
+@dataclass(frozen=True)
+class PretrainPhase:
+    name: str = "offsets_pretrain"  # stage name (train.<name>); must differ from every range's
+    max_translation_m: float = _field(1.5, POSITIVE)  # per-axis offset range: U(-max, max), metres; no rotation
+    epochs: int = _field(60, POSITIVE)  # training epochs of this phase
+    translation_axes: tuple[Literal["x", "y", "z"], ...] = _field(("x", "y", "z"), Distinct())
+    # ^ camera axes offset in this phase; the others stay 0 (["x", "z"]: the height, which else blocks z, left out)
+
+
 PAPER_STAGES = (
     StageRange("150cm_20deg", 1.5, 20.0, 120),
     StageRange("100cm_10deg", 1.0, 10.0, 50),
@@ -190,10 +199,8 @@ class TrainConfig:
     color_jitter: float = _field(0.1, NON_NEGATIVE)  # brightness/contrast/saturation jitter (LCCNet: 0.1)
     init_from_previous: bool = True  # initialise each stage from the previous (wider) stage's weights
     init_weights: str | None = None  # a calibpipe model.pt the first range starts from (fine-tuning); null = fresh
-    pretrain_epochs: int = _field(0, NON_NEGATIVE)  # epochs on offsets alone before the first range; 0 = none
-    pretrain_translation_m: float = _field(1.5, POSITIVE)  # per-axis offset range of that pretraining (no rotation), m
-    pretrain_axes: tuple[Literal["x", "y", "z"], ...] = _field(("x", "y", "z"), Distinct())
-    # ^ camera axes offset in that pretraining; ["x", "z"] leaves out the height, which else blocks the forward offset
+    pretrain: tuple[PretrainPhase, ...] = ()
+    # ^ offsets-only networks trained in order before the first range, each from the one before; () = none
     seed: int = _field(0, NON_NEGATIVE)  # seed of weights, sampling and perturbations
     threads: int = _field(0, NON_NEGATIVE)  # torch CPU threads (0 = torch's default); 1 is robust on a shared machine
     device: Literal["auto", "cpu", "cuda"] = "auto"  # auto = CUDA when available
@@ -360,20 +367,24 @@ def _from_mapping(cls: type, data: Any, path: str) -> Any:
 # Public API
 
 
-PRETRAIN_RANGE = "offsets_pretrain"  # name of the offsets-only range trained before the chain (train.pretrain_epochs)
+def pretraining_ranges(config: Config) -> tuple[StageRange, ...]:
+    """The phases of ``train.pretrain`` as ranges without rotation (``max_rotation_deg == 0``, which no chain range
+    can have: that is how a pretraining network is told apart). :class:`ConfigError` when a name is taken twice."""
+    taken = {s.name for s in config.stages}
+    ranges = []
+    for i, phase in enumerate(config.train.pretrain):
+        if phase.name in taken:
+            raise ConfigError(f"train.pretrain.{i}.name: {phase.name!r} is already the name of a range or phase")
+        taken.add(phase.name)
+        ranges.append(StageRange(phase.name, phase.max_translation_m, 0.0, phase.epochs, phase.translation_axes))
+    return tuple(ranges)
 
 
 def trained_ranges(config: Config) -> tuple[StageRange, ...]:
-    """Every range a network is trained on: the chain's ``stages``, then, with ``train.pretrain_epochs``, the
-    offsets-only pretraining range (last, so the fixed perturbations of the chain's ranges keep their seeds). The
-    pretraining network only initialises the first range; it is not part of the chain."""
-    t = config.train
-    if t.pretrain_epochs == 0:
-        return config.stages
-    if any(s.name == PRETRAIN_RANGE for s in config.stages):
-        raise ConfigError(f"stages: the name {PRETRAIN_RANGE!r} is reserved for train.pretrain_epochs")
-    return config.stages + (StageRange(PRETRAIN_RANGE, t.pretrain_translation_m, 0.0, t.pretrain_epochs,
-                                       t.pretrain_axes),)
+    """Every range a network is trained on: the chain's ``stages``, then the :func:`pretraining_ranges` (last, so the
+    fixed perturbations of the chain's ranges keep their seeds). A pretraining network only initialises what follows
+    it; it is not part of the chain."""
+    return config.stages + pretraining_ranges(config)
 
 
 def config_from_dict(data: dict | None) -> Config:

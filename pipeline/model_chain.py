@@ -29,7 +29,7 @@ import numpy as np
 import torch
 
 from pipeline.camera import PinholeCamera
-from pipeline.config import PRETRAIN_RANGE, config_from_dict
+from pipeline.config import config_from_dict
 from pipeline.errors import ConfigError, InputError
 from pipeline.evaluation import AXES_R, AXES_T, chain
 from pipeline.model.lccnet import LCCNet
@@ -102,12 +102,12 @@ def find_model_files(folder: Path) -> list[Path]:
 
 class ModelChain:
     """Trained models ordered widest range first; all must share one network input. Each model moves only its
-    :meth:`~TrainedModel.applied_axes` at ``min_axis_gain``. An offsets-pretraining network
-    (:data:`~pipeline.config.PRETRAIN_RANGE`, trained without rotation to initialise the first range) is left out:
-    it sits beside the ranges in a train cache folder given as ``--models``, but it is no calibration stage."""
+    :meth:`~TrainedModel.applied_axes` at ``min_axis_gain``. An offsets-pretraining network (``train.pretrain``,
+    trained without rotation, ``max_rotation_deg == 0``, to initialise the first range) is left out: it sits beside
+    the ranges in a train cache folder given as ``--models``, but it is no calibration stage."""
 
     def __init__(self, models: list[TrainedModel], min_axis_gain: float) -> None:
-        models = [m for m in models if m.stage != PRETRAIN_RANGE]
+        models = [m for m in models if m.max_rotation_deg > 0]
         if not models:
             raise ModelFileError("no trained models to run")
         self.models = sorted(models, key=lambda m: (-m.max_rotation_deg, -m.max_translation_m))

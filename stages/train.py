@@ -5,10 +5,11 @@ Each range is its own cache entry (``<workdir>/train/<key>/``) keyed by that ran
 cameras), and, with ``train.init_from_previous``, the previous (wider) range, whose weights it starts from. With
 ``train.init_weights`` the first range starts from that ``model.pt`` instead of fresh weights (fine-tuning, or a
 curriculum across configs); the file's SHA-256 joins that range's key, and a file whose weights do not fit the
-configured network is refused before anything runs. With ``train.pretrain_epochs`` a stage ``train.offsets_pretrain``
-first trains a network on offsets alone (``train.pretrain_translation_m`` per axis, no rotation) and the first range
-starts from it; it is not part of the chain (README, "Status": without rotation the sideways offset learns, and with
-``model.decoder_context: lidar`` the first range keeps it).
+configured network is refused before anything runs. Each phase of ``train.pretrain`` is a stage ``train.<name>`` that
+trains a network on offsets alone (no rotation; some axes only with ``translation_axes``), from the phase before, and
+the first range starts from the last phase; no phase is part of the chain (README, "Status": without rotation the
+sideways offset learns, with the height left out the forward one, and with ``model.decoder_context: lidar`` the first
+range keeps them).
 Outputs: ``model.pt`` (weights, range, key, architecture, network input), ``metrics.jsonl`` (one line per epoch), ``curves.png`` (the losses
 per epoch) and ``checkpoint.pt`` (written
 atomically every epoch; an interrupted training resumes from it, also when the range was initialised from another).
@@ -23,7 +24,7 @@ from pathlib import Path
 import click
 import torch
 
-from pipeline.config import PRETRAIN_RANGE, Config, StageRange, to_plain, trained_ranges
+from pipeline.config import Config, StageRange, pretraining_ranges, to_plain
 from pipeline.errors import StageError
 from pipeline.model.lccnet import LCCNet
 from pipeline.model_chain import ModelFileError, load_model
@@ -61,14 +62,15 @@ def init_weights_fingerprint(config: Config) -> dict:
 
 
 def training_order(config: Config) -> list[tuple[StageRange, str | None]]:
-    """Every trained range in training order (the offsets pretraining first, then the chain's ``stages``), each
-    with the train stage whose ``model.pt`` it starts from: the pretraining for the first range, the previous range
-    with ``train.init_from_previous``, else ``None`` (fresh weights, or ``train.init_weights`` for the very first)."""
-    ranges = trained_ranges(config)
+    """Every trained range in training order (the pretraining phases first, then the chain's ``stages``), each
+    with the train stage whose ``model.pt`` it starts from: the phase before for a phase and for the first range, the
+    previous range with ``train.init_from_previous``, else ``None`` (fresh weights, or ``train.init_weights`` for the
+    very first)."""
+    pretraining = pretraining_ranges(config)
     order, previous = [], None
-    for stage in ranges[len(config.stages):] + config.stages:
+    for stage in pretraining + config.stages:
         order.append((stage, previous))
-        starts_next = config.train.init_from_previous or stage.name == PRETRAIN_RANGE
+        starts_next = config.train.init_from_previous or stage in pretraining
         previous = stage_name(stage.name) if starts_next else None
     return order
 
@@ -91,7 +93,7 @@ def _runner(stage: StageRange, previous: str | None, first: bool):
 
 def specs(config: Config) -> list[StageSpec]:
     train = {k: v for k, v in to_plain(config.train).items() if k != "threads"}
-    out = []
+    out, pretraining = [], pretraining_ranges(config)
     for i, (stage, previous) in enumerate(training_order(config)):
         first = i == 0
         out.append(StageSpec(
@@ -104,7 +106,7 @@ def specs(config: Config) -> list[StageSpec]:
             inputs=(lambda: init_weights_fingerprint(config)) if first and config.train.init_weights else None,
             resumable=True,
             distributed=True,
-            description=("pretrain the first network on offsets alone" if stage.name == PRETRAIN_RANGE
+            description=(f"pretrain on offsets alone ({stage.name})" if stage in pretraining
                          else f"train the {stage.name} network"),
         ))
     return out

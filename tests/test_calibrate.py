@@ -62,12 +62,13 @@ def models(tmp_path_factory) -> Path:
 
 
 def test_the_offsets_pretraining_network_is_never_chained(models: Path, tmp_path: Path) -> None:
-    """A train cache folder passed as --models also holds train.offsets_pretrain's model.pt; the chain skips it."""
+    """A train cache folder passed as --models also holds the model.pt of each train.pretrain phase (trained
+    without rotation); the chain skips them."""
     folder = tmp_path / "train"
     shutil.copytree(models, folder)
     state = torch.load(folder / "20cm_2deg" / "model.pt", weights_only=False)
     (folder / "pretrain").mkdir()
-    torch.save({**state, "stage": "offsets_pretrain", "max_translation_m": 1.5, "max_rotation_deg": 0.0},
+    torch.save({**state, "stage": "pretrain_xz", "max_translation_m": 1.5, "max_rotation_deg": 0.0},
                folder / "pretrain" / "model.pt")
     assert [m.stage for m in _chain(folder).models] == ["50cm_5deg", "20cm_2deg"]
 

@@ -114,14 +114,14 @@ def test_precompute_stage_on_the_synthetic_world(tmp_path: Path) -> None:
     assert states["precompute"] == "stale (precompute.interpolation)"
     assert states["ingest"].startswith("cached")
     # The offsets pretraining gets fixed perturbations too (offsets only); the chain's ranges keep theirs.
-    pretrain = run("--set", "train.pretrain_epochs=2", "--set", "train.pretrain_translation_m=1.0",
-                   "--set", "train.pretrain_axes=[x,z]", "precompute")
+    pretrain = run("--set", "train.pretrain=[{name: offsets_pretrain, max_translation_m: 1.0, translation_axes: [x, z]}]",
+                   "precompute")
     assert pretrain.returncode == 0, pretrain.stderr
     with_pretrain = zarr.open_group(str(tmp_path / pretrain.stdout.strip().split(": ", 1)[1]), mode="r")
     table = with_pretrain["eval/offsets_pretrain/val/perturbation"][:]
     assert table.shape == (len(with_pretrain["splits/val"][:]), 6)
     assert np.all(table[:, 3:] == 0) and np.all(np.abs(table[:, :3]) <= 1.0) and np.abs(table[:, :3]).max() > 0.5
-    assert np.all(table[:, 1] == 0) and np.all(table[:, [0, 2]] != 0)  # train.pretrain_axes: x and z only
+    assert np.all(table[:, 1] == 0) and np.all(table[:, [0, 2]] != 0)  # translation_axes: x and z only
     for stage in ("50cm_5deg", "20cm_2deg"):
         assert np.array_equal(with_pretrain[f"eval/{stage}/test/perturbation"][:], inputs[f"eval/{stage}/test/perturbation"][:])
 

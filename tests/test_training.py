@@ -152,20 +152,22 @@ def test_training_order_puts_the_offsets_pretraining_first_and_outside_the_chain
                                                                                   "max_rotation_deg": 2.0}]
     plain = config_from_dict({"stages": stages})
     assert [(s.name, p) for s, p in training_order(plain)] == [("a", None), ("b", "train.a")]
-    config = config_from_dict({"stages": stages, "train": {"pretrain_epochs": 7, "pretrain_translation_m": 1.2}})
+    phases = [{"name": "p_xz", "max_translation_m": 1.2, "epochs": 7, "translation_axes": ["x", "z"]}, {"name": "p_xyz"}]
+    config = config_from_dict({"stages": stages, "train": {"pretrain": phases}})
     assert [(s.name, p) for s, p in training_order(config)] == [
-        ("offsets_pretrain", None), ("a", "train.offsets_pretrain"), ("b", "train.a")]
-    pretrain = trained_ranges(config)[-1]  # last, so the chain's fixed perturbations keep their seeds
-    assert (pretrain.max_translation_m, pretrain.max_rotation_deg, pretrain.epochs) == (1.2, 0.0, 7)
-    assert pretrain.translation_axes == ("x", "y", "z")
-    xz = config_from_dict({"stages": stages, "train": {"pretrain_epochs": 7, "pretrain_axes": ["x", "z"]}})
-    assert trained_ranges(xz)[-1].translation_axes == ("x", "z") and xz.stages[0].translation_axes == ("x", "y", "z")
-    alone = config_from_dict({"stages": stages, "train": {"pretrain_epochs": 7, "init_from_previous": False}})
+        ("p_xz", None), ("p_xyz", "train.p_xz"), ("a", "train.p_xyz"), ("b", "train.a")]
+    ranges = trained_ranges(config)  # the phases last, so the chain's fixed perturbations keep their seeds
+    assert [s.name for s in ranges] == ["a", "b", "p_xz", "p_xyz"]
+    assert (ranges[2].max_translation_m, ranges[2].max_rotation_deg, ranges[2].epochs) == (1.2, 0.0, 7)
+    assert ranges[2].translation_axes == ("x", "z") and ranges[3].translation_axes == ("x", "y", "z")
+    assert (ranges[3].max_translation_m, ranges[3].epochs) == (1.5, 60)  # the defaults of a phase
+    alone = config_from_dict({"stages": stages, "train": {"pretrain": phases, "init_from_previous": False}})
     assert [(s.name, p) for s, p in training_order(alone)] == [
-        ("offsets_pretrain", None), ("a", "train.offsets_pretrain"), ("b", None)]
-    clash = config_from_dict({"stages": [{**stages[0], "name": "offsets_pretrain"}], "train": {"pretrain_epochs": 1}})
-    with pytest.raises(ConfigError, match="stages: the name 'offsets_pretrain' is reserved for train.pretrain_epochs"):
-        trained_ranges(clash)
+        ("p_xz", None), ("p_xyz", "train.p_xz"), ("a", "train.p_xyz"), ("b", None)]
+    for taken in ("a", "p_xz"):
+        clash = config_from_dict({"stages": stages, "train": {"pretrain": [phases[0], {"name": taken}]}})
+        with pytest.raises(ConfigError, match=f"train.pretrain.1.name: '{taken}' is already the name of a range or phase"):
+            trained_ranges(clash)
 
 
 def test_training_perturbations_offset_only_the_stage_translation_axes() -> None:
@@ -179,17 +181,20 @@ def test_training_perturbations_offset_only_the_stage_translation_axes() -> None
 
 
 def test_offsets_pretraining_initialises_the_first_range_and_stays_out_of_the_chain(tmp_path: Path) -> None:
-    options = ["--set", "train.pretrain_epochs=1", "--set", "stages.0.epochs=1"]
+    options = ["--set", "train.pretrain=[{name: p_xz, epochs: 1, translation_axes: [x, z]}, {name: p_xyz, epochs: 1}]",
+               "--set", "stages.0.epochs=1"]
     train = _calibpipe(tmp_path, *options, "train", "--all-stages")
     out, _ = train.communicate(timeout=300)
     assert train.returncode == 0, out
-    assert "train.offsets_pretrain: running" in out
+    assert "train.p_xz: running" in out and "train.p_xyz: running" in out
     entries = {json.loads(p.read_text())["stage"]: p.parent for p in (tmp_path / "work" / "train").glob("*/manifest.json")}
-    assert set(entries) == {"train.offsets_pretrain", "train.s1"}
-    assert f"initialised from work/train/{entries['train.offsets_pretrain'].name}/model.pt" in out
-    state = torch.load(entries["train.offsets_pretrain"] / "model.pt", weights_only=False)
+    assert set(entries) == {"train.p_xz", "train.p_xyz", "train.s1"}
+    assert f"initialised from work/train/{entries['train.p_xz'].name}/model.pt" in out
+    assert f"initialised from work/train/{entries['train.p_xyz'].name}/model.pt" in out
+    state = torch.load(entries["train.p_xz"] / "model.pt", weights_only=False)
     assert state["max_rotation_deg"] == 0.0 and state["max_translation_m"] == 1.5
+    assert state["validation"]["baseline"]["y"] == 0.0 < state["validation"]["baseline"]["x"]  # x and z only
     evaluation = _calibpipe(tmp_path, *options, "evaluate")
     out, _ = evaluation.communicate(timeout=300)
     assert evaluation.returncode == 0, out
-    assert "| after s1 |" in out and "| offsets_pretrain" not in out and "after offsets_pretrain" not in out
+    assert "| after s1 |" in out and not any(f"| {row}" in out for row in ("p_xz", "p_xyz", "after p_xz", "after p_xyz"))
