@@ -24,7 +24,7 @@ from pipeline.runner import StageRun, StageSpec
 from pipeline.training import MODEL
 from stages.train import stage_name
 
-VERSION = 1
+VERSION = 2  # 2: metrics.json names the widest range (the chain's perturbations)
 
 
 def _load_model(path, config: Config) -> LCCNet:
@@ -55,8 +55,7 @@ def _run(run: StageRun) -> dict:
     clouds = [inputs["points"][int(offsets[r]) : int(offsets[r + 1])] for r in rows]
     cameras = [pc.frame_camera(source, int(inputs["frames"][int(r)])) for r in rows]
     models = [_load_model(run.upstream[stage_name(s.name)] / MODEL, config) for s in config.stages]
-    metrics: dict = {"frames": int(len(rows)), "single": {}, "chain": {}}
-    lines = [f"# Evaluation on {len(rows)} test frames", "", "## Single stage (each model on its own range)", "", HEADER]
+    metrics: dict = {"frames": int(len(rows)), "widest": config.stages[0].name, "single": {}, "chain": {}}
     for stage, model in zip(config.stages, models):
         table = inputs[f"eval/{stage.name}/test/perturbation"][:]
         H = pc.perturbation_matrices(table)
@@ -65,25 +64,37 @@ def _run(run: StageRun) -> dict:
         baseline = ev.summarise(ev.residual_errors(H))
         result = ev.summarise(ev.residual_errors(np.einsum("nij,njk->nik", C, H)))
         metrics["single"][stage.name] = {"baseline": baseline, "model": result}
-        lines += [table_row(f"{stage.name} no correction", baseline), table_row(f"{stage.name} model", result)]
-    widest = config.stages[0]
-    table = inputs[f"eval/{widest.name}/test/perturbation"][:]
+    table = inputs[f"eval/{config.stages[0].name}/test/perturbation"][:]
     H = pc.perturbation_matrices(table)
     residuals = ev.chain(models, rgb, clouds, H, cameras, (p.input_height, p.input_width), p.interpolation, p.max_depth_m,
                          config.evaluate.batch_size)
-    lines += ["", f"## Chain from the {widest.name} perturbations", "", HEADER]
     baseline = ev.summarise(ev.residual_errors(H))
     metrics["chain"]["baseline"] = baseline
-    lines.append(table_row("no correction", baseline))
     for stage, E in zip(config.stages, residuals):
         metrics["chain"][f"after_{stage.name}"] = ev.summarise(ev.residual_errors(E))
-        lines.append(table_row(f"after {stage.name}", metrics["chain"][f"after_{stage.name}"]))
     (run.out_dir / "metrics.json").write_text(json.dumps(metrics, indent=1))
-    (run.out_dir / "table.md").write_text("\n".join(lines) + "\n")
+    (run.out_dir / "table.md").write_text(render_tables(metrics))
     final = metrics["chain"][f"after_{config.stages[-1].name}"]
     return {"chain_mean_translation_cm": final["mean_translation_cm"], "chain_mean_rotation_deg": final["mean_rotation_deg"],
             "baseline_mean_translation_cm": baseline["mean_translation_cm"],
             "baseline_mean_rotation_deg": baseline["mean_rotation_deg"]}
+
+
+def render_tables(metrics: dict, stages: list[str] | None = None, chain: bool = True) -> str:
+    """``metrics.json`` as paper-shaped Markdown: the single-stage table of ``stages`` (every range when ``None``, no
+    table when empty) and, with ``chain``, the chain table."""
+    names = list(metrics["single"]) if stages is None else stages
+    lines = [f"# Evaluation on {metrics['frames']} test frames"]
+    if names:
+        lines += ["", "## Single stage (each model on its own range)", "", HEADER]
+        for name in names:
+            single = metrics["single"][name]
+            lines += [table_row(f"{name} no correction", single["baseline"]), table_row(f"{name} model", single["model"])]
+    if chain:
+        lines += ["", f"## Chain from the {metrics['widest']} perturbations", "", HEADER]
+        lines += [table_row("no correction" if key == "baseline" else key.replace("_", " ", 1), value)
+                  for key, value in metrics["chain"].items()]
+    return "\n".join(lines) + "\n"
 
 
 def specs(config: Config) -> list[StageSpec]:
@@ -100,12 +111,23 @@ def specs(config: Config) -> list[StageSpec]:
 
 def register(cli: click.Group) -> None:
     @cli.command("evaluate")
+    @click.option("--stage", "names", multiple=True, metavar="NAME", help="Print this range's single-stage rows (repeatable).")
+    @click.option("--chain", is_flag=True, help="Print the chain table.")
     @click.option("--force", is_flag=True, help="Recompute even if cached.")
     @click.option("--dry-run", is_flag=True, help="Print what would run and why; change nothing.")
     @click.pass_obj
-    def evaluate_command(session, force, dry_run):
-        """Evaluate every trained range alone and the chain, beside the no-correction baseline."""
+    def evaluate_command(session, names, chain, force, dry_run):
+        """Evaluate every trained range alone and the chain, beside the no-correction baseline.
+
+        Every range and the chain are always evaluated and written (metrics.json, table.md); --stage and --chain
+        choose what is printed (both tables without either)."""
+        ranges = [s.name for s in session.config.stages]
+        unknown = [n for n in names if n not in ranges]
+        if unknown:
+            raise click.UsageError(f"--stage {unknown[0]}: not a range of this config ({', '.join(ranges)})")
         outputs = session.run(["evaluate"], force=force, dry_run=dry_run)
         if outputs:
-            click.echo((outputs["evaluate"] / "table.md").read_text(), nl=False)
+            metrics = json.loads((outputs["evaluate"] / "metrics.json").read_text())
+            everything = not names and not chain
+            click.echo(render_tables(metrics, None if everything else list(names), everything or chain), nl=False)
             click.echo(f"evaluate: {outputs['evaluate'] / 'metrics.json'}")

@@ -106,6 +106,17 @@ def test_killed_training_resumes_from_its_last_checkpoint(tmp_path: Path) -> Non
     out, _ = evaluation.communicate(timeout=300)
     assert evaluation.returncode == 0, out
     assert "| after s1 |" in out and "| s1 no correction |" in out
+    table = (next((tmp_path / "work" / "evaluate").glob("*/table.md"))).read_text()
+    assert "| after s1 |" in table and "| s1 model |" in table
+    chain_only = _calibpipe(tmp_path, "evaluate", "--chain")
+    out, _ = chain_only.communicate(timeout=300)
+    assert chain_only.returncode == 0 and "| after s1 |" in out and "| s1 model |" not in out, out
+    single_only = _calibpipe(tmp_path, "evaluate", "--stage", "s1")
+    out, _ = single_only.communicate(timeout=300)
+    assert single_only.returncode == 0 and "| s1 model |" in out and "| after s1 |" not in out, out
+    wrong = _calibpipe(tmp_path, "evaluate", "--stage", "s9")
+    out, _ = wrong.communicate(timeout=300)
+    assert wrong.returncode == 2 and "--stage s9: not a range of this config (s1)" in out
 
     # train.init_weights: the finished model starts a new first range, which is a new cache entry.
     tuned = _calibpipe(tmp_path, "--set", f"train.init_weights={entry / 'model.pt'}", "train", "--all-stages")
