@@ -1,9 +1,11 @@
-# The sideways offset learned on a CPU: `calibpipe --config cpu-offsets train --all-stages` on the cpu-bench world
-# (37 minutes on 2 cores, shared for part of it).
+# The offsets learned on a CPU: `calibpipe --config cpu-offsets train --all-stages` on the cpu-bench world
+# (41 minutes on 2 cores, shared with other runs for most of it).
 # Two departures from cpu-bench, both from what was measured (README, "Status"): the first network is pretrained on
 # offsets alone (no rotation), because with rotations in the perturbations the network explains every sideways image
-# shift by the rotation about the vertical axis; and the decoder sees the LiDAR features beside the correlation
-# (model.decoder_context: lidar), which is what let the first range keep the offset once rotations came in.
+# shift by the rotation about the vertical axis; that pretraining starts without the height y, because y, learned
+# first from the ground plane, keeps the forward offset z from learning at all. And the decoder sees the LiDAR
+# features beside the correlation (model.decoder_context: lidar), which is what let the first range keep the offsets
+# once rotations came in.
 # SCL is off to fit the budget (without b^3 an epoch is 420 samples instead of 1680).
 # Keys not given here keep the defaults of configs/default.yaml. Measured figures: README, "Status".
 
