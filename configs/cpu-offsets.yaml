@@ -27,8 +27,10 @@ precompute:
 
 stages:
   - {name: 100cm_10deg, max_translation_m: 1.0, max_rotation_deg: 10.0, epochs: 60}
-  - {name: 50cm_5deg, max_translation_m: 0.5, max_rotation_deg: 5.0, epochs: 40}
-  - {name: 20cm_2deg, max_translation_m: 0.2, max_rotation_deg: 2.0, epochs: 40}
+  # The two narrower ranges fine-tune with a decaying LR; at a constant 1e-3 their validation errors swing by
+  # several cm between epochs (README, "Status").
+  - {name: 50cm_5deg, max_translation_m: 0.5, max_rotation_deg: 5.0, epochs: 40, lr_milestones: [20, 30], lr_gamma: 0.3}
+  - {name: 20cm_2deg, max_translation_m: 0.2, max_rotation_deg: 2.0, epochs: 40, lr_milestones: [20, 30], lr_gamma: 0.3}
 
 model:
   width_multiplier: 0.25

@@ -48,7 +48,8 @@ precompute:
 
 # One network per miscalibration range, widest first, chained at inference (paper, LCCNet).
 # Epochs as LCCNet: 120 for the first stage, 50 for the others. A stage may also give translation_axes
-# (default [x, y, z]: the camera axes whose offsets are sampled; the others stay 0).
+# (default [x, y, z]: the camera axes whose offsets are sampled; the others stay 0) and its own lr_milestones
+# and lr_gamma (default null: train's).
 stages:
 - name: 150cm_20deg
   max_translation_m: 1.5

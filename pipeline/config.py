@@ -145,6 +145,8 @@ class StageRange:
     epochs: int = _field(120, POSITIVE)  # training epochs of this stage
     translation_axes: tuple[Literal["x", "y", "z"], ...] = _field(("x", "y", "z"), Distinct())
     # ^ camera axes whose offsets are sampled (training and the fixed perturbations); the others stay 0
+    lr_milestones: tuple[int, ...] | None = None  # this range's epochs at which the LR decays; null = train's
+    lr_gamma: float | None = _field(None, Range(0, 1, low_open=True))  # this range's decay factor; null = train's
 
 
 @dataclass(frozen=True)
@@ -290,7 +292,12 @@ def _convert(tp: Any, value: Any, path: str, check: Range | Distinct | None = No
         args = [a for a in typing.get_args(tp) if a is not type(None)]
         if value is None:
             return None
-        return _convert(args[0], value, path, check)
+        if dataclasses.is_dataclass(args[0]) or typing.get_origin(args[0]) is tuple:
+            return _convert(args[0], value, path, check)  # errors inside name their own key
+        try:
+            return _convert(args[0], value, path, check)
+        except ConfigError:
+            raise _fail(path, _describe(tp, check), value) from None
     if dataclasses.is_dataclass(tp):
         return _from_mapping(tp, value, path)
     if origin is Literal:

@@ -125,6 +125,13 @@ def _cameras(frames: FrameSet, items: np.ndarray, pair: torch.Tensor, device: to
     return CameraTensor(frames.K[idx].to(device), frames.D[idx].to(device), None, height, width)
 
 
+def lr_schedule(stage: StageRange, config: Config) -> tuple[tuple[int, ...], float]:
+    """The range's LR milestones (epochs) and decay factor: its own where it gives them, else ``train``'s."""
+    t = config.train
+    return (t.lr_milestones if stage.lr_milestones is None else stage.lr_milestones,
+            t.lr_gamma if stage.lr_gamma is None else stage.lr_gamma)
+
+
 def _random_perturbations(n: int, stage: StageRange, generator: torch.Generator) -> torch.Tensor:
     R = sample_rotations(n, math.radians(stage.max_rotation_deg), generator, dtype=torch.float64)
     t = sample_translations(n, stage.max_translation_m, generator, axes=stage.translation_axes, dtype=torch.float64)
@@ -290,7 +297,8 @@ def train_stage(out_dir: Path, inputs_path: Path, store_path: Path, stage: Stage
         raise ValueError("the train split is empty")
     model = LCCNet.from_config(config).to(device)
     optimizer = torch.optim.Adam(model.parameters(), lr=config.train.lr, weight_decay=config.train.weight_decay)
-    scheduler = torch.optim.lr_scheduler.MultiStepLR(optimizer, list(config.train.lr_milestones), config.train.lr_gamma)
+    milestones, gamma = lr_schedule(stage, config)
+    scheduler = torch.optim.lr_scheduler.MultiStepLR(optimizer, list(milestones), gamma)
     generator = torch.Generator().manual_seed(config.train.seed)
     start_epoch = 0
     history: list[dict] = []

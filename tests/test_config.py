@@ -61,6 +61,7 @@ def test_dump_then_load_round_trips(tmp_path: Path) -> None:
          'train.pretrain.0.translation_axes: expected a non-empty list, no item twice, each one of "x", "y", "z", got ["x", "x"]'),
         ({"stages": [{"name": "s", "translation_axes": []}]}, "stages.0.translation_axes: expected a non-empty list, no item twice"),
         ({"train": {"pretrain": [{"epochs": 0}]}}, "train.pretrain.0.epochs: expected a positive integer, got 0"),
+        ({"stages": [{"name": "s", "lr_gamma": 0}]}, "stages.0.lr_gamma: expected a float with 0 < value <= 1 or null, got 0"),
         ({"stages": [{"name": "s", "translation_axes": ["w"]}]},
          'stages.0.translation_axes.0: expected one of "x", "y", "z", got "w"'),
     ],

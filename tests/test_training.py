@@ -191,6 +191,18 @@ def test_training_perturbations_offset_only_the_stage_translation_axes() -> None
     assert torch.all(torch.diagonal(H[:, :3, :3], dim1=1, dim2=2) < 1.0)  # the rotations are still drawn
 
 
+def test_a_range_may_give_its_own_lr_schedule() -> None:
+    from pipeline.config import config_from_dict
+    from pipeline.training import lr_schedule
+
+    config = config_from_dict({"train": {"lr_milestones": [5], "lr_gamma": 0.5}, "stages": [
+        {"name": "a"}, {"name": "b", "lr_milestones": [20, 30], "lr_gamma": 0.3}, {"name": "c", "lr_milestones": []}]})
+    a, b, c = config.stages
+    assert lr_schedule(a, config) == ((5,), 0.5)
+    assert lr_schedule(b, config) == ((20, 30), 0.3)
+    assert lr_schedule(c, config) == ((), 0.5)  # an empty list is a constant LR, not "use train's"
+
+
 def test_offsets_pretraining_initialises_the_first_range_and_stays_out_of_the_chain(tmp_path: Path) -> None:
     options = ["--set", "train.pretrain=[{name: p_xz, epochs: 1, translation_axes: [x, z]}, {name: p_xyz, epochs: 1}]",
                "--set", "stages.0.epochs=1"]
