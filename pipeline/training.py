@@ -2,7 +2,9 @@
 
 Data: the precompute output (RGB at network size, ground-truth camera-frame clouds) and the native cameras of the
 ingest store. Every step samples fresh perturbations in the stage's range and re-projects the depth images on the
-training device (:func:`pipeline.depth.network_depth`), as LCCNet does.
+training device (:func:`pipeline.depth.network_depth`), as LCCNet does. The offsets are drawn only on the stage's
+``translation_axes`` (the others stay 0). Adam; the LR decays at the stage's ``lr_milestones`` by its ``lr_gamma``, or
+at ``train``'s where the stage gives none (:func:`lr_schedule`).
 
 A step with SCL on (``scl.enabled``) takes ``b = train.scl_batch_size`` (image, cloud) pairs and ``b`` rotations and
 ``b`` translations and builds all ``b^3`` inputs of the paper's Table 1 (:mod:`pipeline.composition`). Each of the ``b``
