@@ -1,5 +1,6 @@
 # The offsets learned on a CPU: `calibpipe --config cpu-offsets train --all-stages` on the cpu-bench world
-# (41 minutes on 2 cores, shared with other runs for most of it).
+# (36 minutes on 2 cores, shared with another run for part of it); every range beats its no-correction error on all
+# six axes.
 # Two departures from cpu-bench, both from what was measured (README, "Status"): the first network is pretrained on
 # offsets alone (no rotation), because with rotations in the perturbations the network explains every sideways image
 # shift by the rotation about the vertical axis; that pretraining starts without the height y, because y, learned
