@@ -127,6 +127,7 @@ calibrate:
   min_score_gain: 0.0
   min_score_t: 3.0
   min_axis_gain: 0.1
+  start_stage: null  # e.g. 20cm_2deg when the initial guess is known to be within that range
   jobs: 1
   backend: loky
   threads: 0

@@ -67,7 +67,7 @@ def calibrate_one(drive: Path, report_path: Path, model_files: list[Path], setti
     if settings.threads:
         torch.set_num_threads(settings.threads)
     device = device_for(settings.device)
-    chain = ModelChain([load_model(path, device) for path in model_files], settings.min_axis_gain)
+    chain = ModelChain([load_model(path, device) for path in model_files], settings.min_axis_gain, settings.start_stage)
     report_path.parent.mkdir(parents=True, exist_ok=True)
     return calibrate_drive(drive, report_path, chain, settings, options, device)
 

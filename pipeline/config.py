@@ -226,6 +226,7 @@ class CalibrateConfig:
     min_score_gain: float = _field(0.0, NON_NEGATIVE)  # a refinement must raise the mean edge score by more than this
     min_score_t: float = _field(3.0, NON_NEGATIVE)  # ... with a paired t-statistic over the frames of at least this
     min_axis_gain: float = _field(0.1, FRACTION)  # a model moves an axis only if its validation error there is this fraction below no correction
+    start_stage: str | None = None  # range whose model starts the chain (wider ones left out); null = the widest
     jobs: int = _field(1, POSITIVE)  # drives calibrated in parallel (--jobs)
     backend: str = "loky"  # joblib backend of the batch (loky, multiprocessing, threading, or a registered dask/ray one)
     threads: int = _field(0, NON_NEGATIVE)  # torch CPU threads per drive (0 = torch's default)

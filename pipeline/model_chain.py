@@ -102,15 +102,23 @@ def find_model_files(folder: Path) -> list[Path]:
 
 class ModelChain:
     """Trained models ordered widest range first; all must share one network input. Each model moves only its
-    :meth:`~TrainedModel.applied_axes` at ``min_axis_gain``. An offsets-pretraining network (``train.pretrain``,
+    :meth:`~TrainedModel.applied_axes` at ``min_axis_gain``. With ``start_stage`` the chain starts at that range's
+    model and the wider ones are left out (an initial guess known to be closer than the widest range). An
+    offsets-pretraining network (``train.pretrain``,
     trained without rotation, ``max_rotation_deg == 0``, to initialise the first range) is left out: it sits beside
     the ranges in a train cache folder given as ``--models``, but it is no calibration stage."""
 
-    def __init__(self, models: list[TrainedModel], min_axis_gain: float) -> None:
+    def __init__(self, models: list[TrainedModel], min_axis_gain: float, start_stage: str | None = None) -> None:
         models = [m for m in models if m.max_rotation_deg > 0]
         if not models:
             raise ModelFileError("no trained models to run")
         self.models = sorted(models, key=lambda m: (-m.max_rotation_deg, -m.max_translation_m))
+        if start_stage is not None:
+            names = [m.stage for m in self.models]
+            if start_stage not in names:
+                raise ModelFileError(f"calibrate.start_stage: no model of the range {start_stage!r} "
+                                     f"(the models are of: {', '.join(names)})")
+            self.models = self.models[names.index(start_stage):]
         self.min_axis_gain = float(min_axis_gain)
         self.axis_masks = [m.applied_axes(self.min_axis_gain) for m in self.models]
         first = self.models[0].input

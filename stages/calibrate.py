@@ -24,6 +24,7 @@ from pathlib import Path
 
 import click
 import numpy as np
+import torch
 
 from pipeline.cache import write_json_atomic
 from pipeline.calibration import CalibrationError, DriveOptions
@@ -31,7 +32,7 @@ from pipeline.calibration_batch import calibrate_batch, calibrate_one, expand_dr
 from pipeline.config import Config, to_plain
 from pipeline.errors import StageError
 from pipeline.geometry import invert_transform, matrix_to_euler_xyz
-from pipeline.model_chain import AXES, find_model_files
+from pipeline.model_chain import AXES, ModelChain, find_model_files, load_model
 from pipeline.runner import Pipeline, StageRun, StageSpec
 from pipeline.training import MODEL
 from stages.train import stage_name
@@ -136,13 +137,15 @@ def register(cli: click.Group) -> None:
     @click.option("--camera-info-topic", help="CameraInfo topic, when the drive has several.")
     @click.option("--jobs", type=click.IntRange(min=1), help="Drives calibrated in parallel (calibrate.jobs).")
     @click.option("--backend", help="joblib backend of the batch (calibrate.backend), e.g. loky, threading, dask.")
+    @click.option("--start-stage", metavar="NAME",
+                  help="Start the chain at this range's model (calibrate.start_stage), for an initial guess known to be closer.")
     @click.pass_obj
     def calibrate_command(session, drives, out, out_dir, models, initial, intrinsics, lidar_topic, image_topic,
-                          camera_info_topic, jobs, backend):
+                          camera_info_topic, jobs, backend, start_stage):
         """Calibrate logged MCAP drives (files, folders or glob patterns) into reports."""
         config = session.config
         settings = config.calibrate
-        overrides = {k: v for k, v in (("jobs", jobs), ("backend", backend)) if v is not None}
+        overrides = {k: v for k, v in (("jobs", jobs), ("backend", backend), ("start_stage", start_stage)) if v is not None}
         if overrides:
             settings = replace(settings, **overrides)
         paths = expand_drives(list(drives))
@@ -153,6 +156,8 @@ def register(cli: click.Group) -> None:
         if out is not None and len(paths) > 1:
             raise click.UsageError(f"{len(paths)} drives: use --out-dir DIR for one report per drive")
         model_files = find_model_files(models) if models is not None else trained_model_files(session.pipeline(), config)
+        if settings.start_stage is not None:  # refuse an unknown range once, before any drive is read
+            ModelChain([load_model(p, torch.device("cpu")) for p in model_files], settings.min_axis_gain, settings.start_stage)
         options = DriveOptions(lidar_topic, image_topic, camera_info_topic, initial, intrinsics)
         if out is not None:
             report = calibrate_one(paths[0], out, model_files, settings, options)

@@ -27,7 +27,7 @@ from pipeline.drive_reader import DriveError
 from pipeline.errors import InputError
 from pipeline.geometry import invert_transform
 from pipeline.model.lccnet import LCCNet
-from pipeline.model_chain import ModelChain, load_model
+from pipeline.model_chain import ModelChain, ModelFileError, load_model
 from pipeline.refinement_gate import CANDIDATES
 from pipeline.synth.drive import write_drive
 from pipeline.tf_tree import TransformTreeError
@@ -71,6 +71,15 @@ def test_the_offsets_pretraining_network_is_never_chained(models: Path, tmp_path
     torch.save({**state, "stage": "pretrain_xz", "max_translation_m": 1.5, "max_rotation_deg": 0.0},
                folder / "pretrain" / "model.pt")
     assert [m.stage for m in _chain(folder).models] == ["50cm_5deg", "20cm_2deg"]
+
+
+def test_the_chain_can_start_at_a_narrower_range(models: Path) -> None:
+    files = [load_model(p, CPU) for p in sorted(models.rglob("model.pt"))]
+    assert [m.stage for m in ModelChain(files, 0.1, "20cm_2deg").models] == ["20cm_2deg"]
+    assert [m.stage for m in ModelChain(files, 0.1, "50cm_5deg").models] == ["50cm_5deg", "20cm_2deg"]
+    with pytest.raises(ModelFileError, match=r"^calibrate.start_stage: no model of the range 'wide' \(the models are of: "
+                                             r"50cm_5deg, 20cm_2deg\)$"):
+        ModelChain(files, 0.1, "wide")
 
 
 def _chain(models: Path) -> ModelChain:
@@ -356,6 +365,12 @@ def test_cli_single_drive_and_batch(drive, models, tmp_path, capsys):
         main(["-q", "calibrate", str(path), "--out", str(tmp_path / "x.json"), "--models", str(tmp_path)])
     assert exit_info.value.code == 1
     assert capsys.readouterr().err.strip().startswith("error: --models") and not (tmp_path / "x.json").exists()
+    with pytest.raises(SystemExit) as exit_info:
+        main(["-q", "calibrate", str(path), "--out-dir", str(tmp_path / "many"), "--models", str(models),
+              "--start-stage", "wide"])
+    assert exit_info.value.code == 1 and not (tmp_path / "many").exists()
+    assert capsys.readouterr().err == ("error: calibrate.start_stage: no model of the range 'wide' (the models are of: "
+                                       "50cm_5deg, 20cm_2deg)\n")
 
 
 def test_cli_without_trained_models_says_what_to_run(drive, tmp_path, capsys):
