@@ -38,7 +38,7 @@ from dataclasses import dataclass
 
 import torch
 
-from pipeline.geometry import axis_mask
+from pipeline.geometry import TRANSLATION_AXES, axis_mask
 
 __all__ = [
     "Composition",
@@ -187,7 +187,7 @@ def sample_translations(
     max_translation_m: float,
     generator: torch.Generator | None = None,
     *,
-    axes: tuple[str, ...] = ("x", "y", "z"),
+    axes: tuple[str, ...] = TRANSLATION_AXES,
     dtype: torch.dtype | None = None,
     device: torch.device | str | None = None,
 ) -> torch.Tensor:

@@ -19,11 +19,11 @@ import numpy as np
 import torch
 
 from pipeline.depth import CameraTensor, network_depth
-from pipeline.geometry import keep_axes, transform_error
+from pipeline.geometry import TRANSLATION_AXES, keep_axes, transform_error
 from pipeline.losses import quaternion_xyzw_to_matrix
 from pipeline.model.lccnet import LCCNet
 
-AXES_T = ("x", "y", "z")
+AXES_T = TRANSLATION_AXES
 AXES_R = ("roll", "pitch", "yaw")
 
 

@@ -22,7 +22,7 @@ import numpy as np
 
 from pipeline.camera import PinholeCamera
 from pipeline.errors import InputError
-from pipeline.geometry import euler_xyz_to_matrix, make_transform, sample_perturbation, transform_points
+from pipeline.geometry import TRANSLATION_AXES, euler_xyz_to_matrix, make_transform, sample_perturbation, transform_points
 
 
 def subsample(points: np.ndarray, ring: np.ndarray, rate: int, mode: str) -> np.ndarray:
@@ -65,7 +65,7 @@ def camera_frame_cloud(points_lidar: np.ndarray, T_cam_lidar: np.ndarray) -> np.
 
 
 def fixed_perturbations(n: int, max_translation_m: float, max_rotation_deg: float, seed: tuple[int, ...],
-                        translation_axes: tuple[str, ...] = ("x", "y", "z")) -> np.ndarray:
+                        translation_axes: tuple[str, ...] = TRANSLATION_AXES) -> np.ndarray:
     """``(n, 6)`` seeded perturbations ``[tx, ty, tz, rx, ry, rz]`` (m, rad), one per evaluation frame; offsets only
     on ``translation_axes``."""
     rng = np.random.default_rng(seed)
