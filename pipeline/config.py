@@ -435,7 +435,7 @@ def apply_override(data: dict, assignment: str) -> None:
             if last:
                 node[index] = value
             else:
-                node, defaults = node[index], (defaults[0] if defaults else {})  # items share one schema
+                node, defaults = node[index], _item_defaults(parts[:i])  # items share one schema
             continue
         if not isinstance(defaults, dict) or part not in defaults:
             expected = ", ".join(defaults) if isinstance(defaults, dict) else "no sub-keys"
@@ -446,6 +446,18 @@ def apply_override(data: dict, assignment: str) -> None:
             if node.get(part) is None:
                 node[part] = _copy(defaults[part])
             node, defaults = node[part], defaults[part]
+
+
+def _item_defaults(path: list[str]) -> Any:
+    """Plain defaults of one item of the list field at ``path`` (field names and list indices from the root), taken
+    from the item type, so that a list whose default is empty (``train.pretrain``) still has a schema."""
+    kind: Any = Config
+    for part in path:
+        if part.isdigit():
+            continue
+        hint = typing.get_type_hints(kind)[part]
+        kind = typing.get_args(hint)[0] if typing.get_origin(hint) is tuple else hint
+    return to_plain(kind()) if dataclasses.is_dataclass(kind) else None
 
 
 class _YamlLoader(yaml.SafeLoader):

@@ -106,3 +106,13 @@ def test_set_overrides_fields_lists_and_validates() -> None:
         load_config(None, ["train.lr"])
     with pytest.raises(ConfigError, match='train.lr: expected a positive float, got "fast"'):
         load_config(None, ["train.lr=fast"])
+
+
+def test_set_reaches_items_of_a_list_whose_default_is_empty() -> None:
+    # train.pretrain defaults to no phase; its items still have a schema for --set
+    config = load_config(CONFIGS / "cpu-offsets.yaml", ["train.pretrain.1.epochs=9"])
+    assert config.train.pretrain[1].epochs == 9 and config.train.pretrain[1].name == "pretrain_xyz"
+    assert config.train.pretrain[0] == load_config(CONFIGS / "cpu-offsets.yaml").train.pretrain[0]
+    with pytest.raises(ConfigError, match=r"unknown key train\.pretrain\.0\.epoch \(expected one of: name, "
+                                          r"max_translation_m, epochs, translation_axes\)"):
+        load_config(CONFIGS / "cpu-offsets.yaml", ["train.pretrain.0.epoch=1"])
