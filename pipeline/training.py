@@ -12,6 +12,8 @@ images is encoded once and its features are reused for its ``b^2`` compositions.
 ``(1 - w_pc) * calibration + w_pc * cloud distance`` over the ``b^3`` samples plus
 ``scl.weight_rotation * scl(rotation features, rotation labels) + scl.weight_translation * scl(translation features,
 translation labels)`` on the L2-normalised branch embeddings (``scl.feature_layer: branch``) or on ``fc1`` for both.
+A pretraining phase (no rotation) has no rotation term: its ``b`` rotations are all the identity, and contrasting
+identical rotations under different labels would push apart what should not be told apart.
 With SCL off a step takes ``train.batch_size`` pairs, each with its own perturbation.
 
 After every epoch the model is scored on the stage's fixed validation perturbations (mean absolute error per axis,
@@ -190,10 +192,13 @@ def training_step(network: torch.nn.Module, frames: FrameSet, items: np.ndarray,
             rot_f, trans_f = out["rotation_feature"], out["translation_feature"]
         else:
             rot_f = trans_f = out["fc1"]
-        scl_r = scl(F.normalize(rot_f, dim=1), composition.rotation_labels.to(device), config.scl.temperature)
         scl_t = scl(F.normalize(trans_f, dim=1), composition.translation_labels.to(device), config.scl.temperature)
-        loss = loss + config.scl.weight_rotation * scl_r + config.scl.weight_translation * scl_t
-        logs.update(loss_scl_rotation=scl_r.item(), loss_scl_translation=scl_t.item())
+        loss = loss + config.scl.weight_translation * scl_t
+        logs["loss_scl_translation"] = scl_t.item()
+        if stage.max_rotation_deg > 0:  # a pretraining phase's b rotations are all the identity: nothing to contrast
+            scl_r = scl(F.normalize(rot_f, dim=1), composition.rotation_labels.to(device), config.scl.temperature)
+            loss = loss + config.scl.weight_rotation * scl_r
+            logs["loss_scl_rotation"] = scl_r.item()
     logs["loss"] = loss.item()
     return loss, logs
 

@@ -217,6 +217,11 @@ def test_offsets_pretraining_initialises_the_first_range_and_stays_out_of_the_ch
     state = torch.load(entries["train.p_xz"] / "model.pt", weights_only=False)
     assert state["max_rotation_deg"] == 0.0 and state["max_translation_m"] == 1.5
     assert state["validation"]["baseline"]["y"] == 0.0 < state["validation"]["baseline"]["x"]  # x and z only
+    # SCL (on in the tiny config): a phase without rotations has no rotation classes to contrast, a range has both
+    phase_record = json.loads((entries["train.p_xz"] / "metrics.jsonl").read_text().splitlines()[0])
+    range_record = json.loads((entries["train.s1"] / "metrics.jsonl").read_text().splitlines()[0])
+    assert "loss_scl_translation" in phase_record and "loss_scl_rotation" not in phase_record
+    assert {"loss_scl_translation", "loss_scl_rotation"} <= set(range_record)
     evaluation = _calibpipe(tmp_path, *options, "evaluate")
     out, _ = evaluation.communicate(timeout=300)
     assert evaluation.returncode == 0, out
