@@ -12,15 +12,24 @@ roll, pitch, yaw (degrees) and their averages, always beside the no-correction b
   (max-pooling, SCL on), each model on its own range, every range of the config.
 - ``subsample`` (Table 5): the chain from the widest range at subsampling rates 1, 2, 4 and 8 (MPSCL).
 
+``--equal-samples`` (:func:`equal_sample_overrides`) trains the SCL variants on as many samples as the SCL-off ones.
+A ``b^3`` step has ``b^2`` samples per training pair (``b = train.scl_batch_size``), so at the same epochs MPSCL sees
+``b^2`` times the samples of MP (the paper's comparison). With the flag its epoch counts and LR milestones are
+divided by ``b^2`` instead, which tells what the composition adds from what more samples add (and costs about the same
+time on a CPU).
+
 Deviation: the paper trains Table 3 only at 150/20; here its "widest range" follows the config (the tiny config's
 widest is 50 cm / 5 deg), and every variant trains every range of the config (the chain and the SCL table need them).
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
-__all__ = ["EXPERIMENTS", "Row", "rows_of"]
+from pipeline.config import Config
+
+__all__ = ["EXPERIMENTS", "Row", "equal_sample_overrides", "rows_of"]
 
 
 @dataclass(frozen=True)
@@ -60,3 +69,24 @@ EXPERIMENTS = {
 def rows_of(name: str) -> list[Row]:
     """The variants of experiment ``name`` (a key of :data:`EXPERIMENTS`)."""
     return EXPERIMENTS[name][0]()
+
+
+def equal_sample_overrides(config: Config) -> tuple[str, ...]:
+    """``--set`` assignments that give an SCL training of ``config`` the samples of the SCL-off one: every epoch count
+    (ranges and pretraining phases) and LR milestone divided by ``b^2`` (``b = train.scl_batch_size``), rounded up,
+    at least 1; milestones that fall on the same epoch merge."""
+    factor = config.train.scl_batch_size ** 2
+
+    def epochs(n: int) -> int:
+        return max(1, math.ceil(n / factor))
+
+    def milestones(values: tuple[int, ...]) -> str:
+        return "[" + ", ".join(str(m) for m in sorted({epochs(m) for m in values})) + "]"
+
+    overrides = [f"train.lr_milestones={milestones(config.train.lr_milestones)}"]
+    for i, stage in enumerate(config.stages):
+        overrides.append(f"stages.{i}.epochs={epochs(stage.epochs)}")
+        if stage.lr_milestones is not None:
+            overrides.append(f"stages.{i}.lr_milestones={milestones(stage.lr_milestones)}")
+    overrides += [f"train.pretrain.{i}.epochs={epochs(phase.epochs)}" for i, phase in enumerate(config.train.pretrain)]
+    return tuple(overrides)

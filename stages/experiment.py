@@ -12,7 +12,7 @@ import click
 
 from pipeline.cache import write_json_atomic
 from pipeline.config import Config, load_config
-from pipeline.experiments import EXPERIMENTS, rows_of
+from pipeline.experiments import EXPERIMENTS, Row, equal_sample_overrides, rows_of
 from pipeline.runner import Pipeline, StageSpec
 from stages import build_specs
 from stages.evaluate import HEADER, table_row
@@ -42,13 +42,19 @@ def _tables(name: str, results: list[tuple[str, Config, dict]]) -> list[str]:
 def register(cli: click.Group) -> None:
     @cli.command("experiment")
     @click.argument("name", type=click.Choice(sorted(EXPERIMENTS)))
+    @click.option("--equal-samples", is_flag=True,
+                  help="Train the SCL variants on as many samples as the SCL-off ones (epochs and LR milestones / b^2).")
     @click.option("--dry-run", is_flag=True, help="Print what each variant would run; change nothing.")
     @click.pass_obj
-    def experiment_command(session, name, dry_run):
+    def experiment_command(session, name, equal_samples, dry_run):
         """Run a paper experiment (Table 3: interpolation, 4: scl, 5: subsample) and write its table."""
-        results = []
+        results, rows = [], []
         for row in rows_of(name):
             config = load_config(session.config_path, (*session.overrides, *row.overrides))
+            if equal_samples and config.scl.enabled:
+                row = Row(f"{row.label}, equal samples", row.overrides + equal_sample_overrides(config))
+                config = load_config(session.config_path, (*session.overrides, *row.overrides))
+            rows.append(row)
             pipeline = Pipeline(config, session.workdir, build_specs(config))
             click.echo(f"{name}: {row.label} ({', '.join(row.overrides)})", err=True)
             outputs = pipeline.run(["evaluate"], dry_run=dry_run)
@@ -58,10 +64,11 @@ def register(cli: click.Group) -> None:
             return
         out = session.workdir / "experiments"
         out.mkdir(parents=True, exist_ok=True)
+        stem = f"{name}-equal-samples" if equal_samples else name
         table = "\n".join(_tables(name, results)).rstrip() + "\n"
-        (out / f"{name}.md").write_text(table)
-        write_json_atomic(out / f"{name}.json", {"experiment": name, "rows": [
+        (out / f"{stem}.md").write_text(table)
+        write_json_atomic(out / f"{stem}.json", {"experiment": name, "equal_samples": equal_samples, "rows": [
             {"label": label, "overrides": list(row.overrides), "metrics": metrics}
-            for (label, _, metrics), row in zip(results, rows_of(name))]})
+            for (label, _, metrics), row in zip(results, rows)]})
         click.echo(table, nl=False)
-        click.echo(f"experiment: {out / f'{name}.md'}")
+        click.echo(f"experiment: {out / f'{stem}.md'}")

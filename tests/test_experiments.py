@@ -6,8 +6,10 @@ import pytest
 
 from pipeline.cli import main
 from pipeline.config import load_config
-from pipeline.experiments import EXPERIMENTS, rows_of
+from pipeline.experiments import EXPERIMENTS, equal_sample_overrides, rows_of
 from stages.experiment import _tables
+
+CONFIGS = Path(__file__).resolve().parents[1] / "configs"
 
 
 def test_variants_are_valid_overrides_of_the_paper_setup():
@@ -48,6 +50,28 @@ def test_dry_run_lists_every_variant(tmp_path, capsys):
     for mode in ("none", "linear", "avgpool", "maxpool", "nearest"):
         assert f"interpolation: {mode} (precompute.interpolation={mode}, scl.enabled=false)" in err
     assert not (tmp_path / "experiments").exists()
+
+
+def test_equal_samples_divide_every_epoch_count_and_milestone_by_b_squared():
+    config = load_config(CONFIGS / "cpu-offsets.yaml", ["train.scl_batch_size=2", "train.lr_milestones=[1, 2, 9]"])
+    assert equal_sample_overrides(config) == (
+        "train.lr_milestones=[1, 3]",  # 1 and 2 both round up to epoch 1; 9 / 4 to 3
+        "stages.0.epochs=15", "stages.1.epochs=10", "stages.1.lr_milestones=[5, 8]",
+        "stages.2.epochs=10", "stages.2.lr_milestones=[5, 8]",
+        "train.pretrain.0.epochs=15", "train.pretrain.1.epochs=10")
+    scaled = load_config(CONFIGS / "cpu-offsets.yaml", ["train.scl_batch_size=2", *equal_sample_overrides(config)])
+    samples = sum(s.epochs for s in config.stages + config.train.pretrain)
+    assert sum(s.epochs for s in scaled.stages + scaled.train.pretrain) * 4 == samples  # 240 epochs -> 60 at b^2 = 4
+    tiny = load_config(CONFIGS / "tiny.yaml")  # 3 epochs at b = 2: at least one epoch is left
+    assert equal_sample_overrides(tiny) == ("train.lr_milestones=[]", "stages.0.epochs=1", "stages.1.epochs=1")
+
+
+def test_dry_run_with_equal_samples_scales_only_the_scl_variant(tmp_path, capsys):
+    main(["--config", "tiny", "--workdir", str(tmp_path), "experiment", "scl", "--equal-samples", "--dry-run"])
+    err = capsys.readouterr().err
+    assert "scl: MP (precompute.interpolation=maxpool, scl.enabled=false)\n" in err
+    assert ("scl: MPSCL, equal samples (precompute.interpolation=maxpool, scl.enabled=true, train.lr_milestones=[], "
+            "stages.0.epochs=1, stages.1.epochs=1)") in err
 
 
 def test_unknown_experiment_is_a_usage_error(capsys):
