@@ -331,6 +331,7 @@ def train_stage(out_dir: Path, inputs_path: Path, store_path: Path, stage: Stage
     steps = distributed.steps_per_epoch(len(train), step_size, ctx)
     for epoch in range(start_epoch, stage.epochs):
         model.train()
+        lr = optimizer.param_groups[0]["lr"]  # this epoch's (the scheduler steps after it)
         order = torch.randperm(len(train), generator=generator).numpy()
         sampling = _epoch_generator(config.train.seed, epoch, ctx, generator)
         totals: dict[str, float] = {}
@@ -352,7 +353,7 @@ def train_stage(out_dir: Path, inputs_path: Path, store_path: Path, stage: Stage
         totals = {k: distributed.average(v, ctx) for k, v in totals.items()}
         if not ctx.is_writer:
             continue
-        record = {"epoch": epoch + 1, "lr": optimizer.param_groups[0]["lr"], "seconds": round(time.perf_counter() - t0, 2),
+        record = {"epoch": epoch + 1, "lr": lr, "seconds": round(time.perf_counter() - t0, 2),
                   **{k: round(v, 6) for k, v in totals.items()},
                   **{k: round(v, 4) for k, v in validation_errors(model, inputs_path, stage, config.evaluate.batch_size).items()}}
         history.append(record)

@@ -21,7 +21,7 @@ from pipeline.training import color_jitter
 
 SMALL = ["--config", "tiny", "--set", "synth.sequences=1", "--set", "synth.frames=10", "--set", "synth.drives=0",
          "--set", "synth.width=96", "--set", "synth.height=60", "--set", "precompute.input_height=32",
-         "--set", "precompute.input_width=48", "--set", "stages=[{name: s1, max_translation_m: 0.2, max_rotation_deg: 2.0, epochs: 4}]"]
+         "--set", "precompute.input_width=48", "--set", "stages=[{name: s1, max_translation_m: 0.2, max_rotation_deg: 2.0, epochs: 4, lr_milestones: [2], lr_gamma: 0.5}]"]
 
 
 def test_errors_are_per_axis_over_frames_not_over_the_first_frames() -> None:
@@ -91,6 +91,7 @@ def test_killed_training_resumes_from_its_last_checkpoint(tmp_path: Path) -> Non
     entry = next(p for p in (tmp_path / "work" / "train").iterdir() if p.is_dir() and not p.name.endswith(".partial"))
     lines = [json.loads(line) for line in (entry / "metrics.jsonl").read_text().splitlines()]
     assert [r["epoch"] for r in lines] == [1, 2, 3, 4]
+    assert [r["lr"] for r in lines] == [3e-4, 3e-4, 1.5e-4, 1.5e-4]  # the range's own schedule, kept across the resume
     assert all(r["val_mean_rotation_deg"] > 0 and r["val_x_cm"] > 0 for r in lines)  # scored on the fixed val set
     assert (entry / "model.pt").is_file() and (entry / "manifest.json").is_file()
     validation = torch.load(entry / "model.pt", weights_only=False)["validation"]  # what calibrate's axis mask reads
