@@ -12,11 +12,11 @@ roll, pitch, yaw (degrees) and their averages, always beside the no-correction b
   (max-pooling, SCL on), each model on its own range, every range of the config.
 - ``subsample`` (Table 5): the chain from the widest range at subsampling rates 1, 2, 4 and 8 (MPSCL).
 
-``--equal-samples`` (:func:`equal_sample_overrides`) trains the SCL variants on as many samples as the SCL-off ones.
-A ``b^3`` step has ``b^2`` samples per training pair (``b = train.scl_batch_size``), so at the same epochs MPSCL sees
-``b^2`` times the samples of MP (the paper's comparison). With the flag its epoch counts and LR milestones are
-divided by ``b^2`` instead, which tells what the composition adds from what more samples add (and costs about the same
-time on a CPU).
+``--equal-samples`` (:func:`equal_sample_overrides`) trains the SCL variants on as many distinct samples as the
+SCL-off ones. A ``b^3`` step has ``b^2`` samples per training pair (``b = train.scl_batch_size``), so at the same
+epochs MPSCL sees ``b^2`` times the samples of MP (the paper's comparison). With the flag its epoch counts and LR
+milestones are divided by ``b^2`` instead (by ``b`` in an offsets pretraining phase, whose rotations are all the
+identity), which tells what the composition adds from what more samples add.
 
 Deviation: the paper trains Table 3 only at 150/20; here its "widest range" follows the config (the tiny config's
 widest is 50 cm / 5 deg), and every variant trains every range of the config (the chain and the SCL table need them).
@@ -72,21 +72,29 @@ def rows_of(name: str) -> list[Row]:
 
 
 def equal_sample_overrides(config: Config) -> tuple[str, ...]:
-    """``--set`` assignments that give an SCL training of ``config`` the samples of the SCL-off one: every epoch count
-    (ranges and pretraining phases) and LR milestone divided by ``b^2`` (``b = train.scl_batch_size``), rounded up,
-    at least 1; milestones that fall on the same epoch merge."""
-    factor = config.train.scl_batch_size ** 2
+    """``--set`` assignments that give an SCL training of ``config`` as many distinct samples as the SCL-off one.
 
-    def epochs(n: int) -> int:
+    A ``b^3`` step (``b = train.scl_batch_size``) has ``b^2`` distinct samples per training pair, so each range's
+    epochs are divided by ``b^2``. A pretraining phase has no rotation: its ``b`` rotations are all the identity, so
+    only ``b`` of its ``b^2`` samples per pair differ (each is repeated ``b`` times), and its epochs are divided by
+    ``b``. Epochs round up (at least 1); so do LR milestones, which are then kept below the epoch count (a milestone
+    at or past the last epoch would never fire; for the phases' shared schedule, the longest phase's) and keep their repeats (``MultiStepLR`` decays once per repeat).
+    Every range gets its own milestones (its effective schedule, :func:`pipeline.training.lr_schedule`, scaled);
+    ``train.lr_milestones`` then holds the phases' schedule."""
+    b = config.train.scl_batch_size
+
+    def scaled(n: int, factor: int) -> int:
         return max(1, math.ceil(n / factor))
 
-    def milestones(values: tuple[int, ...]) -> str:
-        return "[" + ", ".join(str(m) for m in sorted({epochs(m) for m in values})) + "]"
+    def milestones(values: tuple[int, ...], factor: int, epochs: int) -> str:
+        return "[" + ", ".join(str(min(math.ceil(m / factor), epochs - 1)) for m in sorted(values)) + "]"
 
-    overrides = [f"train.lr_milestones={milestones(config.train.lr_milestones)}"]
+    train = config.train
+    phase_epochs = [scaled(phase.epochs, b) for phase in train.pretrain]
+    overrides = [f"train.lr_milestones={milestones(train.lr_milestones, b, max(phase_epochs, default=1))}"]
     for i, stage in enumerate(config.stages):
-        overrides.append(f"stages.{i}.epochs={epochs(stage.epochs)}")
-        if stage.lr_milestones is not None:
-            overrides.append(f"stages.{i}.lr_milestones={milestones(stage.lr_milestones)}")
-    overrides += [f"train.pretrain.{i}.epochs={epochs(phase.epochs)}" for i, phase in enumerate(config.train.pretrain)]
+        epochs = scaled(stage.epochs, b * b)
+        own = train.lr_milestones if stage.lr_milestones is None else stage.lr_milestones
+        overrides += [f"stages.{i}.epochs={epochs}", f"stages.{i}.lr_milestones={milestones(own, b * b, epochs)}"]
+    overrides += [f"train.pretrain.{i}.epochs={epochs}" for i, epochs in enumerate(phase_epochs)]
     return tuple(overrides)

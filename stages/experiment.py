@@ -1,6 +1,8 @@
 """``calibpipe experiment NAME``: a paper experiment (``interpolation``, ``scl``, ``subsample``; see
 :mod:`pipeline.experiments`) run through the stage cache, its table written to ``<workdir>/experiments/NAME.md`` and its
-numbers to ``NAME.json``. It adds no stage of its own: every variant is the ordinary pipeline under a config with the
+numbers to ``NAME.json`` (``NAME-equal-samples.md`` / ``.json`` with ``--equal-samples``, which trains the SCL variants
+on as many distinct samples as the SCL-off ones; see :func:`pipeline.experiments.equal_sample_overrides`). It adds no
+stage of its own: every variant is the ordinary pipeline under a config with the
 row's overrides, so it shares every cached stage it can.
 """
 
@@ -48,9 +50,11 @@ def register(cli: click.Group) -> None:
     @click.pass_obj
     def experiment_command(session, name, equal_samples, dry_run):
         """Run a paper experiment (Table 3: interpolation, 4: scl, 5: subsample) and write its table."""
+        configs = [load_config(session.config_path, (*session.overrides, *row.overrides)) for row in rows_of(name)]
+        if equal_samples and not any(config.scl.enabled for config in configs):
+            raise click.UsageError(f"--equal-samples: no variant of {name!r} trains with SCL")
         results, rows = [], []
-        for row in rows_of(name):
-            config = load_config(session.config_path, (*session.overrides, *row.overrides))
+        for row, config in zip(rows_of(name), configs):
             if equal_samples and config.scl.enabled:
                 row = Row(f"{row.label}, equal samples", row.overrides + equal_sample_overrides(config))
                 config = load_config(session.config_path, (*session.overrides, *row.overrides))

@@ -52,18 +52,22 @@ def test_dry_run_lists_every_variant(tmp_path, capsys):
     assert not (tmp_path / "experiments").exists()
 
 
-def test_equal_samples_divide_every_epoch_count_and_milestone_by_b_squared():
-    config = load_config(CONFIGS / "cpu-offsets.yaml", ["train.scl_batch_size=2", "train.lr_milestones=[1, 2, 9]"])
+def test_equal_samples_divide_range_epochs_by_b_squared_and_phase_epochs_by_b():
+    config = load_config(CONFIGS / "cpu-offsets.yaml", ["train.scl_batch_size=2", "train.lr_milestones=[1, 2, 19]",
+                                                        "stages.0.lr_milestones=null"])
     assert equal_sample_overrides(config) == (
-        "train.lr_milestones=[1, 3]",  # 1 and 2 both round up to epoch 1; 9 / 4 to 3
-        "stages.0.epochs=15", "stages.1.epochs=10", "stages.1.lr_milestones=[5, 8]",
+        "train.lr_milestones=[1, 1, 10]",  # the phases' schedule: / b, rounded up, repeats kept
+        "stages.0.epochs=15", "stages.0.lr_milestones=[1, 1, 5]",  # train's schedule, / b^2
+        "stages.1.epochs=10", "stages.1.lr_milestones=[5, 8]",  # the range's own [20, 30] / b^2
         "stages.2.epochs=10", "stages.2.lr_milestones=[5, 8]",
-        "train.pretrain.0.epochs=15", "train.pretrain.1.epochs=10")
+        "train.pretrain.0.epochs=30", "train.pretrain.1.epochs=20")
     scaled = load_config(CONFIGS / "cpu-offsets.yaml", ["train.scl_batch_size=2", *equal_sample_overrides(config)])
-    samples = sum(s.epochs for s in config.stages + config.train.pretrain)
-    assert sum(s.epochs for s in scaled.stages + scaled.train.pretrain) * 4 == samples  # 240 epochs -> 60 at b^2 = 4
+    assert sum(s.epochs for s in scaled.stages) * 4 == sum(s.epochs for s in config.stages)  # 140 epochs -> 35
+    late = load_config(CONFIGS / "cpu-offsets.yaml", ["train.scl_batch_size=2", "stages.2.lr_milestones=[38, 39]"])
+    assert "stages.2.lr_milestones=[9, 9]" in equal_sample_overrides(late)  # kept below the 10 epochs, so both fire
     tiny = load_config(CONFIGS / "tiny.yaml")  # 3 epochs at b = 2: at least one epoch is left
-    assert equal_sample_overrides(tiny) == ("train.lr_milestones=[]", "stages.0.epochs=1", "stages.1.epochs=1")
+    assert equal_sample_overrides(tiny) == ("train.lr_milestones=[]", "stages.0.epochs=1", "stages.0.lr_milestones=[]",
+                                            "stages.1.epochs=1", "stages.1.lr_milestones=[]")
 
 
 def test_dry_run_with_equal_samples_scales_only_the_scl_variant(tmp_path, capsys):
@@ -71,7 +75,13 @@ def test_dry_run_with_equal_samples_scales_only_the_scl_variant(tmp_path, capsys
     err = capsys.readouterr().err
     assert "scl: MP (precompute.interpolation=maxpool, scl.enabled=false)\n" in err
     assert ("scl: MPSCL, equal samples (precompute.interpolation=maxpool, scl.enabled=true, train.lr_milestones=[], "
-            "stages.0.epochs=1, stages.1.epochs=1)") in err
+            "stages.0.epochs=1, stages.0.lr_milestones=[], stages.1.epochs=1, stages.1.lr_milestones=[])") in err
+
+
+def test_equal_samples_needs_a_variant_with_scl(tmp_path, capsys):
+    with pytest.raises(SystemExit) as info:
+        main(["--config", "tiny", "--workdir", str(tmp_path), "experiment", "interpolation", "--equal-samples"])
+    assert info.value.code == 2 and "--equal-samples: no variant of 'interpolation' trains with SCL" in capsys.readouterr().err
 
 
 def test_unknown_experiment_is_a_usage_error(capsys):
