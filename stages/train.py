@@ -1,7 +1,8 @@
 """Stage ``train.<range>``: one LCCNet + MP + SCL network per miscalibration range (``stages`` in the config).
 
 Each range is its own cache entry (``<workdir>/train/<key>/``) keyed by that range, ``model``, ``scl``, ``train``
-(except ``train.threads``) and its upstream keys: ``precompute`` (and so everything before it), ``ingest`` (the native
+(except ``train.threads``; with SCL off, ``scl`` is only ``enabled`` and ``train.scl_batch_size`` is left out, since
+neither changes what is trained) and its upstream keys: ``precompute`` (and so everything before it), ``ingest`` (the native
 cameras), and, with ``train.init_from_previous``, the previous (wider) range, whose weights it starts from. With
 ``train.init_weights`` the first range starts from that ``model.pt`` instead of fresh weights (fine-tuning, or a
 curriculum across configs); the file's SHA-256 joins that range's key, and a file whose weights do not fit the
@@ -92,7 +93,9 @@ def _runner(stage: StageRange, previous: str | None, first: bool):
 
 
 def specs(config: Config) -> list[StageSpec]:
-    train = {k: v for k, v in to_plain(config.train).items() if k != "threads"}
+    unused = {"threads"} if config.scl.enabled else {"threads", "scl_batch_size"}
+    train = {k: v for k, v in to_plain(config.train).items() if k not in unused}
+    scl = to_plain(config.scl) if config.scl.enabled else {"enabled": False}
     out, pretraining = [], pretraining_ranges(config)
     for i, (stage, previous) in enumerate(training_order(config)):
         first = i == 0
@@ -100,7 +103,7 @@ def specs(config: Config) -> list[StageSpec]:
             name=stage_name(stage.name),
             folder="train",
             version=VERSION,
-            config={"stage": to_plain(stage), "model": to_plain(config.model), "scl": to_plain(config.scl), "train": train},
+            config={"stage": to_plain(stage), "model": to_plain(config.model), "scl": scl, "train": train},
             run=_runner(stage, previous, first),
             upstream=("ingest", "precompute") + ((previous,) if previous else ()),
             inputs=(lambda: init_weights_fingerprint(config)) if first and config.train.init_weights else None,

@@ -227,3 +227,19 @@ def test_offsets_pretraining_initialises_the_first_range_and_stays_out_of_the_ch
     out, _ = evaluation.communicate(timeout=300)
     assert evaluation.returncode == 0, out
     assert "| after s1 |" in out and not any(f"| {row}" in out for row in ("p_xz", "p_xyz", "after p_xz", "after p_xyz"))
+
+
+def test_the_train_key_leaves_out_the_scl_settings_when_scl_is_off() -> None:
+    from pipeline.config import config_from_dict
+    from stages.train import specs
+
+    def material(scl: dict, train: dict) -> dict:
+        return specs(config_from_dict({"scl": scl, "train": train}))[0].config
+
+    off = material({"enabled": False}, {})
+    assert off == material({"enabled": False, "temperature": 0.5}, {"scl_batch_size": 2, "threads": 3})
+    assert off["scl"] == {"enabled": False} and "scl_batch_size" not in off["train"]
+    on = material({"enabled": True}, {})
+    assert on != material({"enabled": True}, {"scl_batch_size": 2})
+    assert on != material({"enabled": True, "temperature": 0.5}, {})
+    assert on == material({"enabled": True}, {"threads": 3})  # threads never change what is trained
