@@ -78,9 +78,9 @@ def equal_sample_overrides(config: Config) -> tuple[str, ...]:
     epochs are divided by ``b^2``. A pretraining phase has no rotation: its ``b`` rotations are all the identity, so
     only ``b`` of its ``b^2`` samples per pair differ (each is repeated ``b`` times), and its epochs are divided by
     ``b``. Epochs round up (at least 1); so do LR milestones, which are then kept below the epoch count (a milestone
-    at or past the last epoch would never fire; for the phases' shared schedule, the longest phase's) and keep their repeats (``MultiStepLR`` decays once per repeat).
-    Every range gets its own milestones (its effective schedule, :func:`pipeline.training.lr_schedule`, scaled);
-    ``train.lr_milestones`` then holds the phases' schedule."""
+    at or past the last epoch would never fire; for the phases' shared schedule, the longest phase's) and keep their
+    repeats (``MultiStepLR`` decays once per repeat). Every range gets its own milestones (its effective schedule,
+    :func:`pipeline.training.lr_schedule`, scaled); ``train.lr_milestones`` then holds the phases' schedule."""
     b = config.train.scl_batch_size
 
     def scaled(n: int, factor: int) -> int:
