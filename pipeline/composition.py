@@ -22,6 +22,11 @@ The perturbation of composed sample ``n`` is ``H_n = Trans(T_k) @ R_j`` applied 
 ``T_k``; the regression target of the correction ``H_n^-1`` has translation ``-R_j^T T_k``, which depends on the
 rotation too (this is what LCCNet's ``Trans @ R`` sampling implies; the paper does not say more).
 
+An offsets pretraining phase has no rotation: its ``b`` rotations would all be the identity, so each of its ``b^3``
+inputs would be there ``b`` times. ``compose(b, rotations=1)`` builds its ``b^2`` inputs instead (every pair with every
+translation, ``n = i * b + k``, the rotation index always 0): the same distinct inputs at ``1/b`` of the cost. In
+general ``compose(b, rotations=r)`` has ``b * r * b`` inputs, ``n = i * r * b + j * b + k``.
+
 Only what does not depend on the perturbation can be shared between the ``b^2`` compositions of a pair: the RGB
 image (so the RGB encoder runs ``b`` times, not ``b^3``, and :func:`expand_per_pair` replicates its output) and
 the ground-truth cloud. The depth input depends on ``H_n`` and is made per composed sample.
@@ -53,20 +58,22 @@ __all__ = [
 
 @dataclass(frozen=True)
 class Composition:
-    """Index tensors of a composed batch, each ``(b^3,)`` int64, in Table 1's row order.
+    """Index tensors of a composed batch, each ``(size,)`` int64, in Table 1's row order.
 
-    ``pair[n]``: which (image, cloud) pair; ``rotation[n]``: which of the ``b`` rotations; ``translation[n]``: which
-    of the ``b`` translations; ``n = pair * b^2 + rotation * b + translation``."""
+    ``pair[n]``: which of the ``b`` (image, cloud) pairs; ``rotation[n]``: which of the ``rotations`` rotations
+    (``b`` in Table 1, 1 in an offsets pretraining phase); ``translation[n]``: which of the ``b`` translations;
+    ``n = pair * rotations * b + rotation * b + translation``."""
 
     b: int
+    rotations: int
     pair: torch.Tensor
     rotation: torch.Tensor
     translation: torch.Tensor
 
     @property
     def size(self) -> int:
-        """Number of composed samples, ``b^3``."""
-        return self.b**3
+        """Number of composed samples, ``b * rotations * b`` (``b^3`` in Table 1)."""
+        return self.b * self.rotations * self.b
 
     @property
     def rotation_labels(self) -> torch.Tensor:
@@ -79,41 +86,46 @@ class Composition:
         return self.translation
 
 
-def _check_b(b: int) -> int:
+def _check_b(b: int, name: str = "b") -> int:
     if isinstance(b, bool) or not isinstance(b, int) or b < 1:
-        raise ValueError(f"b must be a positive integer, got {b!r}")
+        raise ValueError(f"{name} must be a positive integer, got {b!r}")
     return b
 
 
-def compose(b: int, device: torch.device | str | None = None) -> Composition:
-    """The ``b^3`` composition of Table 1 (see the module docstring for the order)."""
+def compose(b: int, device: torch.device | str | None = None, *, rotations: int | None = None) -> Composition:
+    """The composition of ``b`` pairs, ``rotations`` rotations (default ``b``: Table 1's ``b^3``) and ``b``
+    translations (see the module docstring for the order)."""
     _check_b(b)
-    r = torch.arange(b, dtype=torch.long, device=device)
-    pair, rotation, translation = torch.meshgrid(r, r, r, indexing="ij")  # last index fastest when flattened
-    return Composition(b=b, pair=pair.reshape(-1), rotation=rotation.reshape(-1), translation=translation.reshape(-1))
+    rotations = b if rotations is None else _check_b(rotations, "rotations")
+    index = lambda n: torch.arange(n, dtype=torch.long, device=device)
+    pair, rotation, translation = torch.meshgrid(index(b), index(rotations), index(b), indexing="ij")  # last fastest
+    return Composition(b=b, rotations=rotations, pair=pair.reshape(-1), rotation=rotation.reshape(-1),
+                       translation=translation.reshape(-1))
 
 
-def _check_composition(composition: Composition, b: int, name: str) -> None:
-    if composition.b != b:
-        raise ValueError(f"{name} has {b} entries along dim 0 but the composition is for b = {composition.b}")
+def _check_composition(composition: Composition, b: int, name: str, rotations: bool = False) -> None:
+    expected, what = (composition.rotations, "rotations") if rotations else (composition.b, "b")
+    if expected != b:
+        raise ValueError(f"{name} has {b} entries along dim 0 but the composition is for {what} = {expected}")
 
 
 def compose_perturbations(
     rotations: torch.Tensor, translations: torch.Tensor, composition: Composition | None = None
 ) -> torch.Tensor:
-    """Perturbations ``H (b^3, 4, 4)`` of the composed batch: ``H_n = Trans(translations[k]) @ rotations[j]`` with
-    ``j = composition.rotation[n]``, ``k = composition.translation[n]``.
+    """Perturbations ``H (composition.size, 4, 4)`` of the composed batch: ``H_n = Trans(translations[k]) @
+    rotations[j]`` with ``j = composition.rotation[n]``, ``k = composition.translation[n]``.
 
-    ``rotations`` ``(b, 3, 3)``, ``translations`` ``(b, 3)`` metres (same dtype and device; the result has them).
-    ``composition`` defaults to ``compose(b)``."""
+    ``rotations`` ``(r, 3, 3)``, ``translations`` ``(b, 3)`` metres (same dtype and device; the result has them).
+    ``composition`` defaults to ``compose(b, rotations=r)``."""
     if rotations.ndim != 3 or rotations.shape[1:] != (3, 3):
-        raise ValueError(f"rotations must have shape (b, 3, 3), got {tuple(rotations.shape)}")
-    b = rotations.shape[0]
-    if translations.shape != (b, 3):
-        raise ValueError(f"translations must have shape ({b}, 3), got {tuple(translations.shape)}")
+        raise ValueError(f"rotations must have shape (r, 3, 3), got {tuple(rotations.shape)}")
+    if translations.ndim != 2 or translations.shape[1] != 3:
+        raise ValueError(f"translations must have shape (b, 3), got {tuple(translations.shape)}")
+    b, r = translations.shape[0], rotations.shape[0]
     if composition is None:
-        composition = compose(b, device=rotations.device)
-    _check_composition(composition, b, "rotations")
+        composition = compose(b, device=rotations.device, rotations=r)
+    _check_composition(composition, r, "rotations", rotations=True)
+    _check_composition(composition, b, "translations")
     n = composition.size
     H = torch.zeros(n, 4, 4, dtype=rotations.dtype, device=rotations.device)
     H[:, :3, :3] = rotations.index_select(0, composition.rotation.to(rotations.device))
@@ -123,10 +135,10 @@ def compose_perturbations(
 
 
 def expand_per_pair(tensor: torch.Tensor, composition: Composition) -> torch.Tensor:
-    """Replicate per-pair data ``(b, ...)`` to the composed batch ``(b^3, ...)``: row ``n`` is ``tensor[pair[n]]``.
+    """Replicate per-pair data ``(b, ...)`` to the composed batch ``(size, ...)``: row ``n`` is ``tensor[pair[n]]``.
 
     Use it for whatever does not depend on the perturbation, e.g. the RGB encoder's output (encode the ``b`` images
-    once, reuse each for its ``b^2`` compositions). ``index_select`` along dim 0, so gradients flow back to the
+    once, reuse each for its ``rotations * b`` compositions). ``index_select`` along dim 0, so gradients flow back to the
     ``b`` originals."""
     if tensor.ndim < 1:
         raise ValueError("tensor must have a leading batch dimension")

@@ -190,7 +190,7 @@ class SclConfig:
 @dataclass(frozen=True)
 class TrainConfig:
     batch_size: int = _field(120, POSITIVE)  # samples per step before b^3 composition (paper: 120)
-    scl_batch_size: int = _field(4, POSITIVE)  # b of the b^3 composition (b^3 samples per SCL step)
+    scl_batch_size: int = _field(4, POSITIVE)  # b of the b^3 composition (b^3 samples per SCL step; b^2 in a phase)
     lr: float = _field(3e-4, POSITIVE)  # Adam learning rate (LCCNet: 3e-4)
     weight_decay: float = _field(5e-6, NON_NEGATIVE)  # Adam weight decay (LCCNet: 5e-6)
     lr_milestones: tuple[int, ...] = (20, 50, 70)  # epochs at which the LR is multiplied by lr_gamma

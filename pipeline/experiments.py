@@ -15,8 +15,8 @@ roll, pitch, yaw (degrees) and their averages, always beside the no-correction b
 ``--equal-samples`` (:func:`equal_sample_overrides`) trains the SCL variants on as many distinct samples as the
 SCL-off ones. A ``b^3`` step has ``b^2`` samples per training pair (``b = train.scl_batch_size``), so at the same
 epochs MPSCL sees ``b^2`` times the samples of MP (the paper's comparison). With the flag its epoch counts and LR
-milestones are divided by ``b^2`` instead (by ``b`` in an offsets pretraining phase, whose rotations are all the
-identity), which tells what the composition adds from what more samples add.
+milestones are divided by ``b^2`` instead (by ``b`` in an offsets pretraining phase, whose step composes ``b``
+translations per pair, no rotation), which tells what the composition adds from what more samples add.
 
 Deviation: the paper trains Table 3 only at 150/20; here its "widest range" follows the config (the tiny config's
 widest is 50 cm / 5 deg), and every variant trains every range of the config (the chain and the SCL table need them).
@@ -75,9 +75,8 @@ def equal_sample_overrides(config: Config) -> tuple[str, ...]:
     """``--set`` assignments that give an SCL training of ``config`` as many distinct samples as the SCL-off one.
 
     A ``b^3`` step (``b = train.scl_batch_size``) has ``b^2`` distinct samples per training pair, so each range's
-    epochs are divided by ``b^2``. A pretraining phase has no rotation: its ``b`` rotations are all the identity, so
-    only ``b`` of its ``b^2`` samples per pair differ (each is repeated ``b`` times), and its epochs are divided by
-    ``b``. Epochs round up (at least 1); so do LR milestones, which are then kept below the epoch count (a milestone
+    epochs are divided by ``b^2``. A pretraining phase has no rotation: its step composes ``b`` samples per pair (one
+    per translation, :func:`pipeline.composition.compose` with one rotation), and its epochs are divided by ``b``. Epochs round up (at least 1); so do LR milestones, which are then kept below the epoch count (a milestone
     at or past the last epoch would never fire; for the phases' shared schedule, the longest phase's) and keep their
     repeats (``MultiStepLR`` decays once per repeat). Every range gets its own milestones (its effective schedule,
     :func:`pipeline.training.lr_schedule`, scaled); ``train.lr_milestones`` then holds the phases' schedule."""

@@ -12,8 +12,9 @@ images is encoded once and its features are reused for its ``b^2`` compositions.
 ``(1 - w_pc) * calibration + w_pc * cloud distance`` over the ``b^3`` samples plus
 ``scl.weight_rotation * scl(rotation features, rotation labels) + scl.weight_translation * scl(translation features,
 translation labels)`` on the L2-normalised branch embeddings (``scl.feature_layer: branch``) or on ``fc1`` for both.
-A pretraining phase (no rotation) has no rotation term: its ``b`` rotations are all the identity, and contrasting
-identical rotations under different labels would push apart what should not be told apart.
+A pretraining phase (no rotation) composes ``b^2`` inputs, every pair with every translation
+(``compose(b, rotations=1)``): ``b`` identity rotations would only repeat each input ``b`` times. It has no rotation
+term: contrasting identical rotations under different labels would push apart what should not be told apart.
 With SCL off a step takes ``train.batch_size`` pairs, each with its own perturbation.
 
 After every epoch the model is scored on the stage's fixed validation perturbations (mean absolute error per axis,
@@ -165,8 +166,9 @@ def training_step(network: torch.nn.Module, frames: FrameSet, items: np.ndarray,
     p, t = config.precompute, config.train
     b = len(items)
     if config.scl.enabled:
-        composition = compose(b)
-        R = sample_rotations(b, math.radians(stage.max_rotation_deg), generator, dtype=torch.float64)
+        rotations = b if stage.max_rotation_deg > 0 else 1
+        composition = compose(b, rotations=rotations)
+        R = sample_rotations(rotations, math.radians(stage.max_rotation_deg), generator, dtype=torch.float64)
         T = sample_translations(b, stage.max_translation_m, generator, axes=stage.translation_axes, dtype=torch.float64)
         H = compose_perturbations(R, T, composition)
         pair = composition.pair
@@ -195,7 +197,7 @@ def training_step(network: torch.nn.Module, frames: FrameSet, items: np.ndarray,
         scl_t = scl(F.normalize(trans_f, dim=1), composition.translation_labels.to(device), config.scl.temperature)
         loss = loss + config.scl.weight_translation * scl_t
         logs["loss_scl_translation"] = scl_t.item()
-        if stage.max_rotation_deg > 0:  # a pretraining phase's b rotations are all the identity: nothing to contrast
+        if stage.max_rotation_deg > 0:  # a pretraining phase has one rotation, the identity: nothing to contrast
             scl_r = scl(F.normalize(rot_f, dim=1), composition.rotation_labels.to(device), config.scl.temperature)
             loss = loss + config.scl.weight_rotation * scl_r
             logs["loss_scl_rotation"] = scl_r.item()

@@ -33,6 +33,7 @@ from pipeline.runner import StageRun, StageSpec
 from pipeline.training import MODEL, train_stage
 
 VERSION = 3  # 2: model.pt carries its architecture and network input; 3: and its validation figures
+SCL_PHASE_VERSION = 4  # a pretraining phase with SCL on: 4: its steps compose b^2 inputs, not b^3 (b copies of each)
 log = logging.getLogger("calibpipe")
 
 
@@ -102,7 +103,7 @@ def specs(config: Config) -> list[StageSpec]:
         out.append(StageSpec(
             name=stage_name(stage.name),
             folder="train",
-            version=VERSION,
+            version=SCL_PHASE_VERSION if stage in pretraining and config.scl.enabled else VERSION,
             config={"stage": to_plain(stage), "model": to_plain(config.model), "scl": scl, "train": train},
             run=_runner(stage, previous, first),
             upstream=("ingest", "precompute") + ((previous,) if previous else ()),

@@ -163,14 +163,40 @@ def test_expand_per_pair_shapes_and_gradient():
 
 def test_mismatched_b_raises():
     c = compose(2)
-    with pytest.raises(ValueError):
+    with pytest.raises(ValueError, match="tensor has 3 entries along dim 0 but the composition is for b = 2"):
         expand_per_pair(torch.zeros(3, 4), c)
-    with pytest.raises(ValueError):
-        compose_perturbations(torch.eye(3).repeat(3, 1, 1), torch.zeros(3, 3), c)
-    with pytest.raises(ValueError):
-        compose_perturbations(torch.eye(3).repeat(2, 1, 1), torch.zeros(3, 3))
-    with pytest.raises(ValueError):
+    with pytest.raises(ValueError, match="rotations has 3 entries along dim 0 but the composition is for rotations = 2"):
+        compose_perturbations(torch.eye(3).repeat(3, 1, 1), torch.zeros(2, 3), c)
+    with pytest.raises(ValueError, match="translations has 3 entries along dim 0 but the composition is for b = 2"):
+        compose_perturbations(torch.eye(3).repeat(2, 1, 1), torch.zeros(3, 3), c)
+    with pytest.raises(ValueError, match="b must be a positive integer, got 0"):
         compose(0)
+    with pytest.raises(ValueError, match="rotations must be a positive integer, got 0"):
+        compose(2, rotations=0)
+
+
+def test_one_rotation_composes_every_pair_with_every_translation():
+    # an offsets pretraining phase: b pairs x 1 rotation x b translations, n = i * b + k
+    c = compose(3, rotations=1)
+    assert c.size == 9 and c.rotations == 1
+    assert c.pair.tolist() == [0, 0, 0, 1, 1, 1, 2, 2, 2]
+    assert c.rotation.tolist() == [0] * 9
+    assert c.translation.tolist() == [0, 1, 2] * 3
+    T = torch.tensor([[0.1, 0.0, 0.0], [0.0, 0.2, 0.0], [0.0, 0.0, 0.3]], dtype=F64)
+    H = compose_perturbations(torch.eye(3, dtype=F64)[None], T)  # the default composition: compose(3, rotations=1)
+    assert H.shape == (9, 4, 4)
+    assert torch.equal(H[:, :3, :3], torch.eye(3, dtype=F64).expand(9, 3, 3))
+    assert torch.equal(H[:, :3, 3], T[c.translation])
+    features = torch.randn(3, 2, requires_grad=True)
+    expand_per_pair(features, c).sum().backward()
+    assert torch.equal(features.grad, torch.full_like(features, 3.0))  # each image reused b times
+
+
+def test_rotation_count_sets_the_row_order():
+    c = compose(2, rotations=3)  # n = i * 3 * 2 + j * 2 + k
+    assert c.size == 12
+    assert torch.equal(c.pair * 6 + c.rotation * 2 + c.translation, torch.arange(12))
+    assert torch.equal(torch.bincount(c.rotation), torch.full((3,), 4))
 
 
 def test_composed_labels_drive_scl():

@@ -243,3 +243,47 @@ def test_the_train_key_leaves_out_the_scl_settings_when_scl_is_off() -> None:
     assert on != material({"enabled": True}, {"scl_batch_size": 2})
     assert on != material({"enabled": True, "temperature": 0.5}, {})
     assert on == material({"enabled": True}, {"threads": 3})  # threads never change what is trained
+
+
+def test_an_scl_step_composes_b3_inputs_in_a_range_and_b2_in_a_phase() -> None:
+    from pipeline.config import StageRange, load_config
+    from pipeline.model.lccnet import LCCNet
+    from pipeline.synth.rig import rellis_camera
+    from pipeline.training import FrameSet, StepNetwork, training_step
+
+    config = load_config(Path(__file__).resolve().parents[1] / "configs" / "tiny.yaml",
+                         ["precompute.input_height=32", "precompute.input_width=48", "train.scl_batch_size=2"])
+    seen = []
+
+    class Recording(StepNetwork):
+        def forward(self, rgb, depth, rgb_index):
+            seen.append((rgb.shape[0], depth.shape[0], rgb_index.tolist()))
+            return super().forward(rgb, depth, rgb_index)
+
+    rng = np.random.default_rng(0)
+    camera = rellis_camera(96, 60)
+    frames = FrameSet(rgb=torch.rand(3, 3, 32, 48, generator=torch.Generator().manual_seed(0)),
+                      points=torch.from_numpy(rng.uniform([-5, -1, 2], [5, 1, 20], (3 * 500, 3)).astype(np.float32)),
+                      offsets=np.arange(4) * 500, K=torch.from_numpy(np.repeat(camera.K[None], 3, 0)),
+                      D=torch.from_numpy(np.repeat(camera.D[None], 3, 0)), native_size=(96, 60), rows=np.arange(3))
+    network = Recording(LCCNet.from_config(config, load_rgb_weights=False))
+    phase = StageRange("phase", 1.5, 0.0, 1)
+    _, phase_logs = training_step(network, frames, np.array([0, 2]), phase, config, torch.Generator().manual_seed(1),
+                                  torch.device("cpu"))
+    _, range_logs = training_step(network, frames, np.array([0, 2]), config.stages[0], config,
+                                  torch.Generator().manual_seed(1), torch.device("cpu"))
+    assert seen == [(2, 4, [0, 0, 1, 1]), (2, 8, [0, 0, 0, 0, 1, 1, 1, 1])]  # each image encoded once
+    assert "loss_scl_rotation" not in phase_logs and "loss_scl_rotation" in range_logs
+
+
+def test_a_phase_trained_with_scl_has_its_own_code_version() -> None:
+    from pipeline.config import config_from_dict
+    from stages.train import SCL_PHASE_VERSION, VERSION, specs
+
+    def versions(scl: bool) -> dict[str, int]:
+        config = config_from_dict({"scl": {"enabled": scl}, "stages": [{"name": "r"}],
+                                   "train": {"pretrain": [{"name": "p"}]}})
+        return {spec.name: spec.version for spec in specs(config)}
+
+    assert versions(True) == {"train.p": SCL_PHASE_VERSION, "train.r": VERSION} and SCL_PHASE_VERSION != VERSION
+    assert versions(False) == {"train.p": VERSION, "train.r": VERSION}
