@@ -1,5 +1,5 @@
-"""Benchmark: real training steps of MPSCL, with and without the b^3 composition (a script, not a test); also the GPU
-throughput script of the training issue (``--device cuda --steps 300``).
+"""Benchmark: real training steps of MPSCL, with and without the b^3 composition, and an offsets pretraining phase's
+b^2 one (a script, not a test); also the GPU throughput script of the training issue (``--device cuda --steps 300``).
 
 Each step is :func:`pipeline.training.training_step` + backward + ``Adam.step``: fresh perturbations, the depth images
 projected on the device at the native camera and interpolated (max-pooling), LCCNet forward, LCCNet's losses and, with
@@ -8,7 +8,8 @@ the camera: the work per step does not depend on what the pixels show), on RELLI
 
 Sizes: ``tiny`` (configs/tiny.yaml: input 96x160, width 0.25, stride 16, native 384x240; b = 2, or batch 16 without
 SCL) and ``default`` (configs/default.yaml: LCCNet's 256x512, width 1.0, stride 32, native 1920x1200; b = 4, i.e. 64
-samples per step, or batch ``--default-batch`` without SCL). Samples per step: ``b^3`` with SCL, the batch without.
+samples per step, or batch ``--default-batch`` without SCL). Samples per step: ``b^3`` with SCL, ``b^2`` in an offsets
+pretraining phase with SCL (no rotation: b pairs x b translations, the first range's offsets), the batch without.
 Prints samples/s (median of the timed steps, after ``--warmup`` steps) and, on CUDA, the peak GPU memory.
 
     .venv/bin/python tests/benchmarks/bench_training.py [--sizes tiny,default] [--steps 20] [--device cpu|cuda]
@@ -50,13 +51,15 @@ def frames(config, native: tuple[int, int], n: int, rng: np.random.Generator) ->
     )
 
 
-def bench(size: str, scl: bool, args, device: torch.device) -> None:
+def bench(size: str, mode: str, args, device: torch.device) -> None:
+    """One row: ``mode`` is ``b^3`` (a range with SCL), ``b^2`` (an offsets pretraining phase with SCL) or ``none``."""
     name = "tiny.yaml" if size == "tiny" else "default.yaml"
     config = load_config(REPO / "configs" / name)
     batch = config.train.batch_size if size == "tiny" else args.default_batch
+    scl = mode != "none"
     config = replace(config, scl=replace(config.scl, enabled=scl), train=replace(config.train, batch_size=batch))
     b = config.train.scl_batch_size
-    per_step = b ** 3 if scl else batch
+    per_step = {"b^3": b**3, "b^2": b**2, "none": batch}[mode]
     pairs = b if scl else batch
     rng = np.random.default_rng(0)
     data = frames(config, NATIVE[size], max(pairs, 4), rng)
@@ -65,6 +68,8 @@ def bench(size: str, scl: bool, args, device: torch.device) -> None:
     optimizer = torch.optim.Adam(model.parameters(), lr=config.train.lr)
     generator = torch.Generator().manual_seed(0)
     stage = config.stages[0]
+    if mode == "b^2":
+        stage = replace(stage, name="phase", max_rotation_deg=0.0)
     if device.type == "cuda":
         torch.cuda.reset_peak_memory_stats(device)
     times = []
@@ -84,7 +89,7 @@ def bench(size: str, scl: bool, args, device: torch.device) -> None:
             times.append(time.perf_counter() - t0)
     sec = float(np.median(times))
     memory = f", peak GPU memory {torch.cuda.max_memory_allocated(device) / 2**20:.0f} MiB" if device.type == "cuda" else ""
-    label = f"b^3, b={b}" if scl else f"batch {batch}, no SCL"
+    label = {"b^3": f"b^3, b={b}", "b^2": f"phase b^2, b={b}", "none": f"batch {batch}, no SCL"}[mode]
     print(f"  {size:7s} {label:18s} {per_step:4d} samples/step  {1e3 * sec:8.1f} ms/step  "
           f"{per_step / sec:8.1f} samples/s{memory}", flush=True)
 
@@ -105,8 +110,8 @@ def main() -> None:
     print(f"training steps on {device} ({torch.get_num_threads()} CPU threads)")
     for size in args.sizes.split(","):
         args.steps = steps if steps is not None else (20 if size == "tiny" or device.type == "cuda" else 3)
-        for scl in (True, False):
-            bench(size, scl, args, device)
+        for mode in ("b^3", "b^2", "none"):
+            bench(size, mode, args, device)
 
 
 if __name__ == "__main__":
