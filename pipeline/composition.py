@@ -138,8 +138,8 @@ def expand_per_pair(tensor: torch.Tensor, composition: Composition) -> torch.Ten
     """Replicate per-pair data ``(b, ...)`` to the composed batch ``(size, ...)``: row ``n`` is ``tensor[pair[n]]``.
 
     Use it for whatever does not depend on the perturbation, e.g. the RGB encoder's output (encode the ``b`` images
-    once, reuse each for its ``rotations * b`` compositions). ``index_select`` along dim 0, so gradients flow back to the
-    ``b`` originals."""
+    once, reuse each for its ``rotations * b`` compositions). ``index_select`` along dim 0, so gradients flow back to
+    the ``b`` originals."""
     if tensor.ndim < 1:
         raise ValueError("tensor must have a leading batch dimension")
     _check_composition(composition, tensor.shape[0], "tensor")

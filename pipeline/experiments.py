@@ -76,8 +76,9 @@ def equal_sample_overrides(config: Config) -> tuple[str, ...]:
 
     A ``b^3`` step (``b = train.scl_batch_size``) has ``b^2`` distinct samples per training pair, so each range's
     epochs are divided by ``b^2``. A pretraining phase has no rotation: its step composes ``b`` samples per pair (one
-    per translation, :func:`pipeline.composition.compose` with one rotation), and its epochs are divided by ``b``. Epochs round up (at least 1); so do LR milestones, which are then kept below the epoch count (a milestone
-    at or past the last epoch would never fire; for the phases' shared schedule, the longest phase's) and keep their
+    per translation, :func:`pipeline.composition.compose` with one rotation), and its epochs are divided by ``b``.
+    Epochs round up (at least 1); so do LR milestones, which are then kept below the epoch count (a milestone at or
+    past the last epoch would never fire; for the phases' shared schedule, the longest phase's) and keep their
     repeats (``MultiStepLR`` decays once per repeat). Every range gets its own milestones (its effective schedule,
     :func:`pipeline.training.lr_schedule`, scaled); ``train.lr_milestones`` then holds the phases' schedule."""
     b = config.train.scl_batch_size
