@@ -165,7 +165,7 @@ def test_mismatched_b_raises():
     c = compose(2)
     with pytest.raises(ValueError, match="tensor has 3 entries along dim 0 but the composition is for b = 2"):
         expand_per_pair(torch.zeros(3, 4), c)
-    with pytest.raises(ValueError, match="rotations has 3 entries along dim 0 but the composition is for rotations = "):
+    with pytest.raises(ValueError, match="rotations has 3 entries along dim 0 but .* for rotations = 2"):
         compose_perturbations(torch.eye(3).repeat(3, 1, 1), torch.zeros(2, 3), c)
     with pytest.raises(ValueError, match="translations has 3 entries along dim 0 but the composition is for b = 2"):
         compose_perturbations(torch.eye(3).repeat(2, 1, 1), torch.zeros(3, 3), c)
