@@ -27,7 +27,7 @@ inputs would be there ``b`` times. ``compose(b, rotations=1)`` builds its ``b^2`
 translation, ``n = i * b + k``, the rotation index always 0): the same distinct inputs at ``1/b`` of the cost. In
 general ``compose(b, rotations=r)`` has ``b * r * b`` inputs, ``n = i * r * b + j * b + k``.
 
-Only what does not depend on the perturbation can be shared between the ``b^2`` compositions of a pair: the RGB
+Only what does not depend on the perturbation can be shared between the ``r * b`` compositions of a pair: the RGB
 image (so the RGB encoder runs ``b`` times, not ``b^3``, and :func:`expand_per_pair` replicates its output) and
 the ground-truth cloud. The depth input depends on ``H_n`` and is made per composed sample.
 

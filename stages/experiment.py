@@ -45,7 +45,8 @@ def register(cli: click.Group) -> None:
     @cli.command("experiment")
     @click.argument("name", type=click.Choice(sorted(EXPERIMENTS)))
     @click.option("--equal-samples", is_flag=True,
-                  help="Train the SCL variants on as many samples as the SCL-off ones (epochs and LR milestones / b^2).")
+                  help="Train the SCL variants on as many samples as the SCL-off ones (epochs and LR milestones / b^2, "
+                       "/ b in a pretraining phase).")
     @click.option("--dry-run", is_flag=True, help="Print what each variant would run; change nothing.")
     @click.pass_obj
     def experiment_command(session, name, equal_samples, dry_run):

@@ -33,7 +33,8 @@ from pipeline.runner import StageRun, StageSpec
 from pipeline.training import MODEL, train_stage
 
 VERSION = 3  # 2: model.pt carries its architecture and network input; 3: and its validation figures
-SCL_PHASE_VERSION = 4  # a pretraining phase with SCL on: 4: its steps compose b^2 inputs, not b^3 (b copies of each)
+SCL_PHASE_VERSION = VERSION + 1  # a pretraining phase with SCL on composes b^2 inputs, not b^3 (b copies of each);
+# derived, so that a bump of VERSION retrains these phases too
 log = logging.getLogger("calibpipe")
 
 

@@ -28,12 +28,12 @@ shared 512-d layer; none is L2-normalised here (SupCon normalises in the model h
 
 Re-using RGB features (the ``b^3`` batch): :meth:`LCCNet.encode_rgb` encodes images once;
 :meth:`LCCNet.forward_from_rgb_features` takes those features and one depth image per sample, with an optional
-``rgb_index`` saying which image each sample pairs with, so ``b`` images are encoded once for ``b^3`` samples and
-the gradient of every composition flows back into the shared encoding. ``forward(rgb, depth)`` is exactly
-``forward_from_rgb_features(encode_rgb(rgb), depth)``. With BatchNorm in training mode the RGB batch statistics
-are then taken over the ``b`` distinct images instead of their ``b^3`` copies; because every image is repeated
-equally often (``b^2`` times) the batch mean and (biased) variance are identical, only the running-variance update's
-``n / (n - 1)`` factor differs.
+``rgb_index`` saying which image each sample pairs with, so ``b`` images are encoded once for ``b^3`` samples (``b^2``
+in an offsets pretraining phase) and the gradient of every composition flows back into the shared encoding.
+``forward(rgb, depth)`` is exactly ``forward_from_rgb_features(encode_rgb(rgb), depth)``. With BatchNorm in training
+mode the RGB batch statistics are then taken over the ``b`` distinct images instead of their copies; because every
+image is repeated equally often (``b^2`` times, ``b`` in a phase) the batch mean and (biased) variance are identical,
+only the running-variance update's ``n / (n - 1)`` factor differs.
 
 Deviations from LCCNet's released code (``models/LCCNet.py``), all deliberate:
 
