@@ -426,7 +426,11 @@ def apply_override(data: dict, assignment: str) -> None:
     for i, part in enumerate(parts):
         last = i == len(parts) - 1
         where = ".".join(parts[: i + 1])
-        if isinstance(defaults, list):
+        if node is None:  # an optional field that is null here (a range's lr_milestones): nothing to index into
+            parent = ".".join(parts[:i])
+            raise ConfigError(f"--set {key}: {parent} is null here, with no items or sub-keys; set it whole "
+                              f"(--set '{parent}=VALUE')")
+        if isinstance(defaults, list) or isinstance(node, list):  # a list by default, or one the config gives
             if not part.isdigit():
                 raise ConfigError(f"--set {key}: {where} must be a list index")
             index = int(part)

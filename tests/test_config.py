@@ -116,3 +116,14 @@ def test_set_reaches_items_of_a_list_whose_default_is_empty() -> None:
     with pytest.raises(ConfigError, match=r"unknown key train\.pretrain\.0\.epoch \(expected one of: name, "
                                           r"max_translation_m, epochs, translation_axes\)"):
         load_config(CONFIGS / "cpu-offsets.yaml", ["train.pretrain.0.epoch=1"])
+
+
+def test_set_reaches_items_of_an_optional_list_the_config_gives() -> None:
+    # a range's lr_milestones defaults to null (use train's); cpu-offsets gives 50cm_5deg its own [20, 30]
+    config = load_config(CONFIGS / "cpu-offsets.yaml", ["stages.1.lr_milestones.0=5"])
+    assert config.stages[1].lr_milestones == (5, 30)
+    with pytest.raises(ConfigError, match=r"--set stages\.1\.lr_milestones\.0: stages\.1\.lr_milestones is null here, "
+                                          r"with no items or sub-keys; set it whole "
+                                          r"\(--set 'stages\.1\.lr_milestones=VALUE'\)"):
+        load_config(CONFIGS / "tiny.yaml", ["stages.1.lr_milestones.0=5"])
+    assert load_config(CONFIGS / "tiny.yaml", ["stages.1.lr_milestones=[5]"]).stages[1].lr_milestones == (5,)
