@@ -8,8 +8,8 @@ at ``train``'s where the stage gives none (:func:`lr_schedule`).
 
 A step with SCL on (``scl.enabled``) takes ``b = train.scl_batch_size`` (image, cloud) pairs and ``b`` rotations and
 ``b`` translations and builds all ``b^3`` inputs of the paper's Table 1 (:mod:`pipeline.composition`). Each of the ``b``
-images is encoded once and its features are reused for its ``b^2`` compositions (``b`` in a phase, below). The loss is LCCNet's
-``(1 - w_pc) * calibration + w_pc * cloud distance`` over the ``b^3`` samples plus
+images is encoded once and its features are reused for its ``b^2`` compositions (``b`` in a phase, below). The loss
+is LCCNet's ``(1 - w_pc) * calibration + w_pc * cloud distance`` over the ``b^3`` samples plus
 ``scl.weight_rotation * scl(rotation features, rotation labels) + scl.weight_translation * scl(translation features,
 translation labels)`` on the L2-normalised branch embeddings (``scl.feature_layer: branch``) or on ``fc1`` for both.
 A pretraining phase (no rotation) composes ``b^2`` inputs, every pair with every translation
