@@ -1,5 +1,5 @@
 # Limits the nightly workflow checks with `calibpipe --config configs/tiny.yaml check-regression configs/regression.yaml`.
-# Each check reads a JSON file of a cached stage; see pipeline/regression.py for the format.
+# Each check reads a JSON file of a cached stage; see pipeline/workflow/regression.py for the format.
 # These are blow-up guards for the tiny config (its no-correction baseline is about 23 cm / 2.5 deg), not accuracy
 # targets: the tiny training does not yet beat the baseline (see the README's status). Tighten them when it does.
 checks:

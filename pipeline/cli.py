@@ -16,8 +16,8 @@ import click
 
 from pipeline import config as config_module
 from pipeline.errors import CalibpipeError, ConfigError, StageError
-from pipeline.progress import set_quiet
-from pipeline.runner import Pipeline
+from pipeline.core.progress import set_quiet
+from pipeline.workflow.runner import Pipeline
 
 log = logging.getLogger("calibpipe")
 
@@ -114,7 +114,7 @@ def status(session: Session, keys: bool) -> None:
 @click.pass_obj
 def check_regression(session: Session, thresholds: str) -> None:
     """Fail (exit 1) when cached metrics cross the limits in THRESHOLDS (see configs/regression.yaml)."""
-    from pipeline.regression import check_thresholds, load_checks
+    from pipeline.workflow.regression import check_thresholds, load_checks
 
     checks = load_checks(Path(thresholds))
     failures = check_thresholds(session.pipeline(), checks)

@@ -29,7 +29,7 @@ from typing import Any, Literal, Union
 import yaml
 
 from pipeline.errors import ConfigError
-from pipeline.rellis_files import RELLIS_DISTORTION
+from pipeline.io.rellis_files import RELLIS_DISTORTION
 
 # --------------------------------------------------------------------------------------------------
 # Field constraints: each knows how to check a value and how to describe what it expects.
@@ -133,7 +133,7 @@ class PrecomputeConfig:
     subsample_rate: Literal[1, 2, 4, 8] = 1  # keep every k-th point (or beam) of each scan
     subsample_mode: Literal["point", "ring"] = "point"  # uniform point subsampling or every k-th beam
     max_depth_m: float = _field(80.0, POSITIVE)  # depth normalisation: value = z / max_depth_m (LCCNet: 80)
-    cull_margin_deg: float = _field(5.0, NON_NEGATIVE)  # extra cone angle kept around the view (see pipeline/precompute.py)
+    cull_margin_deg: float = _field(5.0, NON_NEGATIVE)  # extra cone angle kept around the view (see pipeline/data/precompute.py)
     eval_seed: int = _field(1, NON_NEGATIVE)  # seed of the fixed validation/test perturbations
 
 

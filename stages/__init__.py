@@ -11,7 +11,7 @@ import importlib
 from types import ModuleType
 
 from pipeline.config import Config
-from pipeline.runner import StageSpec
+from pipeline.workflow.runner import StageSpec
 
 STAGE_MODULES: tuple[str, ...] = ("synth", "ingest", "precompute", "train", "evaluate", "calibrate", "experiment")  # dependency order; each may also register a CLI command
 

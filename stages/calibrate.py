@@ -3,7 +3,7 @@ for the synthetic drives (``make demo``, nightly CI).
 
 ``calibpipe calibrate drive.mcap --out report.json`` writes one report and its overlays beside it;
 ``calibpipe calibrate a.mcap b.mcap DIR 'logs/*.mcap' --out-dir OUT`` writes ``OUT/<drive>/report.json`` per drive and
-``OUT/summary.json`` (:mod:`pipeline.calibration_batch`). Models: the train stages of the current config (they must be
+``OUT/summary.json`` (:mod:`pipeline.calibrate.batch`). Models: the train stages of the current config (they must be
 trained; nothing is trained implicitly), or ``--models DIR``.
 
 The cached stage ``calibrate`` (``<workdir>/calibrate/<key>/``) reads ``calibrate`` (except ``jobs``, ``backend``,
@@ -26,15 +26,15 @@ import click
 import numpy as np
 import torch
 
-from pipeline.cache import write_json_atomic
-from pipeline.calibration import CalibrationError, DriveOptions
-from pipeline.calibration_batch import calibrate_batch, calibrate_one, expand_drives
+from pipeline.workflow.cache import write_json_atomic
+from pipeline.calibrate.drive import CalibrationError, DriveOptions
+from pipeline.calibrate.batch import calibrate_batch, calibrate_one, expand_drives
 from pipeline.config import Config, to_plain
 from pipeline.errors import StageError
-from pipeline.geometry import invert_transform, matrix_to_euler_xyz
-from pipeline.model_chain import AXES, ModelChain, find_model_files, load_model
-from pipeline.runner import Pipeline, StageRun, StageSpec
-from pipeline.training import MODEL
+from pipeline.core.geometry import invert_transform, matrix_to_euler_xyz
+from pipeline.calibrate.chain import AXES, ModelChain, find_model_files, load_model
+from pipeline.workflow.runner import Pipeline, StageRun, StageSpec
+from pipeline.learn.training import MODEL
 from stages.train import stage_name
 
 VERSION = 2  # 2: truth.json rows name the held axes; the spread check skips them

@@ -15,13 +15,13 @@ import numpy as np
 import torch
 import zarr
 
-from pipeline import evaluation as ev
-from pipeline import precompute as pc
-from pipeline import store
+from pipeline.learn import evaluation as ev
+from pipeline.data import precompute as pc
+from pipeline.data import store
 from pipeline.config import Config, to_plain
-from pipeline.model.lccnet import LCCNet
-from pipeline.runner import StageRun, StageSpec
-from pipeline.training import MODEL
+from pipeline.learn.model.lccnet import LCCNet
+from pipeline.workflow.runner import StageRun, StageSpec
+from pipeline.learn.training import MODEL
 from stages.train import stage_name
 
 VERSION = 2  # 2: metrics.json names the widest range (the chain's perturbations)

@@ -1,7 +1,7 @@
 """``calibpipe experiment NAME``: a paper experiment (``interpolation``, ``scl``, ``subsample``; see
-:mod:`pipeline.experiments`) run through the stage cache, its table written to ``<workdir>/experiments/NAME.md`` and its
+:mod:`pipeline.workflow.experiments`) run through the stage cache, its table written to ``<workdir>/experiments/NAME.md`` and its
 numbers to ``NAME.json`` (``NAME-equal-samples.md`` / ``.json`` with ``--equal-samples``, which trains the SCL variants
-on as many distinct samples as the SCL-off ones; see :func:`pipeline.experiments.equal_sample_overrides`). It adds no
+on as many distinct samples as the SCL-off ones; see :func:`pipeline.workflow.experiments.equal_sample_overrides`). It adds no
 stage of its own: every variant is the ordinary pipeline under a config with the
 row's overrides, so it shares every cached stage it can.
 """
@@ -12,10 +12,10 @@ import json
 
 import click
 
-from pipeline.cache import write_json_atomic
+from pipeline.workflow.cache import write_json_atomic
 from pipeline.config import Config, load_config
-from pipeline.experiments import EXPERIMENTS, Row, equal_sample_overrides, rows_of
-from pipeline.runner import Pipeline, StageSpec
+from pipeline.workflow.experiments import EXPERIMENTS, Row, equal_sample_overrides, rows_of
+from pipeline.workflow.runner import Pipeline, StageSpec
 from stages import build_specs
 from stages.evaluate import HEADER, table_row
 

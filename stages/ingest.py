@@ -3,7 +3,7 @@
 Reads the config sections ``dataset`` and ``ingest`` (all but ``ingest.jobs``, which does not change the output).
 Upstream: ``synth`` when ``dataset.root`` is null (the synthetic world of this config); otherwise the key includes a
 fingerprint of the source files (relative paths and sizes). Output: ``<workdir>/ingest/<key>/store.zarr`` (schema in
-``pipeline/store.py``). Resumable: an interrupted ingest continues from the frames already written.
+``pipeline/data/store.py``). Resumable: an interrupted ingest continues from the frames already written.
 
 VERSION 2: store schema 2 (the source image bytes instead of decoded, zstd-compressed pixels).
 """
@@ -18,11 +18,11 @@ from pathlib import Path
 import click
 
 from pipeline.config import Config, to_plain
-from pipeline.datasets.kitti_odometry import index_kitti_odometry
-from pipeline.datasets.rellis3d import index_rellis3d
+from pipeline.data.kitti_odometry import index_kitti_odometry
+from pipeline.data.rellis3d import index_rellis3d
 from pipeline.errors import InputError
-from pipeline.ingest import write_store
-from pipeline.runner import StageRun, StageSpec
+from pipeline.data.ingest import write_store
+from pipeline.workflow.runner import StageRun, StageSpec
 
 VERSION = 2  # 2: store schema 2 (source image bytes, decoded on read)
 STORE = "store.zarr"

@@ -6,7 +6,7 @@ Output ``<workdir>/precompute/<key>/inputs.zarr``, for the frames of every split
 
     frames        (M,) int64            the store frame each row comes from
     rgb           (M, h, w, 3) uint8    RGB resized once to the network input size, one frame per chunk
-    points        (Q, 3) float32        ground-truth camera-frame clouds, subsampled and culled (see pipeline/precompute.py)
+    points        (Q, 3) float32        ground-truth camera-frame clouds, subsampled and culled (see pipeline/data/precompute.py)
     offsets       (M + 1,) int64        row i's points are points[offsets[i]:offsets[i + 1]]
     splits/{train,val,test}             rows of each split
     eval/<stage>/<split>/perturbation   (n, 6) float64 fixed [tx, ty, tz, rx, ry, rz] (m, rad), p_mis = H @ p_cam
@@ -24,12 +24,12 @@ import numpy as np
 import zarr
 from zarr.codecs import ZstdCodec
 
-from pipeline import precompute as pc
-from pipeline import store
+from pipeline.data import precompute as pc
+from pipeline.data import store
 from pipeline.config import Config, to_plain, trained_ranges
-from pipeline.datasets.frames import SPLITS
-from pipeline.progress import progress
-from pipeline.runner import StageRun, StageSpec
+from pipeline.data.frames import SPLITS
+from pipeline.core.progress import progress
+from pipeline.workflow.runner import StageRun, StageSpec
 
 VERSION = 1
 INPUTS = "inputs.zarr"

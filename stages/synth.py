@@ -19,7 +19,7 @@ import click
 
 from pipeline.config import Config, SynthConfig, to_plain
 from pipeline.errors import InputError
-from pipeline.runner import StageRun, StageSpec
+from pipeline.workflow.runner import StageRun, StageSpec
 from pipeline.synth.dataset import write_world
 
 VERSION = 1

@@ -27,10 +27,10 @@ import torch
 
 from pipeline.config import Config, StageRange, pretraining_ranges, to_plain
 from pipeline.errors import StageError
-from pipeline.model.lccnet import LCCNet
-from pipeline.model_chain import ModelFileError, load_model
-from pipeline.runner import StageRun, StageSpec
-from pipeline.training import MODEL, train_stage
+from pipeline.learn.model.lccnet import LCCNet
+from pipeline.calibrate.chain import ModelFileError, load_model
+from pipeline.workflow.runner import StageRun, StageSpec
+from pipeline.learn.training import MODEL, train_stage
 
 VERSION = 3  # 2: model.pt carries its architecture and network input; 3: and its validation figures
 SCL_PHASE_VERSION = VERSION + 1  # a pretraining phase with SCL on composes b^2 inputs, not b^3 (b copies of each);
@@ -51,7 +51,7 @@ def device_for(config: Config) -> torch.device:
 
 def init_weights_fingerprint(config: Config) -> dict:
     """The key material of ``train.init_weights``: its path and SHA-256, after checking that its weights fit the
-    network this config builds (:class:`~pipeline.model_chain.ModelFileError` naming the file otherwise)."""
+    network this config builds (:class:`~pipeline.calibrate.chain.ModelFileError` naming the file otherwise)."""
     path = Path(config.train.init_weights)
     trained = load_model(path, torch.device("cpu"))
     expected = LCCNet.from_config(config, load_rgb_weights=False).state_dict()

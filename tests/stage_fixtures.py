@@ -18,7 +18,7 @@ import time
 from pathlib import Path
 
 from pipeline.config import Config, to_plain
-from pipeline.runner import Pipeline, StageRun, StageSpec
+from pipeline.workflow.runner import Pipeline, StageRun, StageSpec
 
 
 def _append(log_path: Path, line: str) -> None:

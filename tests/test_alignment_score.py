@@ -1,4 +1,4 @@
-"""Tests for pipeline.alignment_score: the edge map, the depth edges, and that the score prefers the true extrinsic
+"""Tests for pipeline.calibrate.edge_score: the edge map, the depth edges, and that the score prefers the true extrinsic
 on an exact synthetic scene, on the synthetic world and (when present) on real RELLIS-3D and KITTI frames."""
 
 from __future__ import annotations
@@ -9,10 +9,10 @@ import cv2
 import numpy as np
 import pytest
 
-from pipeline import rellis_files as rf
-from pipeline.alignment_score import alignment_score, depth_discontinuities, drive_score, edge_map
-from pipeline.camera import PinholeCamera
-from pipeline.geometry import (
+from pipeline.io import rellis_files as rf
+from pipeline.calibrate.edge_score import alignment_score, depth_discontinuities, drive_score, edge_map
+from pipeline.core.camera import PinholeCamera
+from pipeline.core.geometry import (
     euler_xyz_to_matrix,
     invert_transform,
     make_transform,

@@ -12,9 +12,9 @@ from pathlib import Path
 
 import pytest
 
-from pipeline.cache import KEY_DIGITS, MANIFEST
+from pipeline.workflow.cache import KEY_DIGITS, MANIFEST
 from pipeline.config import Config, config_from_dict, load_config
-from pipeline.runner import Pipeline, canonical_json
+from pipeline.workflow.runner import Pipeline, canonical_json
 
 sys.path.insert(0, str(Path(__file__).parent))
 from stage_fixtures import toy_specs  # noqa: E402
@@ -186,7 +186,7 @@ def test_two_processes_on_one_key_compute_it_once(tmp_path: Path) -> None:
 
 def test_regression_check_passes_fails_and_names_missing_metrics(tmp_path: Path) -> None:
     from pipeline.errors import InputError
-    from pipeline.regression import check_thresholds
+    from pipeline.workflow.regression import check_thresholds
 
     pipeline, _ = make(tmp_path)
     pipeline.run(["a"])

@@ -19,19 +19,19 @@ import torch
 from mcap.reader import make_reader
 from mcap.writer import Writer
 
-from pipeline.calibration import CalibrationError, DriveOptions, calibrate_drive
-from pipeline.calibration_batch import calibrate_batch, expand_drives, report_paths
+from pipeline.calibrate.drive import CalibrationError, DriveOptions, calibrate_drive
+from pipeline.calibrate.batch import calibrate_batch, expand_drives, report_paths
 from pipeline.cli import main
 from pipeline.config import CalibrateConfig, Config, ModelConfig, PrecomputeConfig, StageRange, SynthConfig
-from pipeline.drive_reader import DriveError
+from pipeline.io.mcap_reader import DriveError
 from pipeline.errors import InputError
-from pipeline.geometry import invert_transform
-from pipeline.model.lccnet import LCCNet
-from pipeline.model_chain import ModelChain, ModelFileError, load_model
-from pipeline.refinement_gate import CANDIDATES
+from pipeline.core.geometry import invert_transform
+from pipeline.learn.model.lccnet import LCCNet
+from pipeline.calibrate.chain import ModelChain, ModelFileError, load_model
+from pipeline.calibrate.gate import CANDIDATES
 from pipeline.synth.drive import write_drive
-from pipeline.tf_tree import TransformTreeError
-from pipeline.training import model_file
+from pipeline.io.tf_tree import TransformTreeError
+from pipeline.learn.training import model_file
 
 AXES = ("x", "y", "z", "roll", "pitch", "yaw")
 # validation figures that count every axis as learned, so these untrained models move all six
@@ -249,7 +249,7 @@ def test_drives_that_cannot_be_calibrated_say_why(drive, models, tmp_path, setti
 
 def test_tf_static_without_a_path_between_the_frames(drive, models, tmp_path):
     path, truth = drive
-    from pipeline.drive_writer import DriveWriter
+    from pipeline.io.mcap_writer import DriveWriter
 
     with DriveWriter(tmp_path / "tf.mcap") as w:
         w.write_tf_static([("base_link", "velodyne", np.eye(4)), ("map", truth["camera_frame"], np.eye(4))], 1, 1)
@@ -282,7 +282,7 @@ def _poison_clouds(path: Path, dst: Path, every_point_of: set[int]) -> Path:
     """NaN and inf in every scan (the first 500 points NaN, the next 100 inf); scans in ``every_point_of`` all NaN."""
     from mcap_ros2.decoder import DecoderFactory
 
-    from pipeline.pointcloud2 import dtype_from_fields
+    from pipeline.io.pointcloud2 import dtype_from_fields
 
     decoders: dict = {}
     seen = {"n": -1}
@@ -384,8 +384,8 @@ def test_cli_without_trained_models_says_what_to_run(drive, tmp_path, capsys):
 
 def test_initial_guess_equals_the_written_transform_through_two_static_transforms(drive):
     path, truth = drive
-    from pipeline.drive_reader import DriveReader
-    from pipeline.tf_tree import lookup
+    from pipeline.io.mcap_reader import DriveReader
+    from pipeline.io.tf_tree import lookup
 
     with DriveReader(path) as reader:
         edges = reader.static_transforms()
@@ -419,10 +419,10 @@ def _as_foxglove(path: Path, dst: Path) -> Path:
     from mcap_protobuf.writer import Writer as ProtobufWriter
     from mcap_ros2.decoder import DecoderFactory
 
-    from pipeline.geometry import matrix_to_quaternion_xyzw
-    from pipeline.pointcloud2 import cloud_to_array, xyz_float32
-    from pipeline.ros2_schemas import ns_from_time_msg
-    from pipeline.ros2_transforms import rigid_from_tf_message
+    from pipeline.core.geometry import matrix_to_quaternion_xyzw
+    from pipeline.io.pointcloud2 import cloud_to_array, xyz_float32
+    from pipeline.io.ros2_schemas import ns_from_time_msg
+    from pipeline.io.ros2_transforms import rigid_from_tf_message
 
     with open(path, "rb") as f_in, open(dst, "wb") as f_out, ProtobufWriter(f_out) as out:
         for _, channel, message, msg in make_reader(f_in, decoder_factories=[DecoderFactory()]).iter_decoded_messages(

@@ -4,8 +4,8 @@ import re
 
 import numpy as np
 
-from pipeline.calibration_report import correction_section, result_section, ros_snippets
-from pipeline.geometry import euler_xyz_to_matrix, make_transform, quaternion_xyzw_to_matrix
+from pipeline.calibrate.report import correction_section, result_section, ros_snippets
+from pipeline.core.geometry import euler_xyz_to_matrix, make_transform, quaternion_xyzw_to_matrix
 
 
 def test_result_section_round_trips():

@@ -1,4 +1,4 @@
-"""Tests for pipeline.camera: plumb_bob projection vs OpenCV, undistortion, fold-back guard, resizing."""
+"""Tests for pipeline.core.camera: plumb_bob projection vs OpenCV, undistortion, fold-back guard, resizing."""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ import cv2
 import numpy as np
 import pytest
 
-from pipeline.camera import PinholeCamera
+from pipeline.core.camera import PinholeCamera
 
 # RELLIS-3D seq 00000: camera_info.txt and the distortion hard-coded in utils/lidar2img.ipynb
 RELLIS_D = [-0.134313, -0.025905, 0.002181, 0.00084, 0.0]

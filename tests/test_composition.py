@@ -1,4 +1,4 @@
-"""Tests for pipeline.composition: the b^3 batch composition of the paper's Table 1."""
+"""Tests for pipeline.learn.composition: the b^3 batch composition of the paper's Table 1."""
 
 from __future__ import annotations
 
@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 import torch
 
-from pipeline import geometry
-from pipeline.composition import (
+from pipeline.core import geometry
+from pipeline.learn.composition import (
     compose,
     compose_perturbations,
     euler_xyz_to_matrix,
@@ -17,7 +17,7 @@ from pipeline.composition import (
     sample_rotations,
     sample_translations,
 )
-from pipeline.losses import scl
+from pipeline.learn.losses import scl
 
 F64 = torch.float64
 

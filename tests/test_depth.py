@@ -1,4 +1,4 @@
-"""Tests for pipeline.depth: z-buffered sparse depth images, agreement with PinholeCamera, batching, interpolation."""
+"""Tests for pipeline.core.depth: z-buffered sparse depth images, agreement with PinholeCamera, batching, interpolation."""
 
 from __future__ import annotations
 
@@ -10,9 +10,9 @@ import pytest
 import torch
 import torch.nn.functional as F
 
-import pipeline.depth as depth_module
-from pipeline.camera import PinholeCamera
-from pipeline.depth import (
+import pipeline.core.depth as depth_module
+from pipeline.core.camera import PinholeCamera
+from pipeline.core.depth import (
     INTERPOLATION_MODES,
     CameraTensor,
     depth_image,

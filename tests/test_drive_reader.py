@@ -24,12 +24,12 @@ from mcap_ros1._vendor.genpy.dynamic import generate_dynamic
 from mcap_ros1.writer import Writer as Ros1Writer
 from mcap_ros2.writer import Writer as Ros2Writer
 
-from pipeline.camera import PinholeCamera
-from pipeline.drive_reader import DriveError, DriveReader, Stamp
-from pipeline.drive_writer import DriveWriter
-from pipeline.geometry import matrix_to_quaternion_xyzw
-from pipeline.pointcloud2 import LAYOUTS, fields_from_dtype
-from pipeline.ros2_schemas import SCHEMAS, header_msg
+from pipeline.core.camera import PinholeCamera
+from pipeline.io.mcap_reader import DriveError, DriveReader, Stamp
+from pipeline.io.mcap_writer import DriveWriter
+from pipeline.core.geometry import matrix_to_quaternion_xyzw
+from pipeline.io.pointcloud2 import LAYOUTS, fields_from_dtype
+from pipeline.io.ros2_schemas import SCHEMAS, header_msg
 from tests.test_drive_writer import _random_points, _random_rigid
 
 T0 = 1_717_171_717_123_456_789  # a 2024 epoch time in ns, not a whole second

@@ -6,7 +6,7 @@ import pytest
 
 from pipeline.cli import main
 from pipeline.config import load_config
-from pipeline.experiments import EXPERIMENTS, equal_sample_overrides, rows_of
+from pipeline.workflow.experiments import EXPERIMENTS, equal_sample_overrides, rows_of
 from stages.experiment import _tables
 
 CONFIGS = Path(__file__).resolve().parents[1] / "configs"

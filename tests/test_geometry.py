@@ -1,11 +1,11 @@
-"""``pipeline.geometry.keep_axes``: restricting a correction to some of its six axes."""
+"""``pipeline.core.geometry.keep_axes``: restricting a correction to some of its six axes."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from pipeline.geometry import euler_xyz_to_matrix, keep_axes, make_transform, matrix_to_euler_xyz, transform_error
+from pipeline.core.geometry import euler_xyz_to_matrix, keep_axes, make_transform, matrix_to_euler_xyz, transform_error
 
 ANGLES = np.array([0.03, -0.05, 0.07])
 OFFSETS = np.array([0.2, -0.1, 0.4])

@@ -14,17 +14,17 @@ import numpy as np
 import pytest
 import zarr
 
-from pipeline import rellis_files as rf
-from pipeline import store
-from pipeline.camera import PinholeCamera
+from pipeline.io import rellis_files as rf
+from pipeline.data import store
+from pipeline.core.camera import PinholeCamera
 from pipeline.config import SynthConfig
-from pipeline.datasets.frames import ring_from_elevation
-from pipeline.datasets.kitti_odometry import index_kitti_odometry
-from pipeline.datasets.rellis3d import index_rellis3d
+from pipeline.data.frames import ring_from_elevation
+from pipeline.data.kitti_odometry import index_kitti_odometry
+from pipeline.data.rellis3d import index_rellis3d
 from pipeline.errors import InputError
-from pipeline.ingest import write_store
-from pipeline.lidar_beams import VLP32C_ELEVATIONS_DEG
-from pipeline.store import frame_image, frame_image_bytes, frame_points, open_store
+from pipeline.data.ingest import write_store
+from pipeline.core.lidar_beams import VLP32C_ELEVATIONS_DEG
+from pipeline.data.store import frame_image, frame_image_bytes, frame_points, open_store
 from pipeline.synth.dataset import write_world
 
 SYNTH = SynthConfig(sequences=3, frames=5, drives=0, lidar="both", width=96, height=60)
@@ -92,7 +92,7 @@ def test_interrupted_ingest_resumes_from_the_frames_written(synthetic: Path, tmp
     late = index.frames[-1].scan_path
     good = late.read_bytes()
     late.write_bytes(good[:-3])  # the last frame is broken: the ingest stops there
-    import pipeline.ingest as ingest_module
+    import pipeline.data.ingest as ingest_module
 
     ingest_module.BLOCK_FRAMES, saved = 4, ingest_module.BLOCK_FRAMES
     try:
@@ -136,7 +136,7 @@ def test_skip_errors_lists_bad_frames_and_keeps_the_rest(synthetic: Path, tmp_pa
 def test_the_store_keeps_the_source_image_bytes_and_decodes_them_as_ingest_did(synthetic: Path, tmp_path: Path,
                                                                               monkeypatch: pytest.MonkeyPatch) -> None:
     index = index_rellis3d(synthetic, "os1", rf.RELLIS_DISTORTION)
-    import pipeline.ingest as ingest_module
+    import pipeline.data.ingest as ingest_module
 
     monkeypatch.setattr(store, "IMAGE_BYTES_CHUNK", 1000)  # files span chunks, blocks start mid-chunk
     ingest_module.BLOCK_FRAMES, saved = 4, ingest_module.BLOCK_FRAMES
@@ -202,7 +202,7 @@ def test_a_missing_or_unreadable_image_is_an_error_naming_the_file(synthetic: Pa
     unreadable = index.frames[4].image_path
     unreadable.chmod(0)
     if os.access(unreadable, os.R_OK):  # root reads a mode-000 file: make the read fail as it would for a user
-        import pipeline.ingest as ingest_module
+        import pipeline.data.ingest as ingest_module
 
         fromfile = np.fromfile
 

@@ -1,4 +1,4 @@
-"""Tests for pipeline.losses: quaternions, LCCNet's calibration / cloud distance losses and the SupCon loss."""
+"""Tests for pipeline.learn.losses: quaternions, LCCNet's calibration / cloud distance losses and the SupCon loss."""
 
 from __future__ import annotations
 
@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 import torch
 
-from pipeline import geometry
-from pipeline.losses import (
+from pipeline.core import geometry
+from pipeline.learn.losses import (
     calibration_loss,
     cloud_distance_loss,
     correction_targets,

@@ -1,4 +1,4 @@
-"""Tests for pipeline.model: torchvision-compatible ResNet-18, the correlation layer, LCCNet, the weights loader."""
+"""Tests for pipeline.learn.model: torchvision-compatible ResNet-18, the correlation layer, LCCNet, the weights loader."""
 
 from __future__ import annotations
 
@@ -6,7 +6,7 @@ import pytest
 import torch
 
 from pipeline.config import Config, ModelConfig, PrecomputeConfig
-from pipeline.model import (
+from pipeline.learn.model import (
     LCCNet,
     LidarResNetEncoder,
     ResNetEncoder,

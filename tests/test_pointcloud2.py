@@ -7,7 +7,7 @@ import struct
 import numpy as np
 import pytest
 
-from pipeline.pointcloud2 import (
+from pipeline.io.pointcloud2 import (
     FLOAT32,
     FLOAT64,
     INT16,

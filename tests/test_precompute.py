@@ -11,10 +11,10 @@ import numpy as np
 import pytest
 import zarr
 
-from pipeline import precompute as pc
-from pipeline.camera import PinholeCamera
+from pipeline.data import precompute as pc
+from pipeline.core.camera import PinholeCamera
 from pipeline.errors import InputError
-from pipeline.geometry import invert_transform, sample_perturbation, transform_points
+from pipeline.core.geometry import invert_transform, sample_perturbation, transform_points
 
 CAMERA = PinholeCamera.from_intrinsics(562.7, 561.7, 191.9, 124.9, (-0.134313, -0.025905, 0.002181, 0.00084, 0.0), 384, 240)
 
@@ -128,7 +128,7 @@ def test_precompute_stage_on_the_synthetic_world(tmp_path: Path) -> None:
 
 def test_precompute_on_a_tree_built_from_the_real_rellis_example(realdata: Path, tmp_path: Path) -> None:
     from pipeline.config import load_config
-    from pipeline.runner import Pipeline
+    from pipeline.workflow.runner import Pipeline
     from stages import build_specs
 
     sys.path.insert(0, str(Path(__file__).parent / "benchmarks"))
@@ -149,7 +149,7 @@ def test_precompute_on_a_tree_built_from_the_real_rellis_example(realdata: Path,
 def test_precompute_key_ignores_epochs_but_not_ranges(tmp_path):
     """Training a stage longer must not invalidate the inputs (and with them every trained stage); its range must."""
     from pipeline.config import config_from_dict
-    from pipeline.runner import Pipeline
+    from pipeline.workflow.runner import Pipeline
     from stages import build_specs
 
     def keys(stages):

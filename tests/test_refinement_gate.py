@@ -2,11 +2,11 @@
 
 import numpy as np
 
-from pipeline.geometry import euler_xyz_to_matrix, invert_transform, make_transform
-from pipeline.refinement_gate import CANDIDATES, _paired, decide, refinement_candidates
+from pipeline.core.geometry import euler_xyz_to_matrix, invert_transform, make_transform
+from pipeline.calibrate.gate import CANDIDATES, _paired, decide, refinement_candidates
 from tests.test_alignment_score import CAMERA, _rectangle_image, _rectangle_points
 
-from pipeline.alignment_score import edge_map
+from pipeline.calibrate.edge_score import edge_map
 
 
 def test_candidates_split_the_correction_in_the_camera_frame():

@@ -1,4 +1,4 @@
-"""Tests for pipeline.rellis_files: exact round trips, malformed input, and the real RELLIS-3D example frame."""
+"""Tests for pipeline.io.rellis_files: exact round trips, malformed input, and the real RELLIS-3D example frame."""
 
 from __future__ import annotations
 
@@ -10,10 +10,10 @@ import numpy as np
 import pytest
 import yaml
 
-from pipeline import rellis_files as rf
-from pipeline.camera import PinholeCamera
-from pipeline.geometry import euler_xyz_to_matrix, invert_transform, make_transform, transform_points
-from pipeline.rellis_files import FormatError
+from pipeline.io import rellis_files as rf
+from pipeline.core.camera import PinholeCamera
+from pipeline.core.geometry import euler_xyz_to_matrix, invert_transform, make_transform, transform_points
+from pipeline.io.rellis_files import FormatError
 
 RELLIS_D = [-0.134313, -0.025905, 0.002181, 0.00084, 0.0]
 EXAMPLE = Path("rellis3d/utils/example")

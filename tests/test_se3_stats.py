@@ -1,18 +1,18 @@
-"""Tests for pipeline.se3_stats: exact cases, symmetries, robustness to gross outliers, spread, input checks."""
+"""Tests for pipeline.core.se3_stats: exact cases, symmetries, robustness to gross outliers, spread, input checks."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from pipeline.geometry import (
+from pipeline.core.geometry import (
     euler_xyz_to_matrix,
     make_transform,
     matrix_to_quaternion_xyzw,
     quaternion_xyzw_to_matrix,
     rotation_angle,
 )
-from pipeline.se3_stats import robust_mean_se3, so3_exp, so3_log
+from pipeline.core.se3_stats import robust_mean_se3, so3_exp, so3_log
 
 T_TRUE = make_transform(euler_xyz_to_matrix(-1.52, 0.03, -1.58), [0.05, -0.17, -0.12])  # a RELLIS-like T_cam_lidar
 

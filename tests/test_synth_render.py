@@ -8,7 +8,7 @@ import cv2
 import numpy as np
 import pytest
 
-from pipeline.geometry import invert_transform, make_transform
+from pipeline.core.geometry import invert_transform, make_transform
 from pipeline.synth.raycast import cast_rays, occluded
 from pipeline.synth.scene import (
     BOX,

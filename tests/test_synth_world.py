@@ -14,13 +14,13 @@ import pytest
 from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
 
-from pipeline import rellis_files as rf
-from pipeline.camera import PinholeCamera
+from pipeline.io import rellis_files as rf
+from pipeline.core.camera import PinholeCamera
 from pipeline.config import SynthConfig
-from pipeline.geometry import invert_transform
-from pipeline.pointcloud2 import cloud_to_array
-from pipeline.ros2_schemas import ns_from_time_msg
-from pipeline.ros2_transforms import rigid_from_tf_message
+from pipeline.core.geometry import invert_transform
+from pipeline.io.pointcloud2 import cloud_to_array
+from pipeline.io.ros2_schemas import ns_from_time_msg
+from pipeline.io.ros2_transforms import rigid_from_tf_message
 from pipeline.synth.dataset import write_world
 
 TINY = SynthConfig(sequences=2, frames=4, drives=1, drive_frames=3, lidar="both", width=240, height=150)

@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
-from pipeline.geometry import euler_xyz_to_matrix, invert_transform, make_transform
-from pipeline.tf_tree import TransformTreeError, lookup
+from pipeline.core.geometry import euler_xyz_to_matrix, invert_transform, make_transform
+from pipeline.io.tf_tree import TransformTreeError, lookup
 
 
 def _T(rx, ry, rz, t):

@@ -15,9 +15,9 @@ import numpy as np
 import pytest
 import torch
 
-from pipeline.evaluation import residual_errors, summarise
-from pipeline.geometry import euler_xyz_to_matrix, invert_transform, make_transform, sample_perturbation
-from pipeline.training import color_jitter
+from pipeline.learn.evaluation import residual_errors, summarise
+from pipeline.core.geometry import euler_xyz_to_matrix, invert_transform, make_transform, sample_perturbation
+from pipeline.learn.training import color_jitter
 
 SMALL = ["--config", "tiny", "--set", "synth.sequences=1", "--set", "synth.frames=10", "--set", "synth.drives=0",
          "--set", "synth.width=96", "--set", "synth.height=60", "--set", "precompute.input_height=32",
@@ -132,9 +132,9 @@ def test_killed_training_resumes_from_its_last_checkpoint(tmp_path: Path) -> Non
 
 def test_init_weights_must_fit_the_configured_network(tmp_path: Path) -> None:
     from pipeline.config import config_from_dict
-    from pipeline.model.lccnet import LCCNet
-    from pipeline.model_chain import ModelFileError
-    from pipeline.training import model_file
+    from pipeline.learn.model.lccnet import LCCNet
+    from pipeline.calibrate.chain import ModelFileError
+    from pipeline.learn.training import model_file
     from stages.train import init_weights_fingerprint
 
     def write(config, name: str) -> Path:
@@ -184,7 +184,7 @@ def test_training_order_puts_the_offsets_pretraining_first_and_outside_the_chain
 
 def test_training_perturbations_offset_only_the_stage_translation_axes() -> None:
     from pipeline.config import StageRange
-    from pipeline.training import _random_perturbations
+    from pipeline.learn.training import _random_perturbations
 
     stage = StageRange("xz", 1.0, 5.0, 1, ("x", "z"))
     H = _random_perturbations(64, stage, torch.Generator().manual_seed(3))
@@ -194,7 +194,7 @@ def test_training_perturbations_offset_only_the_stage_translation_axes() -> None
 
 def test_a_range_may_give_its_own_lr_schedule() -> None:
     from pipeline.config import config_from_dict
-    from pipeline.training import lr_schedule
+    from pipeline.learn.training import lr_schedule
 
     config = config_from_dict({"train": {"lr_milestones": [5], "lr_gamma": 0.5}, "stages": [
         {"name": "a"}, {"name": "b", "lr_milestones": [20, 30], "lr_gamma": 0.3}, {"name": "c", "lr_milestones": []}]})
@@ -247,9 +247,9 @@ def test_the_train_key_leaves_out_the_scl_settings_when_scl_is_off() -> None:
 
 def test_an_scl_step_composes_b3_inputs_in_a_range_and_b2_in_a_phase() -> None:
     from pipeline.config import StageRange, load_config
-    from pipeline.model.lccnet import LCCNet
+    from pipeline.learn.model.lccnet import LCCNet
     from pipeline.synth.rig import rellis_camera
-    from pipeline.training import FrameSet, StepNetwork, training_step
+    from pipeline.learn.training import FrameSet, StepNetwork, training_step
 
     config = load_config(Path(__file__).resolve().parents[1] / "configs" / "tiny.yaml",
                          ["precompute.input_height=32", "precompute.input_width=48", "train.scl_batch_size=2"])

@@ -7,5 +7,5 @@
 - :mod:`pipeline.synth.sensors` -- the camera (rendered through given pixel rays) and the spinning LiDARs
   (Ouster OS1-64 and Velodyne VLP-32C, in RELLIS-3D's ``.bin`` conventions).
 
-World frame: x east, y north, z up, metres. Transforms follow :mod:`pipeline.geometry` (``p_a = T_a_b @ p_b``).
+World frame: x east, y north, z up, metres. Transforms follow :mod:`pipeline.core.geometry` (``p_a = T_a_b @ p_b``).
 """

@@ -35,11 +35,11 @@ import cv2
 import numpy as np
 from joblib import Parallel, delayed
 
-from pipeline import rellis_files as rf
-from pipeline.camera import PinholeCamera
+from pipeline.io import rellis_files as rf
+from pipeline.core.camera import PinholeCamera
 from pipeline.config import SynthConfig
-from pipeline.geometry import euler_xyz_to_matrix, invert_transform, make_transform, transform_points
-from pipeline.overlay import draw_depth_overlay, side_by_side
+from pipeline.core.geometry import euler_xyz_to_matrix, invert_transform, make_transform, transform_points
+from pipeline.core.overlay import draw_depth_overlay, side_by_side
 from pipeline.synth.drive import write_drive
 from pipeline.synth.rig import Rig, T_base_os1, rellis_camera, sample_rig
 from pipeline.synth.scene import Scene, SceneParams, generate_scene

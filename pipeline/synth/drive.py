@@ -21,7 +21,7 @@ Clocks: scans every 100 ms; each camera frame is stamped ``time_offset_ms`` (plu
 are rendered at the same vehicle pose, so the extrinsic is exact whatever the stamps say.
 
 The initial guess is ``T_cam_lidar_initial = H @ T_cam_lidar`` where ``H`` (the miscalibration, applied to points in
-the camera frame as in :mod:`pipeline.geometry`) has per-axis angles and offsets uniform in
+the camera frame as in :mod:`pipeline.core.geometry`) has per-axis angles and offsets uniform in
 ``synth.drive_miscalibration_deg`` / ``synth.drive_miscalibration_m``. ``drive_NN.truth.json`` beside the drive holds
 ``T_cam_lidar`` (true), ``T_cam_lidar_initial``, ``H`` and its per-axis values.
 """
@@ -35,9 +35,9 @@ import numpy as np
 from joblib import Parallel, delayed
 
 from pipeline.config import SynthConfig
-from pipeline.drive_writer import DriveWriter
-from pipeline.geometry import describe_transform, invert_transform, sample_perturbation
-from pipeline.pointcloud2 import LAYOUTS
+from pipeline.io.mcap_writer import DriveWriter
+from pipeline.core.geometry import describe_transform, invert_transform, sample_perturbation
+from pipeline.io.pointcloud2 import LAYOUTS
 from pipeline.synth.rig import Rig, T_base_os1, rellis_camera, sample_rig
 from pipeline.synth.scene import Scene, SceneParams, generate_scene
 from pipeline.synth.sensors import LIDAR_MODELS, LidarScan, render_camera, scan_lidar

@@ -1,6 +1,6 @@
 """The synthetic vehicle's sensor rig, mounted as on the RELLIS-3D vehicle, and its poses in the world.
 
-Frames (``T_a_b`` maps points in b into a, metres, radians; see :mod:`pipeline.geometry`):
+Frames (``T_a_b`` maps points in b into a, metres, radians; see :mod:`pipeline.core.geometry`):
 
 - ``world``: x east, y north, z up (the scene's frame).
 - ``base``: the vehicle, x forward, y left, z up, origin on the ground below the Ouster.
@@ -23,9 +23,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from pipeline.camera import PinholeCamera
-from pipeline.geometry import euler_xyz_to_matrix, make_transform, quaternion_xyzw_to_matrix
-from pipeline.rellis_files import RELLIS_CAMERA_INFO, RELLIS_DISTORTION, RELLIS_IMAGE_SIZE
+from pipeline.core.camera import PinholeCamera
+from pipeline.core.geometry import euler_xyz_to_matrix, make_transform, quaternion_xyzw_to_matrix
+from pipeline.io.rellis_files import RELLIS_CAMERA_INFO, RELLIS_DISTORTION, RELLIS_IMAGE_SIZE
 
 # RELLIS-3D v1.1 utils/example/transforms.yaml (camera pose in the Ouster frame), q given as x, y, z, w here.
 NOMINAL_T_OS1_CAM = make_transform(

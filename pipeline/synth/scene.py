@@ -1,6 +1,6 @@
 """Procedural off-road world: terrain with relief, objects along a driven path, textures, sun and sky.
 
-World frame: x east, y north, z up, metres, radians. Transforms follow :mod:`pipeline.geometry`
+World frame: x east, y north, z up, metres, radians. Transforms follow :mod:`pipeline.core.geometry`
 (``T_a_b`` maps frame-b points into frame a).
 
 What is in a scene (all drawn from the ``numpy.random.Generator`` given to :func:`generate_scene`, nothing else):
@@ -42,7 +42,7 @@ from functools import cached_property
 import cv2
 import numpy as np
 
-from pipeline.geometry import euler_xyz_to_matrix, make_transform
+from pipeline.core.geometry import euler_xyz_to_matrix, make_transform
 
 __all__ = [
     "BOX",

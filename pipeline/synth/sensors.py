@@ -34,7 +34,7 @@ from functools import lru_cache
 
 import numpy as np
 
-from pipeline.lidar_beams import OS1_64_ELEVATIONS_DEG, VLP32C_ELEVATIONS_DEG
+from pipeline.core.lidar_beams import OS1_64_ELEVATIONS_DEG, VLP32C_ELEVATIONS_DEG
 from pipeline.synth.raycast import cast_rays, occluded, rotate_rows
 from pipeline.synth.scene import RELLIS_CLASS, SKY_ID, Scene, fbm
 

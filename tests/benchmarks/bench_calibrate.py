@@ -26,14 +26,14 @@ import numpy as np
 import torch
 from mcap.reader import make_reader
 
-from pipeline.calibration import DriveOptions, calibrate_drive
+from pipeline.calibrate.drive import DriveOptions, calibrate_drive
 from pipeline.config import load_config
-from pipeline.drive_reader import DriveReader
-from pipeline.model.lccnet import LCCNet
-from pipeline.model_chain import AXES, ModelChain, load_model
-from pipeline.pairing import pair_nearest
+from pipeline.io.mcap_reader import DriveReader
+from pipeline.learn.model.lccnet import LCCNet
+from pipeline.calibrate.chain import AXES, ModelChain, load_model
+from pipeline.calibrate.pairing import pair_nearest
 from pipeline.synth.drive import write_drive
-from pipeline.training import model_file
+from pipeline.learn.training import model_file
 
 REPO = Path(__file__).resolve().parents[2]
 # untrained models with validation figures that let them move every axis: the benchmark times the whole path

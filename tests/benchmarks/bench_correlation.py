@@ -1,9 +1,9 @@
-"""Benchmark of :mod:`pipeline.model`: the correlation layer, and LCCNet training steps (a script, not a test).
+"""Benchmark of :mod:`pipeline.learn.model`: the correlation layer, and LCCNet training steps (a script, not a test).
 
 Correlation, ``d = 4`` (81 channels), float32, at LCCNet's sizes: ``B=8, C=512, 8x16`` (stride 32 of 256x512) and
 ``B=8, C=256, 16x32`` (stride 16). Variants:
 
-(a) ``pipeline.model.correlation``: 9 batched row products + a strided diagonal view, custom backward;
+(a) ``pipeline.learn.model.correlation``: 9 batched row products + a strided diagonal view, custom backward;
 (b) the straightforward baseline: pad ``f2`` once, a Python loop over the 81 shifted slices
     ``(f1 * f2p[..., i:i+H, j:j+W]).mean(1)``, ``torch.stack``, autograd backward;
 (c) one ``F.unfold`` of ``f2`` into all 81 neighbourhoods (``B x C x 81 x H x W``), multiply, mean.
@@ -23,7 +23,7 @@ Memory, two measures (``tracemalloc`` and the torch profiler do not see torch's 
   includes temporaries and the allocator's behaviour (glibc may serve part of a call from memory freed earlier, so
   it is a lower bound of the true transient demand, rounded to pages).
 
-Model: forward + backward + ``Adam.step`` of :class:`~pipeline.model.LCCNet` (SmoothL1 on the translation and
+Model: forward + backward + ``Adam.step`` of :class:`~pipeline.learn.model.LCCNet` (SmoothL1 on the translation and
 ``1 - |<q, q_gt>|`` on the quaternion against random targets; the loss costs nothing next to the network) at the
 tiny config (96x160, width 0.25, stride 16, batch 16) and at LCCNet's default (256x512, width 1.0, stride 32,
 batch 4), in samples/s; plus the share of the correlation layer in each step.
@@ -46,7 +46,7 @@ import torch
 import torch.nn.functional as F
 
 from pipeline.config import ModelConfig
-from pipeline.model import LCCNet, correlation
+from pipeline.learn.model import LCCNet, correlation
 
 D = 4
 CASES = [(8, 512, 8, 16), (8, 256, 16, 32)]
@@ -69,7 +69,7 @@ def unfold81(f1: torch.Tensor, f2: torch.Tensor, d: int = D) -> torch.Tensor:
 
 
 VARIANTS = {
-    "a": ("pipeline.model.correlation", lambda f1, f2: correlation(f1, f2, D)),
+    "a": ("pipeline.learn.model.correlation", lambda f1, f2: correlation(f1, f2, D)),
     "b": ("loop over 81 slices (baseline)", loop81),
     "c": ("one F.unfold", unfold81),
 }

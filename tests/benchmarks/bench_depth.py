@@ -1,4 +1,4 @@
-"""Benchmark of :mod:`pipeline.depth`: sparse z-buffered depth images at 1920x1200 (a script, not a test).
+"""Benchmark of :mod:`pipeline.core.depth`: sparse z-buffered depth images at 1920x1200 (a script, not a test).
 
 Cloud: the real RELLIS-3D Ouster OS1-64 scan ``utils/example/000104.bin`` (131,072 points, no-return zeros included)
 in the camera frame, ``T_cam_os1 = inv(transforms.yaml)``; a synthetic random cloud of the same size if the file is
@@ -33,10 +33,10 @@ import cv2
 import numpy as np
 import torch
 
-from pipeline.camera import PinholeCamera
-from pipeline.depth import CameraTensor, depth_image, depth_images
-from pipeline.geometry import euler_xyz_to_matrix, invert_transform, make_transform, transform_points
-from pipeline.rellis_files import (
+from pipeline.core.camera import PinholeCamera
+from pipeline.core.depth import CameraTensor, depth_image, depth_images
+from pipeline.core.geometry import euler_xyz_to_matrix, invert_transform, make_transform, transform_points
+from pipeline.io.rellis_files import (
     RELLIS_CAMERA_INFO,
     RELLIS_DISTORTION,
     RELLIS_IMAGE_SIZE,

@@ -1,6 +1,6 @@
-"""Benchmark: :class:`pipeline.drive_reader.DriveReader` against mcap's raw message iteration (a script, not a test).
+"""Benchmark: :class:`pipeline.io.mcap_reader.DriveReader` against mcap's raw message iteration (a script, not a test).
 
-Writes a ROS 2 drive with :class:`pipeline.drive_writer.DriveWriter`: 50 VLP-16-like clouds of 28,800 points
+Writes a ROS 2 drive with :class:`pipeline.io.mcap_writer.DriveWriter`: 50 VLP-16-like clouds of 28,800 points
 (16 rings x 1800 azimuths, ``VELODYNE_XYZIRT``, point_step 22, about 2 % NaN dropouts; 0.63 MB per cloud) at
 10 Hz, and 50 jpeg images of 640x480 on their own topic. Then times, best of ``--repeat`` interleaved passes:
 
@@ -26,9 +26,9 @@ import cv2
 import numpy as np
 from mcap.reader import make_reader
 
-from pipeline.drive_reader import DriveReader
-from pipeline.drive_writer import COMPRESSIONS, DriveWriter
-from pipeline.pointcloud2 import VELODYNE_XYZIRT
+from pipeline.io.mcap_reader import DriveReader
+from pipeline.io.mcap_writer import COMPRESSIONS, DriveWriter
+from pipeline.io.pointcloud2 import VELODYNE_XYZIRT
 
 N_FRAMES = 50
 RINGS, AZIMUTHS = 16, 1800

@@ -27,10 +27,10 @@ import cv2
 import zarr
 from zarr.codecs import ZstdCodec
 
-from pipeline import rellis_files as rf
-from pipeline.datasets.frames import read_image, read_scan
-from pipeline.datasets.rellis3d import index_rellis3d
-from pipeline.ingest import write_store
+from pipeline.io import rellis_files as rf
+from pipeline.data.frames import read_image, read_scan
+from pipeline.data.rellis3d import index_rellis3d
+from pipeline.data.ingest import write_store
 
 EXAMPLE = Path(__file__).resolve().parents[2].parent / "shared" / "realdata" / "rellis3d" / "utils" / "example"
 

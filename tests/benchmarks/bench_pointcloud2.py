@@ -23,8 +23,8 @@ import numpy as np
 from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
 
-from pipeline.drive_writer import COMPRESSIONS, DriveWriter
-from pipeline.pointcloud2 import VELODYNE_XYZIRT, cloud_to_array, xyz_float32
+from pipeline.io.mcap_writer import COMPRESSIONS, DriveWriter
+from pipeline.io.pointcloud2 import VELODYNE_XYZIRT, cloud_to_array, xyz_float32
 
 N_CLOUDS = 50
 RINGS, AZIMUTHS = 32, 1800

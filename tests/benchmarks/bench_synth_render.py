@@ -22,8 +22,8 @@ import time
 import cv2
 import numpy as np
 
-from pipeline.camera import PinholeCamera
-from pipeline.geometry import invert_transform, make_transform
+from pipeline.core.camera import PinholeCamera
+from pipeline.core.geometry import invert_transform, make_transform
 from pipeline.synth.scene import generate_scene
 from pipeline.synth.sensors import OS1_64, VLP32_ULTRA_PUCK, LidarModel, render_camera, scan_lidar
 
@@ -35,7 +35,7 @@ T_BASE_LIDAR = make_transform(np.eye(3), [0.0, 0.0, 1.95])
 
 
 def _project(K: np.ndarray, D: np.ndarray, p_cam: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Own quick pinhole + plumb_bob projection (the preview's overlay does not use pipeline.camera)."""
+    """Own quick pinhole + plumb_bob projection (the preview's overlay does not use pipeline.core.camera)."""
     z = p_cam[:, 2]
     x = p_cam[:, 0] / z
     y = p_cam[:, 1] / z

@@ -1,7 +1,7 @@
 """Benchmark: real training steps of MPSCL, with and without the b^3 composition, and an offsets pretraining phase's
 b^2 one (a script, not a test); also the GPU throughput script of the training issue (``--device cuda --steps 300``).
 
-Each step is :func:`pipeline.training.training_step` + backward + ``Adam.step``: fresh perturbations, the depth images
+Each step is :func:`pipeline.learn.training.training_step` + backward + ``Adam.step``: fresh perturbations, the depth images
 projected on the device at the native camera and interpolated (max-pooling), LCCNet forward, LCCNet's losses and, with
 SCL, the two supervised contrastive terms. Frames are synthetic (random RGB, a random cloud of 30,000 points in front of
 the camera: the work per step does not depend on what the pixels show), on RELLIS-3D's camera at the native size.
@@ -27,9 +27,9 @@ import numpy as np
 import torch
 
 from pipeline.config import load_config
-from pipeline.model.lccnet import LCCNet
+from pipeline.learn.model.lccnet import LCCNet
 from pipeline.synth.rig import rellis_camera
-from pipeline.training import FrameSet, StepNetwork, training_step
+from pipeline.learn.training import FrameSet, StepNetwork, training_step
 
 REPO = Path(__file__).resolve().parents[2]
 NATIVE = {"tiny": (384, 240), "default": (1920, 1200)}

@@ -1,0 +1,199 @@
+"""Target-free LiDAR-camera alignment score: how well LiDAR depth edges land on image edges under an extrinsic.
+
+calibrate scores the alignment on the drive itself before (initial guess) and after (result) and keeps the initial
+guess when the result does not improve on it. The score follows Levinson & Thrun ("Automatic online calibration of
+cameras and lasers", RSS 2013): the silhouettes of foreground objects are both depth edges of the LiDAR scan and
+intensity edges of the image, so under the right extrinsic the scan's depth-edge points fall on image edges.
+
+Conventions:
+
+- Points are ``(N, 3)`` arrays in the camera optical frame (x right, y down, z forward; metres), or in the LiDAR
+  frame for :func:`drive_score`, which maps them with ``T_cam_lidar`` (``p_cam = T_cam_lidar @ p_lidar``, see
+  :mod:`pipeline.core.geometry`). The camera is a :class:`pipeline.core.camera.PinholeCamera` (plumb_bob distortion, NaN
+  pixels for fold-back).
+- Pixel coordinates ``(u, v)`` have pixel centres at integers (OpenCV); images are ``(H, W)`` arrays indexed
+  ``[row, col] = [v, u]``. Points are assigned to pixels as :func:`pipeline.core.depth.depth_image` does: a point is in
+  view when ``z > 0``, it is not folded back and ``-0.5 <= u < W - 0.5``, ``-0.5 <= v < H - 0.5``, and it lands in
+  pixel ``(floor(u + 0.5), floor(v + 0.5))``.
+
+Image edges (:func:`edge_map`): grey image, Gaussian blur (sigma :data:`BLUR_SIGMA_PX`), Canny with thresholds set
+from the image's own gradient magnitudes (high = the :data:`CANNY_HIGH_PERCENTILE` th percentile of the Sobel
+magnitude, at least :data:`CANNY_MIN_HIGH`; low = :data:`CANNY_LOW_RATIO` x high, so the map adapts to contrast),
+then the Euclidean distance ``d`` of every pixel to the nearest edge pixel and ``exp(-d / sigma_px)``: 1 on an edge,
+decaying with distance (a smooth, bounded version of Levinson–Thrun's inverse distance transform).
+
+Depth edges (:func:`depth_discontinuities`), Levinson–Thrun's comparison of a point with its neighbours along the
+scan line, moved to the image so that it needs no ring indices: the points in view are z-buffered into a sparse
+depth image (camera z of the nearest point per pixel, 0 where empty: the rule of :func:`pipeline.core.depth.depth_image`,
+done here in NumPy on the pixels :meth:`PinholeCamera.project` already gave, without a second projection and
+without torch's thread pool, which costs more than the work on a frame's few thousand points), max-filtered over
+``+-band_deg`` vertically (LiDAR scan lines are nearly horizontal in the image; the band follows a slightly tilted
+line and stays below the next ring). A point's neighbours are the nearest occupied columns strictly to its left and
+to its right in its row of that image (running maxima of the occupied column indices, no Python loop), counted only
+within ``gap_deg``, so the test adapts to any point density. A point is on a depth edge when
+
+- a neighbour is farther by more than ``min_relative_jump`` of the point's depth (weight: the relative jump
+  ``(z_far - z) / z``, clipped at 1), or
+- it has a neighbour on one side and none on the other (the beam beyond the object went to the sky or out of
+  range; weight 1). Points within ``gap_deg`` of the left or right image border are not tested for this (their
+  scan line goes on outside the image).
+
+Only vertical (and slanted) silhouettes are found this way, as in Levinson–Thrun; the tops of objects are not.
+Only the *foreground* side of a jump is marked: the silhouette belongs to the nearer object, which both sensors see,
+while the background next to it may be hidden from the camera by the parallax between the sensors.
+
+Score (:func:`alignment_score`): the weighted mean of the edge map at the depth-edge points (bilinear, at their
+sub-pixel positions), in [0, 1], higher is better; NaN when no point is in view or none is on a depth edge.
+:func:`drive_score` is the mean of the per-frame scores over the frames where it is defined.
+
+Resolution: ``sigma_px`` is in pixels (3 px suits network-size images of 384-512 px width; at 1920 x 1200 larger
+values such as 10-12 px tolerate the small residual errors of a good calibration better); the depth-edge windows
+are angles converted with the camera's focal lengths, so the depth-edge test does not depend on the image size.
+"""
+
+from __future__ import annotations
+
+from typing import Sequence
+
+import cv2
+import numpy as np
+
+from pipeline.core.camera import PinholeCamera
+from pipeline.core.geometry import transform_points
+
+__all__ = ["edge_map", "depth_discontinuities", "alignment_score", "drive_score"]
+
+BLUR_SIGMA_PX = 1.0  #: Gaussian blur before Canny, pixels
+CANNY_HIGH_PERCENTILE = 90.0  #: Canny's high threshold: this percentile of the image's Sobel gradient magnitude
+CANNY_MIN_HIGH = 20.0  #: ... but at least this (a 5-grey-level step), so flat images give no noise edges
+CANNY_LOW_RATIO = 0.4  #: Canny's low threshold as a fraction of the high one
+
+
+def edge_map(image_bgr: np.ndarray, *, sigma_px: float = 3.0) -> np.ndarray:
+    """``(H, W)`` float32 edge map in [0, 1] of a ``(H, W, 3)`` uint8 BGR (or ``(H, W)`` grey) image:
+    ``exp(-d / sigma_px)`` with ``d`` the distance in pixels to the nearest Canny edge (all 0 without edges)."""
+    image = np.asarray(image_bgr)
+    if image.dtype != np.uint8 or not (image.ndim == 2 or (image.ndim == 3 and image.shape[2] == 3)):
+        raise ValueError(f"edge_map: expected a (H, W, 3) BGR or (H, W) grey uint8 image, got {image.dtype} "
+                         f"{image.shape}")
+    if not sigma_px > 0:
+        raise ValueError(f"edge_map: sigma_px must be positive, got {sigma_px}")
+    grey = cv2.cvtColor(image, cv2.COLOR_BGR2GRAY) if image.ndim == 3 else image
+    grey = cv2.GaussianBlur(grey, (0, 0), BLUR_SIGMA_PX)
+    magnitude = np.hypot(cv2.Sobel(grey, cv2.CV_32F, 1, 0), cv2.Sobel(grey, cv2.CV_32F, 0, 1))
+    high = max(float(np.percentile(magnitude, CANNY_HIGH_PERCENTILE)), CANNY_MIN_HIGH)
+    edges = cv2.Canny(grey, CANNY_LOW_RATIO * high, high, L2gradient=True)
+    if not edges.any():
+        return np.zeros(grey.shape, np.float32)
+    distance = cv2.distanceTransform((edges == 0).astype(np.uint8), cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
+    return np.exp(-distance / np.float32(sigma_px)).astype(np.float32)
+
+
+def _pixels(angle_deg: float, focal_px: float) -> int:
+    """Pixels spanned by ``angle_deg`` at the image centre (at least 1)."""
+    return max(1, int(np.ceil(focal_px * np.tan(np.deg2rad(angle_deg)))))
+
+
+def _zbuffer(row: np.ndarray, col: np.ndarray, z: np.ndarray, height: int, width: int) -> np.ndarray:
+    """``(height, width)`` float32 image of the nearest ``z`` per pixel, 0 where no point lands."""
+    depth = np.full(height * width, np.inf, np.float32)
+    np.minimum.at(depth, row * width + col, z.astype(np.float32))
+    depth[np.isinf(depth)] = 0.0
+    return depth.reshape(height, width)
+
+
+def _nearest_sideways(occupied: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Column of the nearest occupied pixel strictly left (``-1`` if none) and strictly right (``W`` if none) of
+    every pixel of ``occupied`` (``(rows, W)`` bool), by running maxima / minima of the occupied columns."""
+    rows, W = occupied.shape
+    cols = np.broadcast_to(np.arange(W, dtype=np.int32), (rows, W))
+    last = np.maximum.accumulate(np.where(occupied, cols, np.int32(-1)), axis=1)
+    first = np.minimum.accumulate(np.where(occupied, cols, np.int32(W))[:, ::-1], axis=1)[:, ::-1]
+    left = np.full((rows, W), -1, np.int32)
+    right = np.full((rows, W), W, np.int32)
+    left[:, 1:] = last[:, :-1]
+    right[:, :-1] = first[:, 1:]
+    return left, right
+
+
+def depth_discontinuities(
+    points_cam: np.ndarray,
+    camera: PinholeCamera,
+    *,
+    band_deg: float = 0.15,
+    gap_deg: float = 0.6,
+    min_relative_jump: float = 0.3,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Pixel coordinates ``(m, 2)`` float64 and weights ``(m,)`` in (0, 1] of the points of ``points_cam``
+    (``(N, 3)``, camera frame) that are the near side of a depth edge (test and weights in the module docstring).
+
+    ``gap_deg`` must exceed the LiDAR's horizontal angular spacing (0.1-0.2 deg for 16-64 beam spinning LiDARs at
+    10 Hz) by a few dropouts; ``band_deg`` should stay below half its vertical ring spacing."""
+    points = np.asarray(points_cam, dtype=np.float64)
+    uv, z = camera.project(points)
+    in_view = camera.in_view_mask(uv + 0.5, z)  # exactly the points pipeline.core.depth.depth_image puts in a pixel
+    uv, z = uv[in_view], z[in_view]
+    if z.size == 0:
+        return np.zeros((0, 2)), np.zeros(0)
+    col = np.floor(uv[:, 0] + 0.5).astype(np.int64)
+    row = np.floor(uv[:, 1] + 0.5).astype(np.int64)
+    depth = _zbuffer(row, col, z, camera.height, camera.width)
+    if band_deg > 0:  # farthest point of each column within the band: the scan line's depth there
+        depth = cv2.dilate(depth, np.ones((2 * _pixels(band_deg, camera.fy) + 1, 1), np.uint8))
+    rows, line = np.unique(row, return_inverse=True)  # only the image rows that hold points
+    left, right = _nearest_sideways(depth[rows] > 0)
+    left, right = left[line, col].astype(np.int64), right[line, col].astype(np.int64)
+    gap = _pixels(gap_deg, camera.fx)
+    has_left, has_right = col - left <= gap, right - col <= gap
+
+    z_left = np.where(has_left, depth[row, np.maximum(left, 0)], 0.0)
+    z_right = np.where(has_right, depth[row, np.minimum(right, camera.width - 1)], 0.0)
+    jump = (np.maximum(z_left, z_right) - z) / z
+    weight = np.where(jump > min_relative_jump, np.minimum(jump, 1.0), 0.0)
+    lost_left = ~has_left & (col >= gap) & has_right  # the scan line goes on inside the image, but without return
+    lost_right = ~has_right & (col < camera.width - gap) & has_left
+    weight = np.where(lost_left | lost_right, 1.0, weight)
+
+    edge = weight > 0
+    return uv[edge], weight[edge]
+
+
+def _sample(edges: np.ndarray, uv: np.ndarray) -> np.ndarray:
+    """Bilinear values of ``edges`` at pixel coordinates ``uv`` (``(m, 2)``), borders replicated."""
+    map_u = uv[:, 0].astype(np.float32)[None]
+    map_v = uv[:, 1].astype(np.float32)[None]
+    return cv2.remap(edges, map_u, map_v, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)[0]
+
+
+def alignment_score(edges: np.ndarray, points_cam: np.ndarray, camera: PinholeCamera) -> float:
+    """Weighted mean of the edge map ``edges`` (``(H, W)``, from :func:`edge_map`) at the depth-edge points of
+    ``points_cam`` (``(N, 3)``, camera frame); NaN when no point is in view or none is on a depth edge."""
+    edges = np.ascontiguousarray(edges, dtype=np.float32)
+    if edges.shape != (camera.height, camera.width):
+        raise ValueError(f"alignment_score: edges have shape {edges.shape}, the camera's image is "
+                         f"{(camera.height, camera.width)} (H, W)")
+    uv, weight = depth_discontinuities(points_cam, camera)
+    if weight.size == 0:
+        return float("nan")
+    return float(np.sum(weight * _sample(edges, uv)) / np.sum(weight))
+
+
+def frame_scores(
+    frames: Sequence[tuple[np.ndarray, np.ndarray]], camera: PinholeCamera, T_cam_lidar: np.ndarray
+) -> np.ndarray:
+    """``(n,)`` :func:`alignment_score` of each of ``frames`` (``(edge_map, xyz_lidar (n, 3))`` pairs, one camera)
+    under ``T_cam_lidar``; NaN where it is undefined."""
+    T = np.asarray(T_cam_lidar, dtype=np.float64)
+    return np.array([
+        alignment_score(edges, transform_points(T, np.asarray(xyz, dtype=np.float64)), camera)
+        for edges, xyz in frames
+    ], dtype=np.float64).reshape(-1)
+
+
+def drive_score(
+    frames: Sequence[tuple[np.ndarray, np.ndarray]], camera: PinholeCamera, T_cam_lidar: np.ndarray
+) -> float:
+    """Mean :func:`frame_scores` over the frames where it is defined; NaN when it is defined for none."""
+    scores = frame_scores(frames, camera, T_cam_lidar)
+    defined = scores[np.isfinite(scores)]
+    return float(defined.mean()) if defined.size else float("nan")

@@ -1,0 +1,102 @@
+"""Evaluation of trained stages on the fixed test perturbations: single-stage and chained, per axis.
+
+For a frame with perturbation ``H`` (``p_mis = H @ p_cam``) and predicted corrections ``C_1 .. C_k``, the residual is
+``E = C_k @ ... @ C_1 @ H`` (identity = perfect). Errors are read off ``E`` with :func:`pipeline.core.geometry.transform_error`:
+absolute x, y, z offsets in cm and absolute roll, pitch, yaw (the XYZ Euler angles of ``E`` about the camera axes)
+in degrees, the translation norm and the geodesic rotation angle. Statistics are per axis over frames (mean, median,
+RMSE), their averages over the three axes as the paper prints them, and success rates (share of frames under
+2.5 cm and 1°, and under 5 cm and 2°, on the translation norm and the geodesic angle). Every table also gives the
+no-correction baseline (``E = H``) of the same perturbations. (LCCNet's printout indexes frames where it means axes;
+here the statistics are computed over the stacked ``(n, 3)`` arrays.)
+
+Chaining re-projects the cloud after each stage's correction (``p <- C_k @ p``) and renders a new depth image for the
+next stage, as LCCNet's multi-range evaluation does; the RGB image is unchanged.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+
+from pipeline.core.depth import CameraTensor, network_depth
+from pipeline.core.geometry import TRANSLATION_AXES, keep_axes, transform_error
+from pipeline.learn.losses import quaternion_xyzw_to_matrix
+from pipeline.learn.model.lccnet import LCCNet
+
+AXES_T = TRANSLATION_AXES
+AXES_R = ("roll", "pitch", "yaw")
+
+
+def corrections(model: LCCNet, rgb: torch.Tensor, depth: torch.Tensor, batch_size: int) -> np.ndarray:
+    """``(n, 4, 4)`` float64 predicted corrections ``C`` for RGB ``(n, 3, h, w)`` and depth ``(n, 1, h, w)``."""
+    model.eval()
+    out = []
+    device = next(model.parameters()).device
+    with torch.no_grad():
+        for i in range(0, len(rgb), batch_size):
+            pred = model(rgb[i : i + batch_size].to(device), depth[i : i + batch_size].to(device))
+            C = torch.eye(4, dtype=torch.float64).repeat(len(pred["translation"]), 1, 1)
+            C[:, :3, :3] = quaternion_xyzw_to_matrix(pred["quaternion_xyzw"].double().cpu())
+            C[:, :3, 3] = pred["translation"].double().cpu()
+            out.append(C.numpy())
+    return np.concatenate(out) if out else np.zeros((0, 4, 4))
+
+
+def residual_errors(E: np.ndarray) -> dict[str, np.ndarray]:
+    """Per-frame absolute errors of residuals ``E (n, 4, 4)``: ``translation_cm (n, 3)``, ``rotation_deg (n, 3)``,
+    ``translation_norm_cm (n,)``, ``geodesic_deg (n,)``."""
+    readings = [transform_error(e) for e in E]
+    return {
+        "translation_cm": np.abs(np.array([r["translation_m"] for r in readings]).reshape(-1, 3)) * 100.0,
+        "rotation_deg": np.abs(np.degrees(np.array([r["rpy_rad"] for r in readings]).reshape(-1, 3))),
+        "translation_norm_cm": np.array([r["translation_norm_m"] for r in readings]) * 100.0,
+        "geodesic_deg": np.degrees(np.array([r["rotation_angle_rad"] for r in readings])),
+    }
+
+
+def summarise(errors: dict[str, np.ndarray]) -> dict:
+    """Statistics over frames, per axis (never over the first frames' vectors, LCCNet's printing slip)."""
+    t, r = errors["translation_cm"], errors["rotation_deg"]
+    n = len(t)
+
+    def stats(values: np.ndarray) -> dict:
+        if len(values) == 0:
+            return {"mean": None, "median": None, "rmse": None}
+        return {"mean": float(values.mean()), "median": float(np.median(values)), "rmse": float(np.sqrt((values ** 2).mean()))}
+
+    out = {"frames": n}
+    out["translation_cm"] = {axis: stats(t[:, i]) for i, axis in enumerate(AXES_T)}
+    out["rotation_deg"] = {axis: stats(r[:, i]) for i, axis in enumerate(AXES_R)}
+    out["mean_translation_cm"] = float(t.mean()) if n else None  # (x + y + z) / 3 of the mean absolute errors
+    out["mean_rotation_deg"] = float(r.mean()) if n else None
+    out["translation_norm_cm"] = stats(errors["translation_norm_cm"])
+    out["geodesic_deg"] = stats(errors["geodesic_deg"])
+    norm, angle = errors["translation_norm_cm"], errors["geodesic_deg"]
+    out["success_2.5cm_1deg"] = float(np.mean((norm < 2.5) & (angle < 1.0))) if n else None
+    out["success_5cm_2deg"] = float(np.mean((norm < 5.0) & (angle < 2.0))) if n else None
+    return out
+
+
+def chain(models: list[LCCNet], rgb: torch.Tensor, clouds: list[np.ndarray], H: np.ndarray, cameras: list,
+          out_size: tuple[int, int], mode: str, max_depth_m: float, batch_size: int,
+          axis_masks: list[np.ndarray] | None = None) -> list[np.ndarray]:
+    """Residuals after each model of the chain (widest first): a list of ``(n, 4, 4)``, one per model.
+
+    ``axis_masks`` (one per model, six booleans x, y, z, roll, pitch, yaw) restricts each model's corrections to
+    its axes (:func:`pipeline.core.geometry.keep_axes`); None applies every correction whole."""
+    E = H.copy()
+    current = [((H[i][:3, :3] @ c.T.astype(np.float64)).T + H[i][:3, 3]) for i, c in enumerate(clouds)]
+    results = []
+    for k, model in enumerate(models):
+        depth = torch.stack([
+            network_depth(torch.from_numpy(c.astype(np.float32)), None, CameraTensor.from_camera(cam), out_size, mode,
+                          max_depth_m)[0]
+            for c, cam in zip(current, cameras)
+        ]) if current else torch.zeros((0, 1, *out_size))
+        C = corrections(model, rgb, depth, batch_size)
+        if axis_masks is not None:
+            C = keep_axes(C, axis_masks[k])
+        E = np.einsum("nij,njk->nik", C, E)
+        current = [(C[i][:3, :3] @ c.T).T + C[i][:3, 3] for i, c in enumerate(current)]
+        results.append(E.copy())
+    return results

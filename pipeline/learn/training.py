@@ -1,0 +1,374 @@
+"""Training one miscalibration stage of MPSCL: LCCNet + depth interpolation + SCL with the b^3 batch composition.
+
+Data: the precompute output (RGB at network size, ground-truth camera-frame clouds) and the native cameras of the
+ingest store. Every step samples fresh perturbations in the stage's range and re-projects the depth images on the
+training device (:func:`pipeline.core.depth.network_depth`), as LCCNet does. The offsets are drawn only on the stage's
+``translation_axes`` (the others stay 0). Adam; the LR decays at the stage's ``lr_milestones`` by its ``lr_gamma``, or
+at ``train``'s where the stage gives none (:func:`lr_schedule`).
+
+A step with SCL on (``scl.enabled``) takes ``b = train.scl_batch_size`` (image, cloud) pairs and ``b`` rotations and
+``b`` translations and builds all ``b^3`` inputs of the paper's Table 1 (:mod:`pipeline.learn.composition`). Each of the ``b``
+images is encoded once and its features are reused for its ``b^2`` compositions (``b`` in a phase, below). The loss
+is LCCNet's ``(1 - w_pc) * calibration + w_pc * cloud distance`` over the ``b^3`` samples plus
+``scl.weight_rotation * scl(rotation features, rotation labels) + scl.weight_translation * scl(translation features,
+translation labels)`` on the L2-normalised branch embeddings (``scl.feature_layer: branch``) or on ``fc1`` for both.
+A pretraining phase (no rotation) composes ``b^2`` inputs, every pair with every translation
+(``compose(b, rotations=1)``): ``b`` identity rotations would only repeat each input ``b`` times. It has no rotation
+term: contrasting identical rotations under different labels would push apart what should not be told apart.
+With SCL off a step takes ``train.batch_size`` pairs, each with its own perturbation.
+
+After every epoch the model is scored on the stage's fixed validation perturbations (mean absolute error per axis,
+``val_*`` in ``metrics.jsonl``; the training losses and these validation curves are drawn in ``curves.png``).
+
+Conventions: perturbations ``H`` act on camera-frame points (``p_mis = H @ p_cam``); the network predicts the
+correction ``C ≈ H^-1`` (:mod:`pipeline.core.geometry`). Colour jitter multiplies brightness, contrast and saturation by
+factors uniform in ``1 ± train.color_jitter`` per image (LCCNet: torchvision ColorJitter(0.1, 0.1, 0.1)).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+from torch.nn.parallel import DistributedDataParallel
+import zarr
+
+from pipeline.learn import distributed
+
+from pipeline.data import store
+from pipeline.learn.composition import compose, compose_perturbations, sample_rotations, sample_translations
+from pipeline.config import Config, StageRange, to_plain
+from pipeline.core.depth import CameraTensor, network_depth
+from pipeline.learn.evaluation import AXES_R, AXES_T, corrections, residual_errors
+from pipeline.learn.losses import scl, total_loss
+from pipeline.learn.model.lccnet import LCCNet
+from pipeline.learn.plots import plot_curves
+from pipeline.data.precompute import perturbation_matrices
+from pipeline.core.progress import progress_bar
+
+CHECKPOINT = "checkpoint.pt"
+MODEL = "model.pt"
+METRICS = "metrics.jsonl"
+CURVES = "curves.png"
+
+
+@dataclass
+class FrameSet:
+    """One split of the precomputed inputs, held in memory as tensors (CPU)."""
+
+    rgb: torch.Tensor  # (M, 3, h, w) float32 in [0, 1]
+    points: torch.Tensor  # (Q, 3) float32 camera frame, ground truth
+    offsets: np.ndarray  # (M + 1,) int64
+    K: torch.Tensor  # (M, 3, 3) float64 native intrinsics
+    D: torch.Tensor  # (M, 5) float64
+    native_size: tuple[int, int]  # (width, height) shared by the frames
+    rows: np.ndarray  # (M,) rows of inputs.zarr
+
+    def __len__(self) -> int:
+        return len(self.rows)
+
+    def batch_points(self, items: np.ndarray, pair: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Flat points and their sample index for samples whose pair is ``pair[n]`` (an index into ``items``)."""
+        chunks, index = [], []
+        for n, p in enumerate(pair.tolist()):
+            i = int(items[p])
+            chunk = self.points[self.offsets[i] : self.offsets[i + 1]]
+            chunks.append(chunk)
+            index.append(torch.full((len(chunk),), n, dtype=torch.long))
+        return torch.cat(chunks), torch.cat(index)
+
+
+def load_frames(inputs_path: Path, store_path: Path, split: str) -> FrameSet:
+    inputs = zarr.open_group(str(inputs_path), mode="r")
+    source = store.open_store(store_path)
+    rows = inputs[f"splits/{split}"][:]
+    offsets_all = inputs["offsets"][:]
+    frames = inputs["frames"][:][rows]
+    points, offsets = [], [0]
+    for row in rows:
+        chunk = inputs["points"][int(offsets_all[row]) : int(offsets_all[row + 1])]
+        points.append(chunk)
+        offsets.append(offsets[-1] + len(chunk))
+    sequence = source["sequence"][:][frames] if len(frames) else np.zeros(0, np.int64)
+    sizes = {tuple(int(v) for v in source["image_size"][int(f)]) for f in frames}
+    if len(sizes) > 1:
+        raise ValueError(f"training needs one native image size per split, found {sorted(sizes)}")
+    rgb = np.stack([inputs["rgb"][int(r)] for r in rows]) if len(rows) else np.zeros((0, 1, 1, 3), np.uint8)
+    return FrameSet(
+        rgb=torch.from_numpy(rgb).permute(0, 3, 1, 2).float().div_(255.0),
+        points=torch.from_numpy(np.concatenate(points) if points else np.zeros((0, 3), np.float32)),
+        offsets=np.asarray(offsets, dtype=np.int64),
+        K=torch.from_numpy(source["sequences/K"][:][sequence]),
+        D=torch.from_numpy(source["sequences/D"][:][sequence]),
+        native_size=next(iter(sizes)) if sizes else (1, 1),
+        rows=rows,
+    )
+
+
+def color_jitter(rgb: torch.Tensor, strength: float, generator: torch.Generator) -> torch.Tensor:
+    """Brightness, contrast and saturation each scaled by ``U(1 - s, 1 + s)`` per image; result clipped to [0, 1]."""
+    if strength <= 0:
+        return rgb
+    b = rgb.shape[0]
+    factors = 1.0 + (torch.rand(3, b, 1, 1, 1, generator=generator) * 2 - 1) * strength
+    out = rgb * factors[0]
+    mean = out.mean(dim=(1, 2, 3), keepdim=True)
+    out = (out - mean) * factors[1] + mean
+    gray = (0.299 * out[:, :1] + 0.587 * out[:, 1:2] + 0.114 * out[:, 2:3])
+    out = (out - gray) * factors[2] + gray
+    return out.clamp_(0.0, 1.0)
+
+
+def _cameras(frames: FrameSet, items: np.ndarray, pair: torch.Tensor, device: torch.device) -> CameraTensor:
+    idx = torch.as_tensor(items, dtype=torch.long)[pair]
+    width, height = frames.native_size
+    return CameraTensor(frames.K[idx].to(device), frames.D[idx].to(device), None, height, width)
+
+
+def lr_schedule(stage: StageRange, config: Config) -> tuple[tuple[int, ...], float]:
+    """The range's LR milestones (epochs) and decay factor: its own where it gives them, else ``train``'s."""
+    t = config.train
+    return (t.lr_milestones if stage.lr_milestones is None else stage.lr_milestones,
+            t.lr_gamma if stage.lr_gamma is None else stage.lr_gamma)
+
+
+def _random_perturbations(n: int, stage: StageRange, generator: torch.Generator) -> torch.Tensor:
+    R = sample_rotations(n, math.radians(stage.max_rotation_deg), generator, dtype=torch.float64)
+    t = sample_translations(n, stage.max_translation_m, generator, axes=stage.translation_axes, dtype=torch.float64)
+    H = torch.eye(4, dtype=torch.float64).repeat(n, 1, 1)
+    H[:, :3, :3] = R
+    H[:, :3, 3] = t
+    return H
+
+
+class StepNetwork(torch.nn.Module):
+    """One training forward pass as a module: encode the step's distinct images once, then run the network on every
+    (image index, depth) sample. A module so that :class:`~torch.nn.parallel.DistributedDataParallel` can wrap the
+    whole pass (it synchronises gradients only for what runs inside a wrapped ``forward``)."""
+
+    def __init__(self, model: LCCNet) -> None:
+        super().__init__()
+        self.model = model
+
+    def forward(self, rgb: torch.Tensor, depth: torch.Tensor, rgb_index: torch.Tensor) -> dict[str, torch.Tensor]:
+        return self.model.forward_from_rgb_features(self.model.encode_rgb(rgb), depth, rgb_index=rgb_index)
+
+
+def training_step(network: torch.nn.Module, frames: FrameSet, items: np.ndarray, stage: StageRange, config: Config,
+                  generator: torch.Generator, device: torch.device) -> tuple[torch.Tensor, dict[str, float]]:
+    """Loss of one step on the pairs ``items`` (indices into ``frames``); ``network`` is a :class:`StepNetwork`
+    (possibly wrapped in DistributedDataParallel)."""
+    p, t = config.precompute, config.train
+    b = len(items)
+    if config.scl.enabled:
+        rotations = b if stage.max_rotation_deg > 0 else 1
+        composition = compose(b, rotations=rotations)
+        R = sample_rotations(rotations, math.radians(stage.max_rotation_deg), generator, dtype=torch.float64)
+        T = sample_translations(b, stage.max_translation_m, generator, axes=stage.translation_axes, dtype=torch.float64)
+        H = compose_perturbations(R, T, composition)
+        pair = composition.pair
+    else:
+        composition = None
+        H = _random_perturbations(b, stage, generator)
+        pair = torch.arange(b)
+    points, sample = frames.batch_points(items, pair)
+    H_dev = H.to(device=device, dtype=torch.float32)
+    points = points.to(device)
+    sample = sample.to(device)
+    moved = torch.einsum("nij,nj->ni", H_dev[sample, :3, :3], points) + H_dev[sample, :3, 3]
+    depth = network_depth(moved, sample, _cameras(frames, items, pair, device), (p.input_height, p.input_width),
+                          p.interpolation, p.max_depth_m)
+    rgb = color_jitter(frames.rgb[torch.as_tensor(items)], t.color_jitter, generator).to(device)
+    out = network(rgb, depth, pair.to(device))
+    parts = total_loss(out["translation"], out["quaternion_xyzw"], H_dev, points, sample,
+                       t.weight_translation, t.weight_rotation, t.weight_point_cloud)
+    loss = parts["total"]
+    logs = {"loss_calibration": parts["calibration"].item(), "loss_cloud": parts["cloud_distance"].item()}
+    if composition is not None:
+        if config.scl.feature_layer == "branch":
+            rot_f, trans_f = out["rotation_feature"], out["translation_feature"]
+        else:
+            rot_f = trans_f = out["fc1"]
+        scl_t = scl(F.normalize(trans_f, dim=1), composition.translation_labels.to(device), config.scl.temperature)
+        loss = loss + config.scl.weight_translation * scl_t
+        logs["loss_scl_translation"] = scl_t.item()
+        if stage.max_rotation_deg > 0:  # a pretraining phase has one rotation, the identity: nothing to contrast
+            scl_r = scl(F.normalize(rot_f, dim=1), composition.rotation_labels.to(device), config.scl.temperature)
+            loss = loss + config.scl.weight_rotation * scl_r
+            logs["loss_scl_rotation"] = scl_r.item()
+    logs["loss"] = loss.item()
+    return loss, logs
+
+
+def _validation_set(inputs_path: Path, stage: StageRange) -> tuple[zarr.Group, np.ndarray, np.ndarray]:
+    """``(inputs, rows, H)``: the validation rows of ``inputs.zarr`` and the stage's fixed perturbations of them."""
+    inputs = zarr.open_group(str(inputs_path), mode="r")
+    rows = inputs["splits/val"][:]
+    H = perturbation_matrices(inputs[f"eval/{stage.name}/val/perturbation"][:]) if len(rows) else np.zeros((0, 4, 4))
+    return inputs, rows, H
+
+
+def _axis_means(errors: dict[str, np.ndarray]) -> dict[str, float]:
+    """Mean absolute error per axis name (x, y, z in cm; roll, pitch, yaw in degrees)."""
+    out = {axis: float(errors["translation_cm"][:, i].mean()) for i, axis in enumerate(AXES_T)}
+    out.update({axis: float(errors["rotation_deg"][:, i].mean()) for i, axis in enumerate(AXES_R)})
+    return out
+
+
+def _metric_key(axis: str) -> str:
+    """The ``metrics.jsonl`` key of an axis's validation error: ``val_x_cm`` ... ``val_yaw_deg``."""
+    return f"val_{axis}_{'cm' if axis in AXES_T else 'deg'}"
+
+
+def validation_errors(model: LCCNet, inputs_path: Path, stage: StageRange, batch_size: int) -> dict[str, float]:
+    """Mean absolute per-axis errors on the stage's fixed validation perturbations (precomputed depth images)."""
+    inputs, rows, H = _validation_set(inputs_path, stage)
+    if len(rows) == 0:
+        return {}
+    rgb = torch.from_numpy(np.stack([inputs["rgb"][int(r)] for r in rows])).permute(0, 3, 1, 2).float().div_(255.0)
+    depth = torch.from_numpy(inputs[f"eval/{stage.name}/val/depth"][:])[:, None]
+    device = next(model.parameters()).device
+    errors = residual_errors(np.einsum("nij,njk->nik", corrections(model, rgb.to(device), depth.to(device), batch_size), H))
+    model.train()
+    out = {_metric_key(axis): value for axis, value in _axis_means(errors).items()}
+    out["val_mean_translation_cm"] = float(errors["translation_cm"].mean())
+    out["val_mean_rotation_deg"] = float(errors["rotation_deg"].mean())
+    return out
+
+
+def validation_summary(history: list[dict], inputs_path: Path, stage: StageRange) -> dict:
+    """What ``model.pt`` records of the final model's validation: ``{"error": {axis: value}, "baseline": {axis:
+    value}}`` with axes ``x, y, z`` (cm) and ``roll, pitch, yaw`` (degrees), ``error`` from the last epoch and
+    ``baseline`` the no-correction error of the same perturbations; ``{}`` without a validation split."""
+    _, rows, H = _validation_set(inputs_path, stage)
+    if len(rows) == 0 or not history:
+        return {}
+    baseline = _axis_means(residual_errors(H))
+    last = history[-1]
+    return {"error": {axis: last[_metric_key(axis)] for axis in baseline if _metric_key(axis) in last},
+            "baseline": {axis: round(value, 4) for axis, value in baseline.items()}}
+
+
+def _write_metrics(path: Path, history: list[dict]) -> None:
+    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
+    tmp.write_text("".join(json.dumps(record) + "\n" for record in history))
+    os.replace(tmp, path)
+
+
+def save_atomic(obj: dict, path: Path) -> None:
+    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
+    torch.save(obj, tmp)
+    os.replace(tmp, path)
+
+
+def model_file(model: LCCNet, stage: StageRange, stage_key: str, config: Config, validation: dict) -> dict:
+    """What ``model.pt`` holds: the weights and everything needed to run them without the training config (the
+    architecture, the network input and the range) and the final validation figures (:func:`validation_summary`),
+    read by :mod:`pipeline.calibrate.chain`."""
+    p = config.precompute
+    return {"model": model.state_dict(), "stage": stage.name, "key": stage_key, "validation": validation,
+            "max_translation_m": stage.max_translation_m, "max_rotation_deg": stage.max_rotation_deg,
+            "architecture": to_plain(config.model),
+            "input": {"height": p.input_height, "width": p.input_width, "interpolation": p.interpolation,
+                      "max_depth_m": p.max_depth_m}}
+
+
+def _epoch_generator(seed: int, epoch: int, ctx: distributed.Context, shared: torch.Generator) -> torch.Generator:
+    """The generator of an epoch's perturbations and colour jitter: the shared one when training alone (as before
+    torchrun support: one stream for everything), else one per (seed, epoch, rank), so ranks draw different
+    perturbations and a resumed epoch draws the same ones."""
+    if not ctx.enabled:
+        return shared
+    return torch.Generator().manual_seed(int(np.random.SeedSequence([seed, epoch, ctx.rank]).generate_state(1)[0]))
+
+
+def train_stage(out_dir: Path, inputs_path: Path, store_path: Path, stage: StageRange, config: Config,
+                init_weights: Path | None, stage_key: str, device: torch.device, log=print) -> dict:
+    """Train (or resume training) one stage into ``out_dir``; returns the final validation figures.
+
+    Under ``torchrun`` every rank calls this with the same ``out_dir`` (:mod:`pipeline.learn.distributed`): the network is
+    wrapped in DistributedDataParallel, each rank trains on its own block of every step's pairs, and rank 0 alone
+    validates and writes. With ``train.mixed_precision`` on CUDA the forward pass and the losses run under bfloat16
+    autocast (no gradient scaling is needed for bfloat16)."""
+    ctx = distributed.context(cuda=device.type == "cuda")
+    if ctx.enabled and device.type == "cuda":
+        device = torch.device("cuda", ctx.local_rank)
+    torch.manual_seed(config.train.seed)
+    if config.train.threads:
+        torch.set_num_threads(config.train.threads)
+    train = load_frames(inputs_path, store_path, "train")
+    if len(train) == 0:
+        raise ValueError("the train split is empty")
+    model = LCCNet.from_config(config).to(device)
+    optimizer = torch.optim.Adam(model.parameters(), lr=config.train.lr, weight_decay=config.train.weight_decay)
+    milestones, gamma = lr_schedule(stage, config)
+    scheduler = torch.optim.lr_scheduler.MultiStepLR(optimizer, list(milestones), gamma)
+    generator = torch.Generator().manual_seed(config.train.seed)
+    start_epoch = 0
+    history: list[dict] = []
+    checkpoint_path = out_dir / CHECKPOINT
+    if checkpoint_path.is_file():
+        state = torch.load(checkpoint_path, weights_only=False, map_location=device)
+        model.load_state_dict(state["model"])
+        optimizer.load_state_dict(state["optimizer"])
+        scheduler.load_state_dict(state["scheduler"])
+        generator.set_state(state["generator"].cpu())
+        history = state["history"]
+        start_epoch = state["epoch"] + 1
+        log(f"resuming at epoch {start_epoch + 1} of {stage.epochs} from {checkpoint_path}")
+    elif init_weights is not None:
+        model.load_state_dict(torch.load(init_weights, weights_only=False, map_location=device)["model"])
+        log(f"initialised from {init_weights}")
+    network: torch.nn.Module = StepNetwork(model)
+    if ctx.enabled:
+        network = DistributedDataParallel(network, device_ids=[device.index] if device.type == "cuda" else None)
+    autocast = config.train.mixed_precision and device.type == "cuda"
+    step_size = config.train.scl_batch_size if config.scl.enabled else config.train.batch_size
+    step_size = min(step_size, max(1, len(train) // ctx.world_size))
+    steps = distributed.steps_per_epoch(len(train), step_size, ctx)
+    for epoch in range(start_epoch, stage.epochs):
+        model.train()
+        lr = optimizer.param_groups[0]["lr"]  # this epoch's (the scheduler steps after it)
+        order = torch.randperm(len(train), generator=generator).numpy()
+        sampling = _epoch_generator(config.train.seed, epoch, ctx, generator)
+        totals: dict[str, float] = {}
+        bar = progress_bar(steps, desc=f"{stage.name} epoch {epoch + 1}/{stage.epochs}", disable=not ctx.is_writer)
+        t0 = time.perf_counter()
+        for s in range(steps):
+            items = distributed.shard(order, s, step_size, ctx)
+            with torch.autocast("cuda", dtype=torch.bfloat16, enabled=autocast):
+                loss, logs = training_step(network, train, items, stage, config, sampling, device)
+            optimizer.zero_grad(set_to_none=True)
+            loss.backward()
+            optimizer.step()
+            for k, v in logs.items():
+                totals[k] = totals.get(k, 0.0) + v / steps
+            bar.set_postfix(loss=f"{logs['loss']:.3f}")
+            bar.update(1)
+        bar.close()
+        scheduler.step()
+        totals = {k: distributed.average(v, ctx) for k, v in totals.items()}
+        if not ctx.is_writer:
+            continue
+        record = {"epoch": epoch + 1, "lr": lr, "seconds": round(time.perf_counter() - t0, 2),
+                  **{k: round(v, 6) for k, v in totals.items()},
+                  **{k: round(v, 4) for k, v in validation_errors(model, inputs_path, stage, config.evaluate.batch_size).items()}}
+        history.append(record)
+        save_atomic({"model": model.state_dict(), "optimizer": optimizer.state_dict(), "scheduler": scheduler.state_dict(),
+                     "generator": generator.get_state(), "epoch": epoch, "history": history}, checkpoint_path)
+        _write_metrics(out_dir / METRICS, history)  # rewritten from the checkpoint's history: never ahead of it
+        plot_curves(history, [k for k in record if k.startswith("loss") or k.startswith("val_mean")], out_dir / CURVES,
+                    title=f"training {stage.name}: losses and validation errors")
+        log(f"{stage.name}: epoch {epoch + 1}/{stage.epochs} loss {record['loss']:.4f}")
+    if not ctx.is_writer:
+        return {}
+    save_atomic(model_file(model, stage, stage_key, config, validation_summary(history, inputs_path, stage)),
+                out_dir / MODEL)
+    return {"epochs": stage.epochs, "train_frames": len(train), "processes": ctx.world_size}
