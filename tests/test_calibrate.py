@@ -27,11 +27,12 @@ from pipeline.io.mcap_reader import DriveError
 from pipeline.errors import InputError
 from pipeline.core.geometry import invert_transform
 from pipeline.learn.model.lccnet import LCCNet
-from pipeline.calibrate.chain import ModelChain, ModelFileError, load_model
+from pipeline.calibrate.chain import ModelChain
+from pipeline.learn.model_file import ModelFileError, load_model
 from pipeline.calibrate.gate import CANDIDATES
 from pipeline.synth.drive import write_drive
 from pipeline.io.tf_tree import TransformTreeError
-from pipeline.learn.training import model_file
+from pipeline.learn.model_file import model_contents
 
 AXES = ("x", "y", "z", "roll", "pitch", "yaw")
 # validation figures that count every axis as learned, so these untrained models move all six
@@ -57,7 +58,7 @@ def models(tmp_path_factory) -> Path:
         torch.manual_seed(i)
         network = LCCNet.from_config(config, load_rgb_weights=False)
         (folder / stage.name).mkdir()
-        torch.save(model_file(network, stage, f"key{i}", config, LEARNED), folder / stage.name / "model.pt")
+        torch.save(model_contents(network, stage, f"key{i}", config, LEARNED), folder / stage.name / "model.pt")
     return folder
 
 

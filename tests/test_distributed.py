@@ -14,7 +14,7 @@ import pytest
 import torch
 
 from pipeline.learn.distributed import Context, shard, steps_per_epoch
-from pipeline.calibrate.chain import load_model
+from pipeline.learn.model_file import load_model
 
 SMALL = ["synth.sequences=3", "synth.frames=6", "synth.drives=0", "synth.width=192", "synth.height=120",
          "precompute.input_height=48", "precompute.input_width=80", "model.width_multiplier=0.125",

@@ -7,7 +7,7 @@ import pytest
 from pipeline.cli import main
 from pipeline.config import load_config
 from pipeline.workflow.experiments import EXPERIMENTS, equal_sample_overrides, rows_of
-from stages.experiment import _tables
+from pipeline.workflow.experiment_runs import experiment_table
 
 CONFIGS = Path(__file__).resolve().parents[1] / "configs"
 
@@ -36,11 +36,11 @@ def test_tables_put_each_variant_beside_the_baseline():
     metrics = {"single": {s.name: {"baseline": _summary(9.0), "model": _summary(1.0 + i)}
                           for i, s in enumerate(config.stages)},
                "chain": {"baseline": _summary(9.0), **{f"after_{s.name}": _summary(2.0) for s in config.stages}}}
-    scl = "\n".join(_tables("scl", [("MP", config, metrics), ("MPSCL", config, metrics)]))
+    scl = experiment_table("scl", [("MP", config, metrics), ("MPSCL", config, metrics)])
     assert scl.count("| no correction | 9.00 |") == 2 and "| MPSCL | 2.00 | 2.00 |" in scl  # second range
-    chain = "\n".join(_tables("subsample", [("rate 2", config, metrics)]))
+    chain = experiment_table("subsample", [("rate 2", config, metrics)])
     assert "| rate 2 | 2.00 |" in chain and "Chain from the 50cm_5deg" in chain
-    single = "\n".join(_tables("interpolation", [("maxpool", config, metrics)]))
+    single = experiment_table("interpolation", [("maxpool", config, metrics)])
     assert "## 50cm_5deg" in single and "## 20cm_2deg" not in single
 
 

@@ -133,27 +133,27 @@ def test_killed_training_resumes_from_its_last_checkpoint(tmp_path: Path) -> Non
 def test_init_weights_must_fit_the_configured_network(tmp_path: Path) -> None:
     from pipeline.config import config_from_dict
     from pipeline.learn.model.lccnet import LCCNet
-    from pipeline.calibrate.chain import ModelFileError
-    from pipeline.learn.training import model_file
-    from stages.train import init_weights_fingerprint
+    from pipeline.learn.model_file import ModelFileError
+    from pipeline.learn.model_file import model_contents
+    from pipeline.learn.model_file import check_fits
 
     def write(config, name: str) -> Path:
         torch.manual_seed(0)
         path = tmp_path / name
-        torch.save(model_file(LCCNet.from_config(config), config.stages[0], "k", config, {}), path)
+        torch.save(model_contents(LCCNet.from_config(config), config.stages[0], "k", config, {}), path)
         return path
 
     small = {"precompute": {"input_height": 32, "input_width": 48}, "model": {"width_multiplier": 0.25}}
     config = config_from_dict(small)
     path = write(config, "fits.pt")
-    first = init_weights_fingerprint(config_from_dict({**small, "train": {"init_weights": str(path)}}))
+    first = check_fits(path, config_from_dict({**small, "train": {"init_weights": str(path)}}))
     assert first["init_weights"] == str(path.resolve()) and len(first["sha256"]) == 64
     torch.save({**torch.load(path, weights_only=False), "stage": "other"}, path)  # same weights, new file content
-    assert init_weights_fingerprint(config_from_dict({**small, "train": {"init_weights": str(path)}}))["sha256"] != first["sha256"]
+    assert check_fits(path, config_from_dict({**small, "train": {"init_weights": str(path)}}))["sha256"] != first["sha256"]
     wide = write(config_from_dict({**small, "model": {"width_multiplier": 0.5}}), "wide.pt")
     with pytest.raises(ModelFileError, match=r"train.init_weights: .*wide.pt does not fit this config's network "
                                              r"\(rgb_encoder.conv1.weight: \(32, 3, 7, 7\) in the file, \(16, 3, 7, 7\) here"):
-        init_weights_fingerprint(config_from_dict({**small, "train": {"init_weights": str(wide)}}))
+        check_fits(wide, config_from_dict({**small, "train": {"init_weights": str(wide)}}))
 
 
 def test_training_order_puts_the_offsets_pretraining_first_and_outside_the_chain() -> None:

@@ -21,12 +21,14 @@ from pathlib import Path
 import torch
 from joblib import Parallel, delayed
 
-from pipeline.workflow.cache import write_json_atomic
-from pipeline.calibrate.drive import CalibrationError, DriveOptions, calibrate_drive, device_for
+from pipeline.core.atomic_files import write_json_atomic
+from pipeline.calibrate.drive import CalibrationError, DriveOptions, calibrate_drive
+from pipeline.core.device import device_for
 from pipeline.calibrate.report import SCHEMA_VERSION
 from pipeline.config import CalibrateConfig
 from pipeline.errors import CalibpipeError
-from pipeline.calibrate.chain import ModelChain, load_model
+from pipeline.calibrate.chain import ModelChain
+from pipeline.learn.model_file import load_model
 
 __all__ = ["expand_drives", "report_paths", "calibrate_one", "calibrate_batch"]
 
@@ -66,7 +68,7 @@ def calibrate_one(drive: Path, report_path: Path, model_files: list[Path], setti
     """Calibrate one drive (in a worker); the report, raising :class:`CalibpipeError` for a user error."""
     if settings.threads:
         torch.set_num_threads(settings.threads)
-    device = device_for(settings.device)
+    device = device_for(settings.device, "calibrate.device")
     chain = ModelChain([load_model(path, device) for path in model_files], settings.min_axis_gain, settings.start_stage)
     report_path.parent.mkdir(parents=True, exist_ok=True)
     return calibrate_drive(drive, report_path, chain, settings, options, device)

@@ -1,9 +1,8 @@
 """The trained chain of calibrate: one LCCNet per miscalibration range, widest first, run from an initial guess.
 
-A ``model.pt`` written by the train stage (:func:`pipeline.learn.training.model_file`) carries its weights, the range it
-was trained on (``max_translation_m``, ``max_rotation_deg``), its cache key, its architecture (the ``model`` config
-section) and its network input (height, width, depth interpolation, ``max_depth_m``), so a chain can be loaded from
-files alone (``calibpipe calibrate --models DIR``) without the config that trained it.
+The models come from ``model.pt`` files (:mod:`pipeline.learn.model_file`), which carry everything needed to run
+them, so a chain can be loaded from files alone (``calibpipe calibrate --models DIR``) without the config that trained
+it.
 
 Conventions (:mod:`pipeline.core.geometry`): clouds are ``(n, 3)`` float32 in the camera optical frame under the current
 guess; each model predicts a correction ``C`` (``p <- C @ p``), the cloud is moved and re-rendered for the next model
@@ -21,83 +20,14 @@ the network sees it in training: the camera image converted BGR -> RGB and resiz
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-from pathlib import Path
-
 import cv2
 import numpy as np
 import torch
 
 from pipeline.core.camera import PinholeCamera
-from pipeline.config import config_from_dict
-from pipeline.errors import ConfigError, InputError
-from pipeline.learn.evaluation import AXES_R, AXES_T, chain
-from pipeline.learn.model.lccnet import LCCNet
+from pipeline.learn.evaluation import chain
+from pipeline.learn.model_file import AXES, ModelFileError, TrainedModel
 from pipeline.data.precompute import resize_rgb
-
-__all__ = ["AXES", "ModelFileError", "TrainedModel", "ModelChain", "load_model", "find_model_files"]
-
-MODEL_FILE = "model.pt"
-AXES = AXES_T + AXES_R  # x, y, z, roll, pitch, yaw: the order of the six booleans of an axis mask
-
-
-class ModelFileError(InputError):
-    """A model file is missing, unreadable, or was not written by calibpipe's train stage."""
-
-
-@dataclass
-class TrainedModel:
-    path: Path  # the model.pt it came from
-    stage: str  # range name, e.g. "50cm_5deg"
-    key: str  # cache key of the train stage that wrote it
-    max_translation_m: float  # per-axis offset range it was trained on, metres
-    max_rotation_deg: float  # per-axis angle range it was trained on, degrees
-    input: dict  # {"height", "width", "interpolation", "max_depth_m"}
-    validation: dict  # {"error": {axis: value}, "baseline": {axis: value}}, cm and degrees; {} if none was run
-    network: LCCNet
-
-    def applied_axes(self, min_axis_gain: float) -> np.ndarray:
-        """Six booleans (:data:`AXES`): where the validation error is at least ``min_axis_gain`` (a fraction) below
-        the no-correction baseline. An axis without figures is not applied."""
-        error, baseline = self.validation.get("error", {}), self.validation.get("baseline", {})
-        return np.array([axis in error and axis in baseline and error[axis] <= (1.0 - min_axis_gain) * baseline[axis]
-                         for axis in AXES])
-
-
-def load_model(path: Path, device: torch.device) -> TrainedModel:
-    """A trained network from ``model.pt``; :class:`ModelFileError` naming the file and what is missing."""
-    try:
-        state = torch.load(path, map_location="cpu", weights_only=False)
-    except FileNotFoundError:
-        raise ModelFileError(f"{path}: no such model file") from None
-    except Exception as exc:  # torch raises several types for a file that is not a checkpoint
-        raise ModelFileError(f"{path}: not a calibpipe model file ({type(exc).__name__})") from None
-    missing = [k for k in ("model", "stage", "max_translation_m", "max_rotation_deg", "architecture", "input",
-                           "validation")
-               if not isinstance(state, dict) or k not in state]
-    if missing:
-        raise ModelFileError(f"{path}: not a calibpipe model file of this version (missing {', '.join(missing)}; "
-                             "retrain with calibpipe train)")
-    try:
-        architecture = config_from_dict({"model": state["architecture"]}).model
-    except ConfigError as exc:
-        raise ModelFileError(f"{path}: bad architecture ({exc})") from None
-    size = (int(state["input"]["height"]), int(state["input"]["width"]))
-    network = LCCNet(architecture, size, feature_stride=architecture.feature_stride, load_rgb_weights=False)
-    network.load_state_dict(state["model"])
-    network.to(device).eval()
-    return TrainedModel(Path(path), str(state["stage"]), str(state.get("key", "")), float(state["max_translation_m"]),
-                        float(state["max_rotation_deg"]), dict(state["input"]), dict(state["validation"]), network)
-
-
-def find_model_files(folder: Path) -> list[Path]:
-    """Every ``model.pt`` under ``folder`` (a train cache folder or a folder of copied model files, ``*.pt``)."""
-    if not folder.is_dir():
-        raise ModelFileError(f"--models {folder}: not a folder")
-    files = sorted(folder.rglob(MODEL_FILE)) or sorted(folder.glob("*.pt"))
-    if not files:
-        raise ModelFileError(f"--models {folder}: no model.pt (or *.pt) files in it")
-    return files
 
 
 class ModelChain:

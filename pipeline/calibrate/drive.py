@@ -34,7 +34,7 @@ import numpy as np
 import torch
 
 from pipeline.calibrate.edge_score import edge_map
-from pipeline.workflow.cache import write_json_atomic
+from pipeline.core.atomic_files import write_json_atomic
 from pipeline.calibrate.report import SCHEMA_VERSION, correction_section, result_section, ros_snippets
 from pipeline.core.camera import PinholeCamera
 from pipeline.config import CalibrateConfig
@@ -42,14 +42,15 @@ from pipeline.io.mcap_reader import DriveError, DriveReader, Stamp
 from pipeline.errors import InputError
 from pipeline.core.geometry import invert_transform, transform_points
 from pipeline.calibrate.user_inputs import read_initial_guess, read_intrinsics
-from pipeline.calibrate.chain import AXES, ModelChain
+from pipeline.calibrate.chain import ModelChain
+from pipeline.learn.model_file import AXES
 from pipeline.core.overlay import draw_depth_overlay, side_by_side
 from pipeline.calibrate.pairing import Pairs, pair_nearest, select_evenly
 from pipeline.calibrate.gate import decide
 from pipeline.core.se3_stats import robust_mean_se3
 from pipeline.io.tf_tree import lookup, normalise_frame
 
-__all__ = ["CalibrationError", "DriveOptions", "calibrate_drive", "device_for"]
+__all__ = ["CalibrationError", "DriveOptions", "calibrate_drive"]
 
 log = logging.getLogger("calibpipe")
 OVERLAY_FRAMES = 3
@@ -67,13 +68,6 @@ class DriveOptions:
     camera_info_topic: str | None = None  # --camera-info-topic
     initial: Path | None = None  # --initial FILE: the initial T_cam_lidar instead of /tf_static
     intrinsics: Path | None = None  # --intrinsics FILE: camera intrinsics instead of CameraInfo
-
-
-def device_for(name: str) -> torch.device:
-    """``auto`` = CUDA when available; asking for ``cuda`` without one is an error."""
-    if name == "cuda" and not torch.cuda.is_available():
-        raise CalibrationError("calibrate.device: cuda requested but no CUDA device is available")
-    return torch.device("cuda" if name in ("cuda", "auto") and torch.cuda.is_available() else "cpu")
 
 
 def _camera(reader: DriveReader, options: DriveOptions) -> tuple[PinholeCamera, dict]:

@@ -17,10 +17,14 @@ from __future__ import annotations
 
 import numpy as np
 import torch
+import zarr
 
+from pipeline.config import PrecomputeConfig, StageRange
 from pipeline.core.depth import CameraTensor, network_depth
 from pipeline.core.geometry import TRANSLATION_AXES, keep_axes, transform_error
 from pipeline.learn.losses import quaternion_xyzw_to_matrix
+from pipeline.data import precompute as pc
+from pipeline.data.inputs import NetworkInputs
 from pipeline.learn.model.lccnet import LCCNet
 
 AXES_T = TRANSLATION_AXES
@@ -100,3 +104,29 @@ def chain(models: list[LCCNet], rgb: torch.Tensor, clouds: list[np.ndarray], H: 
         current = [(C[i][:3, :3] @ c.T).T + C[i][:3, 3] for i, c in enumerate(current)]
         results.append(E.copy())
     return results
+
+
+def evaluate_models(inputs: NetworkInputs, source: zarr.Group, stages: list[StageRange], models: list[LCCNet],
+                    settings: PrecomputeConfig, batch_size: int) -> dict:
+    """``metrics.json`` of the evaluate stage: each model on its own range's test perturbations (``single``) and the
+    chain of all of them from the widest range's (``chain``: the residual after each), beside no correction.
+
+    ``stages`` and ``models`` are in chain order (widest first); ``source`` is the ingest store (native cameras) and
+    ``settings`` the precompute section (network input size, interpolation, depth range)."""
+    rows = inputs.rows("test")
+    rgb = inputs.rgb(rows)
+    clouds = inputs.clouds(rows)
+    cameras = [pc.frame_camera(source, int(frame)) for frame in inputs.frames(rows)]
+    metrics: dict = {"frames": int(len(rows)), "widest": stages[0].name, "single": {}, "chain": {}}
+    for stage, model in zip(stages, models):
+        H = inputs.perturbation_matrices(stage.name, "test")
+        C = corrections(model, rgb, inputs.depth(stage.name, "test"), batch_size)
+        metrics["single"][stage.name] = {"baseline": summarise(residual_errors(H)),
+                                         "model": summarise(residual_errors(np.einsum("nij,njk->nik", C, H)))}
+    H = inputs.perturbation_matrices(stages[0].name, "test")
+    residuals = chain(models, rgb, clouds, H, cameras, (settings.input_height, settings.input_width),
+                      settings.interpolation, settings.max_depth_m, batch_size)
+    metrics["chain"]["baseline"] = summarise(residual_errors(H))
+    for stage, E in zip(stages, residuals):
+        metrics["chain"][f"after_{stage.name}"] = summarise(residual_errors(E))
+    return metrics

@@ -29,7 +29,6 @@ from __future__ import annotations
 
 import json
 import math
-import os
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -38,23 +37,23 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 from torch.nn.parallel import DistributedDataParallel
-import zarr
 
 from pipeline.learn import distributed
 
 from pipeline.data import store
 from pipeline.learn.composition import compose, compose_perturbations, sample_rotations, sample_translations
-from pipeline.config import Config, StageRange, to_plain
+from pipeline.config import Config, StageRange
 from pipeline.core.depth import CameraTensor, network_depth
 from pipeline.learn.evaluation import AXES_R, AXES_T, corrections, residual_errors
 from pipeline.learn.losses import scl, total_loss
 from pipeline.learn.model.lccnet import LCCNet
 from pipeline.learn.plots import plot_curves
-from pipeline.data.precompute import perturbation_matrices
+from pipeline.data.inputs import NetworkInputs
 from pipeline.core.progress import progress_bar
+from pipeline.core.atomic_files import write_text_atomic
+from pipeline.learn.model_file import MODEL_FILE, model_contents, save_torch_atomic
 
 CHECKPOINT = "checkpoint.pt"
-MODEL = "model.pt"
 METRICS = "metrics.jsonl"
 CURVES = "curves.png"
 
@@ -86,24 +85,19 @@ class FrameSet:
 
 
 def load_frames(inputs_path: Path, store_path: Path, split: str) -> FrameSet:
-    inputs = zarr.open_group(str(inputs_path), mode="r")
+    inputs = NetworkInputs(inputs_path)
     source = store.open_store(store_path)
-    rows = inputs[f"splits/{split}"][:]
-    offsets_all = inputs["offsets"][:]
-    frames = inputs["frames"][:][rows]
-    points, offsets = [], [0]
-    for row in rows:
-        chunk = inputs["points"][int(offsets_all[row]) : int(offsets_all[row + 1])]
-        points.append(chunk)
-        offsets.append(offsets[-1] + len(chunk))
+    rows = inputs.rows(split)
+    frames = inputs.frames(rows)
+    clouds = inputs.clouds(rows)
+    offsets = np.cumsum([0] + [len(c) for c in clouds])
     sequence = source["sequence"][:][frames] if len(frames) else np.zeros(0, np.int64)
     sizes = {tuple(int(v) for v in source["image_size"][int(f)]) for f in frames}
     if len(sizes) > 1:
         raise ValueError(f"training needs one native image size per split, found {sorted(sizes)}")
-    rgb = np.stack([inputs["rgb"][int(r)] for r in rows]) if len(rows) else np.zeros((0, 1, 1, 3), np.uint8)
     return FrameSet(
-        rgb=torch.from_numpy(rgb).permute(0, 3, 1, 2).float().div_(255.0),
-        points=torch.from_numpy(np.concatenate(points) if points else np.zeros((0, 3), np.float32)),
+        rgb=inputs.rgb(rows),
+        points=torch.from_numpy(np.concatenate(clouds) if clouds else np.zeros((0, 3), np.float32)),
         offsets=np.asarray(offsets, dtype=np.int64),
         K=torch.from_numpy(source["sequences/K"][:][sequence]),
         D=torch.from_numpy(source["sequences/D"][:][sequence]),
@@ -207,11 +201,11 @@ def training_step(network: torch.nn.Module, frames: FrameSet, items: np.ndarray,
     return loss, logs
 
 
-def _validation_set(inputs_path: Path, stage: StageRange) -> tuple[zarr.Group, np.ndarray, np.ndarray]:
+def _validation_set(inputs_path: Path, stage: StageRange) -> tuple[NetworkInputs, np.ndarray, np.ndarray]:
     """``(inputs, rows, H)``: the validation rows of ``inputs.zarr`` and the stage's fixed perturbations of them."""
-    inputs = zarr.open_group(str(inputs_path), mode="r")
-    rows = inputs["splits/val"][:]
-    H = perturbation_matrices(inputs[f"eval/{stage.name}/val/perturbation"][:]) if len(rows) else np.zeros((0, 4, 4))
+    inputs = NetworkInputs(inputs_path)
+    rows = inputs.rows("val")
+    H = inputs.perturbation_matrices(stage.name, "val") if len(rows) else np.zeros((0, 4, 4))
     return inputs, rows, H
 
 
@@ -232,8 +226,8 @@ def validation_errors(model: LCCNet, inputs_path: Path, stage: StageRange, batch
     inputs, rows, H = _validation_set(inputs_path, stage)
     if len(rows) == 0:
         return {}
-    rgb = torch.from_numpy(np.stack([inputs["rgb"][int(r)] for r in rows])).permute(0, 3, 1, 2).float().div_(255.0)
-    depth = torch.from_numpy(inputs[f"eval/{stage.name}/val/depth"][:])[:, None]
+    rgb = inputs.rgb(rows)
+    depth = inputs.depth(stage.name, "val")
     device = next(model.parameters()).device
     errors = residual_errors(np.einsum("nij,njk->nik", corrections(model, rgb.to(device), depth.to(device), batch_size), H))
     model.train()
@@ -254,30 +248,6 @@ def validation_summary(history: list[dict], inputs_path: Path, stage: StageRange
     last = history[-1]
     return {"error": {axis: last[_metric_key(axis)] for axis in baseline if _metric_key(axis) in last},
             "baseline": {axis: round(value, 4) for axis, value in baseline.items()}}
-
-
-def _write_metrics(path: Path, history: list[dict]) -> None:
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-    tmp.write_text("".join(json.dumps(record) + "\n" for record in history))
-    os.replace(tmp, path)
-
-
-def save_atomic(obj: dict, path: Path) -> None:
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-    torch.save(obj, tmp)
-    os.replace(tmp, path)
-
-
-def model_file(model: LCCNet, stage: StageRange, stage_key: str, config: Config, validation: dict) -> dict:
-    """What ``model.pt`` holds: the weights and everything needed to run them without the training config (the
-    architecture, the network input and the range) and the final validation figures (:func:`validation_summary`),
-    read by :mod:`pipeline.calibrate.chain`."""
-    p = config.precompute
-    return {"model": model.state_dict(), "stage": stage.name, "key": stage_key, "validation": validation,
-            "max_translation_m": stage.max_translation_m, "max_rotation_deg": stage.max_rotation_deg,
-            "architecture": to_plain(config.model),
-            "input": {"height": p.input_height, "width": p.input_width, "interpolation": p.interpolation,
-                      "max_depth_m": p.max_depth_m}}
 
 
 def _epoch_generator(seed: int, epoch: int, ctx: distributed.Context, shared: torch.Generator) -> torch.Generator:
@@ -361,14 +331,14 @@ def train_stage(out_dir: Path, inputs_path: Path, store_path: Path, stage: Stage
                   **{k: round(v, 6) for k, v in totals.items()},
                   **{k: round(v, 4) for k, v in validation_errors(model, inputs_path, stage, config.evaluate.batch_size).items()}}
         history.append(record)
-        save_atomic({"model": model.state_dict(), "optimizer": optimizer.state_dict(), "scheduler": scheduler.state_dict(),
+        save_torch_atomic({"model": model.state_dict(), "optimizer": optimizer.state_dict(), "scheduler": scheduler.state_dict(),
                      "generator": generator.get_state(), "epoch": epoch, "history": history}, checkpoint_path)
-        _write_metrics(out_dir / METRICS, history)  # rewritten from the checkpoint's history: never ahead of it
+        write_text_atomic(out_dir / METRICS, "".join(json.dumps(record) + "\n" for record in history))  # rewritten from the checkpoint's history: never ahead of it
         plot_curves(history, [k for k in record if k.startswith("loss") or k.startswith("val_mean")], out_dir / CURVES,
                     title=f"training {stage.name}: losses and validation errors")
         log(f"{stage.name}: epoch {epoch + 1}/{stage.epochs} loss {record['loss']:.4f}")
     if not ctx.is_writer:
         return {}
-    save_atomic(model_file(model, stage, stage_key, config, validation_summary(history, inputs_path, stage)),
-                out_dir / MODEL)
+    save_torch_atomic(model_contents(model, stage, stage_key, config, validation_summary(history, inputs_path, stage)),
+                      out_dir / MODEL_FILE)
     return {"epochs": stage.epochs, "train_frames": len(train), "processes": ctx.world_size}

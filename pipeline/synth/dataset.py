@@ -28,6 +28,8 @@ varies along the path, so the ground plane alone cannot give the extrinsic away.
 from __future__ import annotations
 
 import json
+import os
+import shutil
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -38,6 +40,7 @@ from joblib import Parallel, delayed
 from pipeline.io import rellis_files as rf
 from pipeline.core.camera import PinholeCamera
 from pipeline.config import SynthConfig
+from pipeline.errors import InputError
 from pipeline.core.geometry import euler_xyz_to_matrix, invert_transform, make_transform, transform_points
 from pipeline.core.overlay import draw_depth_overlay, side_by_side
 from pipeline.synth.drive import write_drive
@@ -216,3 +219,29 @@ def write_world(out_dir: Path, synth: SynthConfig, jobs: int) -> dict:
         "splits": truth["splits"],
         "drives": len(drives),
     }
+
+
+def default_jobs() -> int:
+    """Worker processes for rendering: the CPU count, at most 4 (the output does not depend on it)."""
+    return max(1, min(4, os.cpu_count() or 1))
+
+
+def write_world_to_folder(out: Path, synth: SynthConfig, jobs: int) -> dict:
+    """:func:`write_world` outside the cache (``calibpipe synth --out DIR``), through a sibling folder renamed into
+    place when done: ``out`` must be new or an empty folder, and an interrupted run leaves it as it was."""
+    out = out.resolve()
+    if out.exists() and (not out.is_dir() or any(out.iterdir())):
+        raise InputError(f"--out {out}: exists and is not an empty folder; choose a new or empty folder")
+    partial = out.with_name(f".{out.name}.partial-{os.getpid()}")
+    try:
+        partial.mkdir(parents=True)
+    except OSError as exc:
+        raise InputError(f"--out {out}: cannot write there ({exc.strerror})") from None
+    try:
+        summary = write_world(partial, synth, jobs=jobs)
+        if out.exists():
+            out.rmdir()
+        os.rename(partial, out)
+    finally:
+        shutil.rmtree(partial, ignore_errors=True)
+    return summary

@@ -30,10 +30,11 @@ from pipeline.calibrate.drive import DriveOptions, calibrate_drive
 from pipeline.config import load_config
 from pipeline.io.mcap_reader import DriveReader
 from pipeline.learn.model.lccnet import LCCNet
-from pipeline.calibrate.chain import AXES, ModelChain, load_model
+from pipeline.calibrate.chain import ModelChain
+from pipeline.learn.model_file import AXES, load_model
 from pipeline.calibrate.pairing import pair_nearest
 from pipeline.synth.drive import write_drive
-from pipeline.learn.training import model_file
+from pipeline.learn.model_file import model_contents
 
 REPO = Path(__file__).resolve().parents[2]
 # untrained models with validation figures that let them move every axis: the benchmark times the whole path
@@ -65,7 +66,7 @@ def main() -> None:
         for i, stage in enumerate(config.stages):
             torch.manual_seed(i)
             path = tmp / f"{stage.name}.pt"
-            torch.save(model_file(LCCNet.from_config(config, load_rgb_weights=False), stage, "bench", config,
+            torch.save(model_contents(LCCNet.from_config(config, load_rgb_weights=False), stage, "bench", config,
                                   ALL_AXES_LEARNED), path)
             models.append(load_model(path, torch.device("cpu")))
         chain = ModelChain(models, settings.min_axis_gain)

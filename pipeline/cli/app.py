@@ -1,8 +1,9 @@
-"""The ``calibpipe`` command line: ``calibpipe [--config FILE] [--set K=V]... [--workdir DIR] [-v] [-q] COMMAND``.
+"""The ``calibpipe`` group: ``calibpipe [--config FILE] [--set K=V]... [--workdir DIR] [-v] [-q] COMMAND``.
 
 User errors print one line ``error: ...`` and exit with 2 (usage and configuration) or 1 (runtime failures);
-a traceback is printed only with ``-v``. Stage commands share ``--force`` (recompute this stage) and
-``--dry-run`` (say what would run and why, change nothing); missing upstream stages run first.
+a traceback is printed only with ``-v``. Stage commands share :func:`stage_options`: ``--force`` (recompute this
+stage) and ``--dry-run`` (say what would run and why, change nothing); missing upstream stages run first.
+Nothing heavy is imported until a command runs, so ``calibpipe --help`` loads no torch.
 """
 
 from __future__ import annotations
@@ -11,17 +12,18 @@ import logging
 import sys
 import traceback
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import click
 
-from pipeline import config as config_module
-from pipeline.errors import CalibpipeError, ConfigError, StageError
 from pipeline.core.progress import set_quiet
-from pipeline.workflow.runner import Pipeline
+from pipeline.errors import CalibpipeError, ConfigError
 
-log = logging.getLogger("calibpipe")
+if TYPE_CHECKING:
+    from pipeline.config import Config
+    from pipeline.workflow.runner import Pipeline
 
-REPO_CONFIGS = Path(__file__).resolve().parents[1] / "configs"
+REPO_CONFIGS = Path(__file__).resolve().parents[2] / "configs"
 DEFAULT_WORKDIR = "calibpipe-work"
 _verbose = False
 
@@ -33,15 +35,18 @@ class Session:
         self.config_path = resolve_config_path(config_path) if config_path else None
         self.overrides = overrides
         self.workdir = Path(workdir)
-        self._config: config_module.Config | None = None
+        self._config: Config | None = None
 
     @property
-    def config(self) -> config_module.Config:
+    def config(self) -> Config:
         if self._config is None:
-            self._config = config_module.load_config(self.config_path, self.overrides)
+            from pipeline.config import load_config
+
+            self._config = load_config(self.config_path, self.overrides)
         return self._config
 
     def pipeline(self) -> Pipeline:
+        from pipeline.workflow.runner import Pipeline
         from stages import build_specs
 
         return Pipeline(self.config, self.workdir, build_specs(self.config))
@@ -69,6 +74,15 @@ def stage_options(func):
     return func
 
 
+def check_ranges(session: Session, names: tuple[str, ...]) -> list[str]:
+    """The config's range names; a usage error naming the first of ``names`` that is not one of them."""
+    ranges = [s.name for s in session.config.stages]
+    unknown = [n for n in names if n not in ranges]
+    if unknown:
+        raise click.UsageError(f"--stage {unknown[0]}: not a range of this config ({', '.join(ranges)})")
+    return ranges
+
+
 @click.group(context_settings={"help_option_names": ["-h", "--help"], "max_content_width": 100})
 @click.option("--config", "config_path", metavar="FILE", help="YAML config file or built-in name (default: the paper's setup).")
 @click.option("--set", "overrides", multiple=True, metavar="KEY=VALUE", help="Override a config field, e.g. --set train.lr=1e-4.")
@@ -89,89 +103,6 @@ def cli(ctx: click.Context, config_path: str | None, overrides: tuple[str, ...],
         force=True,
     )
     ctx.obj = Session(config_path, overrides, workdir)
-
-
-@cli.command()
-@click.option("--keys", is_flag=True, help="Print each stage's cache key instead (e.g. for a CI cache key).")
-@click.pass_obj
-def status(session: Session, keys: bool) -> None:
-    """One line per stage: cached, missing, or stale (and which config keys changed)."""
-    pipeline = session.pipeline()
-    if keys:
-        for name in pipeline.specs:
-            click.echo(f"{name} {pipeline.key(name)}")
-        return
-    rows = pipeline.status()
-    if not rows:
-        click.echo("no stages are defined yet")
-    width = max((len(name) for name, _, _ in rows), default=0)
-    for name, state, where in rows:
-        click.echo(f"{name:<{width}}  {state}" + (f"  {where}" if where else ""))
-
-
-@cli.command("check-regression")
-@click.argument("thresholds", type=click.Path(dir_okay=False))
-@click.pass_obj
-def check_regression(session: Session, thresholds: str) -> None:
-    """Fail (exit 1) when cached metrics cross the limits in THRESHOLDS (see configs/regression.yaml)."""
-    from pipeline.workflow.regression import check_thresholds, load_checks
-
-    checks = load_checks(Path(thresholds))
-    failures = check_thresholds(session.pipeline(), checks)
-    for line in failures:
-        click.echo(f"regression: {line}", err=True)
-    if failures:
-        raise StageError(f"{len(failures)} of {len(checks)} metric checks failed")
-    click.echo(f"{len(checks)} metric checks passed")
-
-
-@cli.group("config")
-def config_group() -> None:
-    """Inspect the configuration."""
-
-
-@config_group.command("show")
-@click.pass_obj
-def config_show(session: Session) -> None:
-    """Print the resolved config (file + --set overrides + defaults) as YAML."""
-    click.echo(config_module.dump_yaml(session.config), nl=False)
-
-
-@cli.command()
-@stage_options
-@click.pass_obj
-def demo(session: Session, force: bool, dry_run: bool) -> None:
-    """Run the whole pipeline end to end (use with --config tiny for the CPU demo)."""
-    pipeline = session.pipeline()
-    targets = list(pipeline.specs)
-    if not targets:
-        click.echo("no stages are defined yet")
-        return
-    outputs = pipeline.run(targets, force=targets if force else (), dry_run=dry_run)
-    for name, path in outputs.items():
-        click.echo(f"{name}: {path}")
-    if "evaluate" in outputs:
-        click.echo("")
-        click.echo((outputs["evaluate"] / "table.md").read_text(), nl=False)
-    if "calibrate" in outputs:
-        reports = outputs["calibrate"] / "reports"
-        click.echo("")
-        for report in sorted(reports.glob("*/report.json")):
-            overlays = ", ".join(p.name for p in sorted(report.parent.glob("*.png")))
-            click.echo(f"report: {report} (overlays beside it: {overlays})")
-        click.echo(f"summary: {reports / 'summary.json'}; errors against the synthetic truth: "
-                   f"{outputs['calibrate'] / 'truth.json'}")
-
-
-def _register_stage_commands() -> None:
-    from stages import stage_modules
-
-    for module in stage_modules():
-        if hasattr(module, "register"):
-            module.register(cli)
-
-
-_register_stage_commands()
 
 
 def main(argv: list[str] | None = None) -> None:

@@ -1,0 +1,96 @@
+"""``calibpipe calibrate DRIVE...``: batch-calibrate logged MCAP drives with the trained chain into reports.
+
+``calibrate drive.mcap --out report.json`` writes one report and its overlays beside it; ``calibrate a.mcap b.mcap
+DIR 'logs/*.mcap' --out-dir OUT`` writes ``OUT/<drive>/report.json`` per drive and ``OUT/summary.json``
+(:mod:`pipeline.calibrate.batch`). Models: the train stages of the current config (they must be trained; nothing is
+trained implicitly), or ``--models DIR``.
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import replace
+from pathlib import Path
+
+import click
+
+from pipeline.cli.app import Session, cli
+
+log = logging.getLogger("calibpipe")
+
+
+def _print_report(report: dict, path: Path) -> None:
+    c, u, q = report["correction"], report["uncertainty"], report["quality"]
+    t, r = c["translation_cm"], c["rotation_deg"]
+    click.echo(f"{report['drive']['path']}: {report['frames']['used']} frames, inliers {u['inlier_fraction']:.0%}, "
+               f"correction x {t[0]:+.2f} y {t[1]:+.2f} z {t[2]:+.2f} cm, roll {r[0]:+.2f} pitch {r[1]:+.2f} "
+               f"yaw {r[2]:+.2f} deg, {'accepted' if q['accepted'] else 'initial guess kept'}")
+    for warning in report["warnings"]:
+        click.echo(f"warning: {warning}", err=True)
+    click.echo(f"report: {path}")
+
+
+def _print_summary(summary: dict, out_dir: Path) -> None:
+    for row in summary["results"]:
+        if row["status"] == "ok":
+            click.echo(f"{row['drive']}: {'accepted' if row['accepted'] else 'initial guess kept'} -> "
+                       f"{out_dir / row['report']}")
+        else:
+            click.echo(f"error: {row['error']}", err=True)
+    for trace in summary["tracebacks"] if log.isEnabledFor(logging.DEBUG) else ():
+        click.echo(trace, err=True)
+    click.echo(f"summary: {out_dir / 'summary.json'} ({summary['succeeded']} of {summary['drives']} drives calibrated)")
+
+
+@cli.command("calibrate")
+@click.argument("drives", nargs=-1, required=True, metavar="DRIVE...")
+@click.option("--out", type=click.Path(dir_okay=False, path_type=Path), help="Report file of a single drive.")
+@click.option("--out-dir", type=click.Path(file_okay=False, path_type=Path),
+              help="Folder for one report per drive and summary.json (several drives).")
+@click.option("--models", type=click.Path(path_type=Path), help="Folder of model.pt files instead of this config's train stages.")
+@click.option("--initial", type=click.Path(dir_okay=False, path_type=Path), help="Initial T_cam_lidar (YAML/JSON) instead of /tf_static.")
+@click.option("--intrinsics", type=click.Path(dir_okay=False, path_type=Path), help="Camera intrinsics (YAML/JSON) instead of CameraInfo.")
+@click.option("--lidar-topic", help="PointCloud2 topic, when the drive has several.")
+@click.option("--image-topic", help="Image or CompressedImage topic, when the drive has several.")
+@click.option("--camera-info-topic", help="CameraInfo topic, when the drive has several.")
+@click.option("--jobs", type=click.IntRange(min=1), help="Drives calibrated in parallel (calibrate.jobs).")
+@click.option("--backend", help="joblib backend of the batch (calibrate.backend), e.g. loky, threading, dask.")
+@click.option("--start-stage", metavar="NAME",
+              help="Start the chain at this range's model (calibrate.start_stage), for an initial guess known to be closer.")
+@click.pass_obj
+def calibrate_command(session: Session, drives: tuple[str, ...], out: Path | None, out_dir: Path | None,
+                      models: Path | None, initial: Path | None, intrinsics: Path | None, lidar_topic: str | None,
+                      image_topic: str | None, camera_info_topic: str | None, jobs: int | None, backend: str | None,
+                      start_stage: str | None) -> None:
+    """Calibrate logged MCAP drives (files, folders or glob patterns) into reports."""
+    import torch
+
+    from pipeline.calibrate.batch import calibrate_batch, calibrate_one, expand_drives
+    from pipeline.calibrate.chain import ModelChain
+    from pipeline.calibrate.drive import CalibrationError, DriveOptions
+    from pipeline.learn.model_file import find_model_files, load_model
+    from stages.calibrate import trained_model_files
+
+    config = session.config
+    settings = config.calibrate
+    overrides = {k: v for k, v in (("jobs", jobs), ("backend", backend), ("start_stage", start_stage)) if v is not None}
+    if overrides:
+        settings = replace(settings, **overrides)
+    paths = expand_drives(list(drives))
+    if out is not None and out_dir is not None:
+        raise click.UsageError("give --out (one drive) or --out-dir (any number), not both")
+    if out is None and out_dir is None:
+        raise click.UsageError("where should the report go? --out report.json (one drive) or --out-dir DIR")
+    if out is not None and len(paths) > 1:
+        raise click.UsageError(f"{len(paths)} drives: use --out-dir DIR for one report per drive")
+    model_files = find_model_files(models) if models is not None else trained_model_files(session.pipeline(), config)
+    if settings.start_stage is not None:  # refuse an unknown range once, before any drive is read
+        ModelChain([load_model(p, torch.device("cpu")) for p in model_files], settings.min_axis_gain, settings.start_stage)
+    options = DriveOptions(lidar_topic, image_topic, camera_info_topic, initial, intrinsics)
+    if out is not None:
+        _print_report(calibrate_one(paths[0], out, model_files, settings, options), out)
+        return
+    summary = calibrate_batch(paths, out_dir, model_files, settings, options)
+    _print_summary(summary, out_dir)
+    if summary["failed"]:
+        raise CalibrationError(f"{summary['failed']} of {summary['drives']} drives failed (see {out_dir / 'summary.json'})")

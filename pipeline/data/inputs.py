@@ -1,0 +1,144 @@
+"""``inputs.zarr``: the network inputs the precompute stage writes once from the frame store, and their readers.
+
+Layout, for the ``M`` frames of every split (``<workdir>/precompute/<key>/inputs.zarr``)::
+
+    frames        (M,) int64            the store frame each row comes from
+    rgb           (M, h, w, 3) uint8    RGB resized once to the network input size, one frame per chunk
+    points        (Q, 3) float32        ground-truth camera-frame clouds, subsampled and culled (pipeline/data/precompute.py)
+    offsets       (M + 1,) int64        row i's points are points[offsets[i]:offsets[i + 1]]
+    splits/{train,val,test}             rows of each split
+    eval/<stage>/<split>/perturbation   (n, 6) float64 fixed [tx, ty, tz, rx, ry, rz] (m, rad), p_mis = H @ p_cam
+    eval/<stage>/<split>/depth          (n, h, w) float32 network-input depth under that perturbation
+
+Attributes: ``input_size`` ``[h, w]``, ``interpolation``, ``max_depth_m``, ``subsample`` ``[rate, mode]``, ``stages``.
+Beside the store, ``lccnet/<split>_RT_<stage>.csv`` holds the same perturbations in LCCNet's CSV format. The native
+cameras stay in the ingest store (``sequences/K``, ``sequences/D``, ``image_size``). Evaluation perturbations exist
+for the ``val`` and ``test`` splits.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import torch
+import zarr
+from zarr.codecs import ZstdCodec
+
+from pipeline.config import PrecomputeConfig, StageRange
+from pipeline.core.progress import progress
+from pipeline.data import precompute as pc
+from pipeline.data import store
+from pipeline.data.frames import SPLITS
+
+INPUTS = "inputs.zarr"
+EVAL_SPLITS = ("val", "test")  # the splits that get fixed perturbations
+
+
+class NetworkInputs:
+    """Read access to an ``inputs.zarr``: rows of a split, their clouds and images, the fixed perturbations."""
+
+    def __init__(self, path: Path) -> None:
+        self.path = Path(path)
+        self.group = zarr.open_group(str(path), mode="r")
+        self._offsets: np.ndarray | None = None
+
+    @property
+    def offsets(self) -> np.ndarray:
+        """``(M + 1,)`` int64: row ``i``'s points are ``points[offsets[i]:offsets[i + 1]]``."""
+        if self._offsets is None:
+            self._offsets = self.group["offsets"][:]
+        return self._offsets
+
+    def rows(self, split: str) -> np.ndarray:
+        """The rows of ``split`` (``train``, ``val``, ``test``)."""
+        return self.group[f"splits/{split}"][:]
+
+    def frames(self, rows: np.ndarray) -> np.ndarray:
+        """The store frame of each row."""
+        return self.group["frames"][:][rows]
+
+    def clouds(self, rows: np.ndarray) -> list[np.ndarray]:
+        """``(n_i, 3)`` float32 ground-truth camera-frame clouds of ``rows``."""
+        offsets = self.offsets
+        return [self.group["points"][int(offsets[r]) : int(offsets[r + 1])] for r in rows]
+
+    def rgb(self, rows: np.ndarray) -> torch.Tensor:
+        """``(n, 3, h, w)`` float32 in ``[0, 1]``: the images of ``rows`` at the network input size."""
+        images = np.stack([self.group["rgb"][int(r)] for r in rows]) if len(rows) else np.zeros((0, 1, 1, 3), np.uint8)
+        return torch.from_numpy(images).permute(0, 3, 1, 2).float().div_(255.0)
+
+    def perturbations(self, stage: str, split: str) -> np.ndarray:
+        """``(n, 6)`` the fixed ``[tx, ty, tz, rx, ry, rz]`` of ``stage`` on the rows of ``split``."""
+        return self.group[f"eval/{stage}/{split}/perturbation"][:]
+
+    def perturbation_matrices(self, stage: str, split: str) -> np.ndarray:
+        """``(n, 4, 4)`` the same perturbations as matrices ``H`` (``p_mis = H @ p_cam``)."""
+        return pc.perturbation_matrices(self.perturbations(stage, split))
+
+    def depth(self, stage: str, split: str) -> torch.Tensor:
+        """``(n, 1, h, w)`` float32 network-input depth of the rows of ``split`` under ``stage``'s perturbations."""
+        return torch.from_numpy(self.group[f"eval/{stage}/{split}/depth"][:])[:, None]
+
+
+def write_inputs(path: Path, store_path: Path, settings: PrecomputeConfig, ranges: list[StageRange]) -> dict:
+    """Write ``inputs.zarr`` at ``path`` from the frame store at ``store_path``; returns the stage summary.
+
+    ``ranges`` are the trained ranges: the widest rotation and translation among them set the culling cone, and each
+    gets fixed perturbations of the evaluation splits (seeded by ``settings.eval_seed``, the range's index and the
+    split's)."""
+    source = store.open_store(store_path)
+    split_rows = {split: source[f"splits/{split}"][:] for split in SPLITS}
+    frames = np.unique(np.concatenate(list(split_rows.values()))).astype(np.int64)
+    row_of = {int(f): i for i, f in enumerate(frames)}
+    out = zarr.open_group(str(path), mode="w")
+    h, w = settings.input_height, settings.input_width
+    out.create_array("rgb", shape=(len(frames), h, w, 3), chunks=(1, h, w, 3), dtype="uint8", compressors=ZstdCodec(level=3))
+    widest_rot = max(np.deg2rad(s.max_rotation_deg) for s in ranges)
+    widest_t = max(s.max_translation_m for s in ranges)
+    clouds, offsets = [], [0]
+    for row, frame in enumerate(progress(frames, total=len(frames), desc="precompute")):
+        camera = pc.frame_camera(source, int(frame))
+        out["rgb"][row] = pc.resize_rgb(store.frame_image(source, int(frame)), w, h)
+        points, ring = store.frame_points(source, int(frame))
+        points = points[pc.subsample(points, ring, settings.subsample_rate, settings.subsample_mode)]
+        T = source["sequences/T_cam_lidar"][int(source["sequence"][int(frame)])]
+        cloud = pc.camera_frame_cloud(points, T)
+        cloud = cloud[pc.cull_mask(cloud, camera, widest_rot, widest_t, settings.cull_margin_deg)]
+        clouds.append(cloud)
+        offsets.append(offsets[-1] + len(cloud))
+    store.write_array(out, "frames", frames)
+    store.write_array(out, "points", np.concatenate(clouds) if clouds else np.zeros((0, 3), np.float32))
+    store.write_array(out, "offsets", np.asarray(offsets, dtype=np.int64))
+    splits = out.require_group("splits")
+    for split, members in split_rows.items():
+        store.write_array(splits, split, np.array([row_of[int(f)] for f in members], dtype=np.int64))
+    _write_evaluation_sets(out, path.parent / "lccnet", source, frames, offsets, settings, ranges)
+    out.attrs.update({"input_size": [h, w], "interpolation": settings.interpolation, "max_depth_m": settings.max_depth_m,
+                      "subsample": [settings.subsample_rate, settings.subsample_mode], "stages": [s.name for s in ranges]})
+    return {"frames": int(len(frames)), "points": int(offsets[-1]),
+            "splits": {s: int(len(r)) for s, r in split_rows.items()},
+            "mean_points_per_frame": round(offsets[-1] / max(1, len(frames)), 1)}
+
+
+def _write_evaluation_sets(out: zarr.Group, csv_dir: Path, source: zarr.Group, frames: np.ndarray, offsets: list[int],
+                           settings: PrecomputeConfig, ranges: list[StageRange]) -> None:
+    """The fixed perturbations of every range on the evaluation splits, their depth images, and LCCNet's CSVs."""
+    h, w = settings.input_height, settings.input_width
+    csv_dir.mkdir(exist_ok=True)
+    for stage_index, stage in enumerate(ranges):
+        for split_index, split in enumerate(EVAL_SPLITS):
+            rows = out["splits"][split][:]
+            table = pc.fixed_perturbations(len(rows), stage.max_translation_m, stage.max_rotation_deg,
+                                           (settings.eval_seed, stage_index, split_index), stage.translation_axes)
+            group = out.require_group(f"eval/{stage.name}/{split}")
+            store.write_array(group, "perturbation", table)
+            depth = np.zeros((len(rows), h, w), dtype=np.float32)
+            for k, row in enumerate(rows):
+                frame = int(frames[row])
+                cloud = np.asarray(out["points"][offsets[row] : offsets[row + 1]])
+                H = pc.perturbation_matrix(table[k])
+                depth[k] = pc.perturbed_depth(cloud, H, pc.frame_camera(source, frame), (h, w), settings.interpolation,
+                                              settings.max_depth_m)
+            store.write_array(group, "depth", depth)
+            pc.write_lccnet_csv(csv_dir / f"{split}_RT_{stage.name}.csv", frames[rows], table)

@@ -1,0 +1,120 @@
+"""``model.pt``: what the train stage writes for one range, and reading it back without the training config.
+
+A model file is a ``torch.save`` dict (:func:`model_contents`): ``model`` (the state dict), ``stage`` (the range
+name), ``key`` (the train stage's cache key), ``max_translation_m`` and ``max_rotation_deg`` (the per-axis range it was
+trained on, metres and degrees), ``architecture`` (the ``model`` config section), ``input`` (``height``, ``width``,
+``interpolation``, ``max_depth_m`` of the network input) and ``validation`` (``{"error": {axis: value}, "baseline":
+{axis: value}}``, axes x, y, z in cm and roll, pitch, yaw in degrees, the final model beside no correction of the
+same perturbations). :func:`load_model` rebuilds the network from the file alone (``calibpipe calibrate --models
+DIR``); :func:`check_fits` refuses a file whose weights do not fit a config's network. Files are written atomically.
+"""
+
+from __future__ import annotations
+
+import hashlib
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from pipeline.config import Config, StageRange, config_from_dict, to_plain
+from pipeline.core.atomic_files import replacing
+from pipeline.errors import ConfigError, InputError
+from pipeline.learn.evaluation import AXES_R, AXES_T
+from pipeline.learn.model.lccnet import LCCNet
+
+MODEL_FILE = "model.pt"
+AXES = AXES_T + AXES_R  # x, y, z, roll, pitch, yaw: the order of the six booleans of an axis mask
+
+
+class ModelFileError(InputError):
+    """A model file is missing, unreadable, or was not written by calibpipe's train stage."""
+
+
+@dataclass
+class TrainedModel:
+    path: Path  # the model.pt it came from
+    stage: str  # range name, e.g. "50cm_5deg"
+    key: str  # cache key of the train stage that wrote it
+    max_translation_m: float  # per-axis offset range it was trained on, metres
+    max_rotation_deg: float  # per-axis angle range it was trained on, degrees
+    input: dict  # {"height", "width", "interpolation", "max_depth_m"}
+    validation: dict  # {"error": {axis: value}, "baseline": {axis: value}}, cm and degrees; {} if none was run
+    network: LCCNet
+
+    def applied_axes(self, min_axis_gain: float) -> np.ndarray:
+        """Six booleans (:data:`AXES`): where the validation error is at least ``min_axis_gain`` (a fraction) below
+        the no-correction baseline. An axis without figures is not applied."""
+        error, baseline = self.validation.get("error", {}), self.validation.get("baseline", {})
+        return np.array([axis in error and axis in baseline and error[axis] <= (1.0 - min_axis_gain) * baseline[axis]
+                         for axis in AXES])
+
+
+def load_model(path: Path, device: torch.device) -> TrainedModel:
+    """A trained network from ``model.pt``; :class:`ModelFileError` naming the file and what is missing."""
+    try:
+        state = torch.load(path, map_location="cpu", weights_only=False)
+    except FileNotFoundError:
+        raise ModelFileError(f"{path}: no such model file") from None
+    except Exception as exc:  # torch raises several types for a file that is not a checkpoint
+        raise ModelFileError(f"{path}: not a calibpipe model file ({type(exc).__name__})") from None
+    missing = [k for k in ("model", "stage", "max_translation_m", "max_rotation_deg", "architecture", "input",
+                           "validation")
+               if not isinstance(state, dict) or k not in state]
+    if missing:
+        raise ModelFileError(f"{path}: not a calibpipe model file of this version (missing {', '.join(missing)}; "
+                             "retrain with calibpipe train)")
+    try:
+        architecture = config_from_dict({"model": state["architecture"]}).model
+    except ConfigError as exc:
+        raise ModelFileError(f"{path}: bad architecture ({exc})") from None
+    size = (int(state["input"]["height"]), int(state["input"]["width"]))
+    network = LCCNet(architecture, size, feature_stride=architecture.feature_stride, load_rgb_weights=False)
+    network.load_state_dict(state["model"])
+    network.to(device).eval()
+    return TrainedModel(Path(path), str(state["stage"]), str(state.get("key", "")), float(state["max_translation_m"]),
+                        float(state["max_rotation_deg"]), dict(state["input"]), dict(state["validation"]), network)
+
+
+def find_model_files(folder: Path) -> list[Path]:
+    """Every ``model.pt`` under ``folder`` (a train cache folder or a folder of copied model files, ``*.pt``)."""
+    if not folder.is_dir():
+        raise ModelFileError(f"--models {folder}: not a folder")
+    files = sorted(folder.rglob(MODEL_FILE)) or sorted(folder.glob("*.pt"))
+    if not files:
+        raise ModelFileError(f"--models {folder}: no model.pt (or *.pt) files in it")
+    return files
+
+
+def model_contents(model: LCCNet, stage: StageRange, stage_key: str, config: Config, validation: dict) -> dict:
+    """What ``model.pt`` holds: the weights and everything needed to run them without the training config (the
+    architecture, the network input and the range) and the final validation figures (:func:`validation_summary`),
+    read back by :func:`load_model`."""
+    p = config.precompute
+    return {"model": model.state_dict(), "stage": stage.name, "key": stage_key, "validation": validation,
+            "max_translation_m": stage.max_translation_m, "max_rotation_deg": stage.max_rotation_deg,
+            "architecture": to_plain(config.model),
+            "input": {"height": p.input_height, "width": p.input_width, "interpolation": p.interpolation,
+                      "max_depth_m": p.max_depth_m}}
+
+
+def check_fits(path: Path, config: Config) -> dict:
+    """The key material of a model file a config starts from (``train.init_weights``): its path and SHA-256, after
+    checking that its weights fit the network ``config`` builds (:class:`ModelFileError` naming the file otherwise)."""
+    path = Path(path)
+    trained = load_model(path, torch.device("cpu"))
+    expected = LCCNet.from_config(config, load_rgb_weights=False).state_dict()
+    found = trained.network.state_dict()
+    for name, tensor in expected.items():
+        if name not in found or found[name].shape != tensor.shape:
+            got = tuple(found[name].shape) if name in found else "missing"
+            raise ModelFileError(f"train.init_weights: {path} does not fit this config's network ({name}: {got} in "
+                                 f"the file, {tuple(tensor.shape)} here; check model.* and precompute.input_*)")
+    return {"init_weights": str(path.resolve()), "sha256": hashlib.sha256(path.read_bytes()).hexdigest()}
+
+
+def save_torch_atomic(obj: dict, path: Path) -> None:
+    """``torch.save`` through a temporary sibling (a model file or a checkpoint that exists is complete)."""
+    with replacing(path) as tmp:
+        torch.save(obj, tmp)
