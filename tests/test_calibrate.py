@@ -19,7 +19,8 @@ import torch
 from mcap.reader import make_reader
 from mcap.writer import Writer
 
-from pipeline.calibrate.drive import CalibrationError, DriveOptions, calibrate_drive
+from pipeline.calibrate.drive import calibrate_drive
+from pipeline.calibrate.user_inputs import CalibrationError, DriveOptions
 from pipeline.calibrate.batch import calibrate_batch, expand_drives, report_paths
 from pipeline.cli import main
 from pipeline.config import CalibrateConfig, Config, ModelConfig, PrecomputeConfig, StageRange, SynthConfig

@@ -22,7 +22,8 @@ import torch
 from joblib import Parallel, delayed
 
 from pipeline.core.atomic_files import write_json_atomic
-from pipeline.calibrate.drive import CalibrationError, DriveOptions, calibrate_drive
+from pipeline.calibrate.drive import calibrate_drive
+from pipeline.calibrate.user_inputs import CalibrationError, DriveOptions
 from pipeline.core.device import device_for
 from pipeline.calibrate.report import SCHEMA_VERSION
 from pipeline.config import CalibrateConfig

@@ -22,15 +22,16 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from pipeline.calibrate.edge_score import frame_scores
+from pipeline.calibrate.edge_score import edge_map, frame_scores
 from pipeline.core.camera import PinholeCamera
 from pipeline.core.geometry import invert_transform
 from pipeline.core.se3_stats import so3_exp, so3_log
 
-__all__ = ["CANDIDATES", "STEP_FRACTIONS", "GateDecision", "refinement_candidates", "decide"]
+__all__ = ["CANDIDATES", "STEP_FRACTIONS", "GateDecision", "refinement_candidates", "decide", "gate_drive"]
 
 STEP_FRACTIONS = (0.75, 0.5, 0.25)  # shorter steps along the refinement that are scored too
 CANDIDATES = ("full", *(f"step_{s:g}" for s in STEP_FRACTIONS), "rotation_only", "translation_only")
+EDGE_SIGMA_DIVISOR = 160.0  # image-edge fall-off: width / 160 px (12 px at 1920), at least 3 px
 
 
 def refinement_candidates(T_initial: np.ndarray, T_refined: np.ndarray) -> dict[str, np.ndarray]:
@@ -86,3 +87,27 @@ def decide(frames: list[tuple[np.ndarray, np.ndarray]], camera: PinholeCamera, T
     before = float(defined.mean()) if defined.size else float("nan")
     after = stats[choice]["score"] if choice else before
     return GateDecision(choice, transforms[choice] if choice else T_initial, before, after, stats)
+
+
+def _shown(score: float) -> str:
+    return f"{score:.4f}" if np.isfinite(score) else "undefined: no LiDAR edge in view"
+
+
+def gate_drive(images: list[np.ndarray], clouds_xyz: list[np.ndarray], camera: PinholeCamera, T_initial: np.ndarray,
+               T_refined: np.ndarray, min_gain: float, min_t: float) -> tuple[GateDecision, list[str]]:
+    """:func:`decide` on a drive's frames (BGR images, LiDAR-frame clouds), with the edge maps at the image's scale
+    (:data:`EDGE_SIGMA_DIVISOR`), and the warnings the decision deserves."""
+    sigma_px = max(3.0, camera.width / EDGE_SIGMA_DIVISOR)
+    frames = [(edge_map(image, sigma_px=sigma_px), xyz) for image, xyz in zip(images, clouds_xyz)]
+    gate = decide(frames, camera, T_initial, T_refined, min_gain, min_t)
+    full = gate.candidates["full"]
+    if gate.choice is None:
+        return gate, [f"the refinement does not improve the edge alignment score clearly enough (initial "
+                      f"{_shown(gate.before)}, refined {_shown(full['score'])}, paired t {full['t']:.1f}; "
+                      f"calibrate.min_score_t is {min_t:g}); keeping the initial guess"]
+    if gate.choice != "full":
+        part = (f"a {gate.choice[5:]} step along the refinement" if gate.choice.startswith("step_")
+                else f"the {gate.choice.replace('_', ' ')} of the refinement")
+        return gate, [f"{part} improves the edge alignment score most (gain "
+                      f"{gate.candidates[gate.choice]['gain']:+.4f}, whole refinement {full['gain']:+.4f}); kept that"]
+    return gate, []

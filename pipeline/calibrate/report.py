@@ -6,13 +6,21 @@ frame (``p <- Delta @ p`` moves the cloud projected with the initial guess onto 
 and roll, pitch, yaw in degrees about the camera axes. ROS snippets publish ``T_parent_child`` for a named
 parent/child pair: ``ros2 run tf2_ros static_transform_publisher`` (the flag form of ROS 2 Humble and later) and a
 URDF fixed ``<joint>`` whose ``rpy`` is the same fixed-axis roll, pitch, yaw as calibpipe's (``R = Rz Ry Rx``).
-The report schema is documented in the README (section "The calibration report"); ``SCHEMA_VERSION`` is bumped on any
+The report schema is documented in docs/calibrate.md; ``SCHEMA_VERSION`` is bumped on any
 change that removes or renames a field.
 """
 
 from __future__ import annotations
 
+from importlib import metadata
+from pathlib import Path
+
 import numpy as np
+
+from pipeline.calibrate.chain import ModelChain
+from pipeline.calibrate.estimate import ChainEstimate
+from pipeline.calibrate.gate import GateDecision
+from pipeline.calibrate.selection import DriveSelection
 
 from pipeline.core.geometry import (
     describe_transform,
@@ -21,8 +29,9 @@ from pipeline.core.geometry import (
     matrix_to_quaternion_xyzw,
     rotation_angle,
 )
+from pipeline.learn.model_file import AXES
 
-__all__ = ["SCHEMA_VERSION", "result_section", "correction_section", "ros_snippets"]
+__all__ = ["SCHEMA_VERSION", "result_section", "correction_section", "ros_snippets", "build_report"]
 
 SCHEMA_VERSION = 2
 
@@ -63,3 +72,59 @@ def ros_snippets(T_parent_child: np.ndarray, parent: str, child: str) -> dict:
              f'  <origin xyz="{x} {y} {z}" rpy="{" ".join(_number(v) for v in rpy)}"/>\n'
              f'</joint>')
     return {"parent_frame": parent, "child_frame": child, "static_transform_publisher": command, "urdf_joint": joint}
+
+
+def _finite(value: float) -> float | int | None:
+    if isinstance(value, (int, np.integer)):
+        return int(value)
+    return float(value) if np.isfinite(value) else None
+
+
+def build_report(drive: Path, s: DriveSelection, chain: ModelChain, chain_estimate: ChainEstimate, gate: GateDecision,
+                 overlays: list[str], warnings: list[str], runtime_s: dict, device: str) -> dict:
+    """``report.json`` of one drive (schema in docs/calibrate.md) from what each step of the calibration found."""
+    inventory, estimate, held = s.inventory, chain_estimate.mean, chain.held_axes
+    T_result, used = gate.T, s.used_pairs()
+    offsets_ms = np.abs(s.pairs.offsets_ns[used]) / 1e6 if len(used) else np.zeros(0)
+    return {
+        "schema_version": SCHEMA_VERSION,
+        "calibpipe_version": metadata.version("calibpipe"),
+        "drive": {"path": str(drive), "size_bytes": inventory.size_bytes, "profile": inventory.profile,
+                  "duration_s": inventory.duration_s, "start_ns": inventory.start_ns, "end_ns": inventory.end_ns,
+                  "truncated": inventory.truncated,
+                  "topics": [{"topic": t.topic, "schema": t.schema, "encoding": t.message_encoding, "count": t.count}
+                             for t in inventory.topics],
+                  "lidar_topic": s.lidar_topic, "image_topic": s.image_topic, "lidar_frame": s.lidar_frame,
+                  "camera_frame": s.camera_frame},
+        "frames": {"scans": len(s.scan_stamps), "images": len(s.image_stamps), "pairs": len(s.pairs),
+                   "used": len(s.used),
+                   "rejected": {"unpaired_scans": s.pairs.unpaired_scans, "too_few_points_in_view": int(s.too_few_points),
+                                "not_selected": int(len(s.candidates) - len(s.chosen)),
+                                "images_not_decoded": int(s.undecodable), "outliers": int((~estimate.inliers).sum())},
+                   "pairing_clock": s.pairs.clock,
+                   "time_offset_ms": {"median": float(np.median(offsets_ms)), "max": float(offsets_ms.max())},
+                   "per_frame": [{"scan": int(s.pairs.scans[row]), "image": int(s.pairs.images[row]),
+                                  "stamp_ns": int(s.scan_stamps[int(s.pairs.scans[row])].stamp_ns),
+                                  "points_in_view": int(s.in_view[row]), "inlier": bool(estimate.inliers[j]),
+                                  "correction": correction_section(s.T_initial, chain_estimate.per_frame[j])}
+                                 for j, row in enumerate(used)]},
+        "camera": s.camera_section,
+        "initial": {"T_cam_lidar": s.T_initial.tolist(), **s.initial_section},
+        "result": {**result_section(T_result), "refined": gate.choice},
+        "correction": correction_section(s.T_initial, T_result),
+        "uncertainty": {"spread_translation_cm": [None if axis in held else _finite(v)
+                                                  for axis, v in zip(AXES[:3], estimate.spread_translation_cm)],
+                        "spread_rotation_deg": [None if axis in held else _finite(v)
+                                                for axis, v in zip(AXES[3:], estimate.spread_rotation_deg)],
+                        "held_axes": held, "inlier_fraction": estimate.inlier_fraction, "frames": len(s.used)},
+        "quality": {"metric": "edge alignment (LiDAR depth edges on image edges; higher is better)",
+                    "before": _finite(gate.before), "after": _finite(gate.after), "accepted": gate.choice is not None,
+                    "candidates": {name: {k: _finite(v) for k, v in c.items()} for name, c in gate.candidates.items()},
+                    "proposed_correction": correction_section(s.T_initial, estimate.T)},
+        "models": chain.describe(),
+        "ros": ros_snippets(s.T_parent_lidar @ invert_transform(T_result), s.parent, s.camera_frame),
+        "overlays": overlays,
+        "warnings": warnings,
+        "runtime_s": runtime_s,
+        "device": device,
+    }

@@ -30,6 +30,7 @@ Only the ``plumb_bob`` model (OpenCV's 5 coefficients, :mod:`pipeline.core.camer
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -39,11 +40,26 @@ from pipeline.core.camera import PinholeCamera, plumb_bob_coefficients
 from pipeline.errors import InputError
 from pipeline.core.geometry import invert_transform, make_transform, quaternion_xyzw_to_matrix
 
-__all__ = ["CalibrationInputError", "InitialGuessError", "IntrinsicsError", "camera_from_parameters",
+__all__ = ["CalibrationError", "CalibrationInputError", "DriveOptions", "InitialGuessError", "IntrinsicsError", "camera_from_parameters",
            "read_initial_guess", "read_intrinsics"]
 
 _RIGID_TOL = 1e-6
 FORMS = "T_cam_lidar (4x4), T_lidar_cam (4x4), translation + quaternion_xyzw, or a calibpipe report.json"
+
+
+class CalibrationError(InputError):
+    """A drive that cannot be calibrated as asked (no pairs, too few frames, no initial guess, ...)."""
+
+
+@dataclass(frozen=True)
+class DriveOptions:
+    """What the user says about a drive besides its path (the ``calibrate`` options)."""
+
+    lidar_topic: str | None = None  # --lidar-topic: the PointCloud2 topic when there are several
+    image_topic: str | None = None  # --image-topic
+    camera_info_topic: str | None = None  # --camera-info-topic
+    initial: Path | None = None  # --initial FILE: the initial T_cam_lidar instead of /tf_static
+    intrinsics: Path | None = None  # --intrinsics FILE: camera intrinsics instead of CameraInfo
 
 
 class CalibrationInputError(InputError):

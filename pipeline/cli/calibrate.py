@@ -67,7 +67,7 @@ def calibrate_command(session: Session, drives: tuple[str, ...], out: Path | Non
 
     from pipeline.calibrate.batch import calibrate_batch, calibrate_one, expand_drives
     from pipeline.calibrate.chain import ModelChain
-    from pipeline.calibrate.drive import CalibrationError, DriveOptions
+    from pipeline.calibrate.user_inputs import CalibrationError, DriveOptions
     from pipeline.learn.model_file import find_model_files, load_model
     from stages.calibrate import trained_model_files
 

@@ -26,7 +26,8 @@ import numpy as np
 import torch
 from mcap.reader import make_reader
 
-from pipeline.calibrate.drive import DriveOptions, calibrate_drive
+from pipeline.calibrate.drive import calibrate_drive
+from pipeline.calibrate.user_inputs import DriveOptions
 from pipeline.config import load_config
 from pipeline.io.mcap_reader import DriveReader
 from pipeline.learn.model.lccnet import LCCNet
