@@ -28,17 +28,7 @@ Records and conventions:
 - Static transforms: ``(parent, child, T_parent_child)``, ``T_parent_child`` a 4x4 float64 mapping points in the
   child frame into the parent frame (``p_parent = T_parent_child @ p_child``, see :mod:`pipeline.core.geometry`).
 
-How a file is read:
-
-- A finished file (footer, summary with statistics and chunk indexes): through mcap's ``SeekingReader``; a topic
-  read decompresses only the chunks that hold that topic, and, once :meth:`DriveReader.stamps` has listed a
-  topic, only the chunks of the log-time span of the requested ordinals (``starting_at``/``ending_at``: mcap 1.6).
-- A file without its footer (truncated, or a recording that was killed): ``SeekingReader`` cannot use it (it
-  reads the footer at the end first), so one linear pass at open walks the records from the start, keeps every
-  complete chunk and rebuilds the schemas, channels, chunk indexes and message counts from them, and stops at the
-  cut. Reads then go through the same ``SeekingReader`` over the rebuilt index (its ``get_summary`` overridden). ``inventory.truncated`` and a
-  warning say what was cut and what was read. A finished file without a summary, statistics or chunk indexes is
-  indexed the same way, silently. A truncated file without chunks cannot be read (:class:`DriveError`).
+How a file is read, and how a truncated one is recovered: :mod:`pipeline.io.mcap_index`.
 
 Every failure the file or the user causes raises :class:`DriveError`, one line starting with the file path and
 naming the topic and what was expected. Problems that leave the rest readable (truncation, an image that does not
@@ -48,20 +38,13 @@ decode) are one-line entries in :attr:`DriveReader.warnings`.
 from __future__ import annotations
 
 import os
-import struct
 from bisect import bisect_left
-from collections import Counter
-from dataclasses import dataclass, field
-from typing import Any, BinaryIO, Callable, Iterable, Iterator
+from dataclasses import dataclass
+from typing import Any, Callable, Iterable, Iterator
 
 import numpy as np
-import zstandard
 from mcap.decoder import DecoderFactory
-from mcap.exceptions import EndOfFile, McapError
-from mcap.opcode import Opcode
-from mcap.reader import SeekingReader
-from mcap.records import Channel, Chunk, ChunkIndex, DataEnd, Footer, Header, Message, Schema
-from mcap.stream_reader import MAGIC_SIZE, StreamReader, breakup_chunk
+from mcap.records import Channel, Message, Schema
 from mcap.summary import Summary
 from mcap_protobuf.decoder import DecoderFactory as ProtobufDecoderFactory
 from mcap_ros1.decoder import DecoderFactory as Ros1DecoderFactory
@@ -81,7 +64,7 @@ from pipeline.io.messages import (
     stamp_and_frame,
     transforms,
 )
-from pipeline.errors import InputError
+from pipeline.io.mcap_index import UNREADABLE, DriveError, DriveIndex, IndexedReader, describe_error, open_mcap, read_index
 
 __all__ = [
     "DriveError",
@@ -94,11 +77,6 @@ __all__ = [
     "DriveReader",
 ]
 
-_MAGIC = b"\x89MCAP0\r\n"
-# What parsing bad or missing bytes raises in mcap (short reads, bad records, bad compressed data).
-_UNREADABLE = (McapError, struct.error, ValueError, RuntimeError, zstandard.ZstdError)
-_SHORT_READ = (EndOfFile, struct.error)
-_CHUNK_FIXED_BYTES = 8 + 8 + 8 + 4 + 4 + 8  # start/end time, sizes, crc, string and data length prefixes
 
 _KIND_LABELS = {
     "cloud": "PointCloud2/PointCloud",
@@ -110,10 +88,6 @@ _KIND_OPTIONS = {"cloud": "--lidar-topic", "image": "--image-topic", "camera_inf
 _STAMPED_KINDS = ("cloud", "image", "camera_info")
 
 MessageTuple = tuple[Schema | None, Channel, Message]
-
-
-class DriveError(InputError):
-    """A drive file that cannot be read as asked (the message starts with the file path)."""
 
 
 @dataclass(frozen=True)
@@ -185,209 +159,7 @@ class CameraIntrinsics:
         return PinholeCamera(self.K, self.D, self.width, self.height)
 
 
-class _IndexedReader(SeekingReader):
-    """mcap's SeekingReader over a summary read from the file or rebuilt by a linear scan."""
-
-    def __init__(self, stream: BinaryIO, summary: Summary):
-        stream.seek(0)
-        super().__init__(stream)
-        self._index_summary = summary
-
-    def get_summary(self) -> Summary:
-        return self._index_summary
-
-
-@dataclass
-class _Index:
-    summary: Summary  # schemas, channels and chunk indexes
-    profile: str
-    channel_counts: dict[int, int]
-    start_ns: int | None
-    end_ns: int | None
-    truncated: str | None = None
-    warnings: list[str] = field(default_factory=list)
-
-
-def _reason(exc: BaseException) -> str:
-    text = str(exc)
-    return f"{type(exc).__name__}: {text}" if text else type(exc).__name__
-
-
-def _open(path: str) -> BinaryIO:
-    try:
-        stream = open(path, "rb")
-    except FileNotFoundError:
-        raise DriveError(f"{path}: no such file") from None
-    except IsADirectoryError:
-        raise DriveError(f"{path}: is a directory, expected an MCAP file") from None
-    except OSError as exc:
-        raise DriveError(f"{path}: cannot open ({exc.strerror or exc})") from None
-    magic = stream.read(MAGIC_SIZE)
-    if magic != _MAGIC:
-        stream.close()
-        if not magic:
-            why = "empty file"
-        elif len(magic) < MAGIC_SIZE:
-            why = f"only {len(magic)} bytes"
-        else:
-            why = f"starts with bytes {magic.hex(' ')}, expected the MCAP magic {_MAGIC.hex(' ')}"
-        raise DriveError(f"{path}: not an MCAP file ({why})")
-    return stream
-
-
-def _has_footer(stream: BinaryIO, size: int) -> bool:
-    """True when the file ends in the MCAP magic (a finished file); reading a footer of a cut file would parse
-    arbitrary bytes."""
-    if size < 2 * MAGIC_SIZE:
-        return False
-    stream.seek(size - MAGIC_SIZE)
-    return stream.read(MAGIC_SIZE) == _MAGIC
-
-
-def _is_indexed(summary: Summary | None) -> bool:
-    return (
-        summary is not None
-        and summary.statistics is not None
-        and (bool(summary.chunk_indexes) or summary.statistics.chunk_count == 0)
-    )
-
-
-def _read_index(stream: BinaryIO, path: str, size: int) -> _Index:
-    """The index of a drive: its own summary when it is finished and complete, else a linear scan."""
-    problem = None
-    if _has_footer(stream, size):
-        try:
-            stream.seek(0)
-            reader = SeekingReader(stream)
-            summary, header = reader.get_summary(), reader.get_header()
-        except _UNREADABLE as exc:
-            problem = f"{path}: summary section unreadable ({_reason(exc)}); indexed by a linear scan"
-        else:
-            if _is_indexed(summary):
-                stats = summary.statistics
-                has_messages = stats.message_count > 0
-                return _Index(
-                    summary,
-                    header.profile,
-                    dict(stats.channel_message_counts),
-                    stats.message_start_time if has_messages else None,
-                    stats.message_end_time if has_messages else None,
-                )
-    index = _scan(stream, path, size)
-    if problem and index.truncated is None:  # else the scan's warning says it
-        index.warnings.insert(0, problem)
-    return index
-
-
-def _chunk_index(chunk: Chunk, end_offset: int, channel_ids: Iterable[int]) -> ChunkIndex:
-    """The ChunkIndex of a complete chunk record that ends at ``end_offset`` (for SeekingReader's topic filter
-    only the channel ids of ``message_index_offsets`` matter)."""
-    length = 1 + 8 + _CHUNK_FIXED_BYTES + len(chunk.compression.encode()) + len(chunk.data)
-    return ChunkIndex(
-        message_start_time=chunk.message_start_time,
-        message_end_time=chunk.message_end_time,
-        chunk_start_offset=end_offset - length,
-        chunk_length=length,
-        message_index_offsets={channel_id: 0 for channel_id in channel_ids},
-        message_index_length=0,
-        compression=chunk.compression,
-        compressed_size=len(chunk.data),
-        uncompressed_size=chunk.uncompressed_size,
-    )
-
-
-def _add_chunk(summary: Summary, counts: Counter, chunk: Chunk, end_offset: int) -> bool:
-    """Add a complete chunk's schemas, channels, message counts and chunk index; False if it holds no message."""
-    channels = set()
-    for item in breakup_chunk(chunk):
-        if isinstance(item, Message):
-            counts[item.channel_id] += 1
-            channels.add(item.channel_id)
-        elif isinstance(item, Schema):
-            summary.schemas[item.id] = item
-        elif isinstance(item, Channel):
-            summary.channels[item.id] = item
-    if channels:
-        summary.chunk_indexes.append(_chunk_index(chunk, end_offset, channels))
-    return bool(channels)
-
-
-def _cut_description(
-    stream: BinaryIO, size: int, offset: int, exc: BaseException, n_messages: int, n_chunks: int, data_end: bool
-) -> str:
-    read = f"read the {n_messages} messages of the {n_chunks} complete chunks before the cut"
-    short = isinstance(exc, _SHORT_READ)
-    if data_end:
-        how = "cut" if short else f"unreadable ({_reason(exc)})"
-        return f"the summary section is {how} at byte {offset} of {size}; every message was read"
-    if offset >= size:
-        return f"the file ends at byte {size} without its footer (recording not finished); {read}"
-    stream.seek(offset)
-    opcode = stream.read(1)[0]
-    try:
-        record = f"{Opcode(opcode).name.lower()} record"
-    except ValueError:
-        record = f"record of opcode {opcode:#04x}"
-    if short:
-        return f"cut inside a {record} at byte {offset} of {size} ({size - offset} bytes dropped); {read}"
-    return f"the {record} at byte {offset} of {size} is unreadable ({_reason(exc)}); {read}"
-
-
-def _scan(stream: BinaryIO, path: str, size: int) -> _Index:
-    """Index a file by walking its records from the start, up to its footer or to the first unreadable record."""
-    stream.seek(0)
-    records = StreamReader(stream, emit_chunks=True).records
-    summary, counts = Summary(), Counter()
-    profile = ""
-    log_times: list[int] = []  # first and last log time of each chunk (or loose message)
-    n_chunks = loose_messages = 0
-    data_end = False
-    record_end = MAGIC_SIZE  # file offset after the last complete record
-    failure: BaseException | None = None
-    while True:
-        try:
-            record = next(records)
-        except StopIteration:
-            break
-        except _UNREADABLE as exc:
-            failure = exc
-            break
-        if isinstance(record, Footer):
-            break
-        if isinstance(record, Chunk):
-            try:
-                has_messages = _add_chunk(summary, counts, record, stream.tell())
-            except _UNREADABLE as exc:
-                failure = exc
-                break
-            if has_messages:
-                n_chunks += 1
-                log_times += [record.message_start_time, record.message_end_time]
-        elif isinstance(record, Header):
-            profile = record.profile
-        elif isinstance(record, Schema):
-            summary.schemas[record.id] = record
-        elif isinstance(record, Channel):
-            summary.channels[record.id] = record
-        elif isinstance(record, Message):
-            counts[record.channel_id] += 1
-            loose_messages += 1
-            log_times.append(record.log_time)
-        elif isinstance(record, DataEnd):
-            data_end = True
-        record_end = stream.tell()
-    start_ns, end_ns = (min(log_times), max(log_times)) if log_times else (None, None)
-    index = _Index(summary, profile, dict(counts), start_ns, end_ns)
-    if failure is not None:
-        cut = _cut_description(stream, size, record_end, failure, sum(counts.values()), n_chunks, data_end)
-        if loose_messages and not data_end:
-            raise DriveError(f"{path}: {cut}, but its messages are not in chunks, so none can be read")
-        index.truncated = cut
-        index.warnings.append(f"{path}: {'truncated' if isinstance(failure, _SHORT_READ) else 'damaged'}: {cut}")
-    return index
-
-
-def _topic_infos(path: str, index: _Index, warnings: list[str]) -> tuple[TopicInfo, ...]:
+def _topic_infos(path: str, index: DriveIndex, warnings: list[str]) -> tuple[TopicInfo, ...]:
     channels_by_topic: dict[str, list[Channel]] = {}
     for channel in sorted(index.summary.channels.values(), key=lambda c: c.id):
         channels_by_topic.setdefault(channel.topic, []).append(channel)
@@ -419,11 +191,11 @@ class DriveReader:
     def __init__(self, path: str | os.PathLike):
         self.path = os.fspath(path)
         self.warnings: list[str] = []
-        self._file = _open(self.path)
+        self._file = open_mcap(self.path)
         try:
             size = os.fstat(self._file.fileno()).st_size
-            index = _read_index(self._file, self.path, size)
-            self._reader = _IndexedReader(self._file, index.summary)
+            index = read_index(self._file, self.path, size)
+            self._reader = IndexedReader(self._file, index.summary)
         except BaseException:
             self._file.close()
             raise
@@ -503,8 +275,8 @@ class DriveReader:
     def _messages(self, topic: str, **window: int) -> Iterator[MessageTuple]:
         try:
             yield from self._reader.iter_messages(topics=[topic], log_time_order=True, **window)
-        except _UNREADABLE as exc:
-            raise DriveError(f"{self.path}: cannot read topic {topic} ({_reason(exc)})") from exc
+        except UNREADABLE as exc:
+            raise DriveError(f"{self.path}: cannot read topic {topic} ({describe_error(exc)})") from exc
 
     def _selected(self, info: TopicInfo, indices: Iterable[int]) -> Iterator[tuple[int, MessageTuple]]:
         """``(index, message)`` of the given ordinals, ascending; checks them before the first one is read."""
@@ -546,7 +318,7 @@ class DriveReader:
             try:
                 decoder = factory.decoder_for(channel.message_encoding, schema)
             except Exception as exc:  # a schema text the decoder library cannot parse, whatever it raises
-                raise DriveError(f"{self.path}: cannot parse the schema of {what}: {_reason(exc)}") from exc
+                raise DriveError(f"{self.path}: cannot parse the schema of {what}: {describe_error(exc)}") from exc
             if decoder is not None:
                 self._decoders[channel.id] = decoder
                 return decoder
@@ -563,7 +335,7 @@ class DriveReader:
         except Exception as exc:  # malformed message bytes, whatever the decoder library raises
             raise DriveError(
                 f"{self.path}: message {index} of topic {topic} (schema {schema.name!r}) does not decode: "
-                f"{_reason(exc)}"
+                f"{describe_error(exc)}"
             ) from exc
         return decoded, message_type(schema.name), FAMILIES[channel.message_encoding]
 
@@ -571,7 +343,7 @@ class DriveReader:
         try:
             stamp_ns, frame_id = stamp_and_frame(decoded, family)
         except (AttributeError, ValueError) as exc:
-            raise DriveError(f"{self.path}: message {index} of topic {topic} has no header: {_reason(exc)}") from exc
+            raise DriveError(f"{self.path}: message {index} of topic {topic} has no header: {describe_error(exc)}") from exc
         return Stamp(index, item[2].log_time, stamp_ns, frame_id)
 
     # ------------------------------------------------------------------ public reads

@@ -131,7 +131,7 @@ def test_precompute_on_a_tree_built_from_the_real_rellis_example(realdata: Path,
     from pipeline.workflow.runner import Pipeline
     from stages import build_specs
 
-    sys.path.insert(0, str(Path(__file__).parent / "benchmarks"))
+    sys.path.insert(0, str(Path(__file__).parents[1] / "benchmarks"))
     from bench_ingest import real_tree
 
     tree = real_tree(tmp_path / "tree", 6)

@@ -45,7 +45,7 @@ def _equal_nan(a: torch.Tensor, b: torch.Tensor) -> bool:
     return torch.equal(torch.isnan(a), torch.isnan(b)) and torch.equal(a.nan_to_num(0.0), b.nan_to_num(0.0))
 
 
-def _random_points(rng: np.random.Generator, n: int) -> np.ndarray:
+def random_points(rng: np.random.Generator, n: int) -> np.ndarray:
     """Directions well beyond the image (|x|, |y| < 2.5 in normalised units, past the fold-back radius), ranges up to
     120 m, a fifth behind the camera and a few exact zeros (no-return points)."""
     xn = rng.uniform(-2.5, 2.5, n)
@@ -130,7 +130,7 @@ def test_no_clipping_beyond_max_depth(tiny):
 
 # ---------------------------------------------------------------------- agreement with PinholeCamera (RELLIS-3D)
 def test_project_points_matches_pinhole_camera_float64(rellis, rng):
-    pts = _random_points(rng, 20000)
+    pts = random_points(rng, 20000)
     uv_ref, z_ref = rellis.project(pts)
     uv, z, valid = project_points(_t(pts), CameraTensor.from_camera(rellis))
     np.testing.assert_array_equal(uv.numpy(), uv_ref)  # NaN where folded back, bit-identical elsewhere
@@ -140,7 +140,7 @@ def test_project_points_matches_pinhole_camera_float64(rellis, rng):
 
 
 def test_depth_image_matches_reference_float64(rellis, rng):
-    pts = _random_points(rng, 20000)
+    pts = random_points(rng, 20000)
     pts = np.concatenate([pts, pts[:3000] * 1.01])  # many pixels hit twice: the z-buffer is exercised
     ref = _reference_depth(rellis, pts)
     depth = depth_image(_t(pts), CameraTensor.from_camera(rellis))
@@ -150,7 +150,7 @@ def test_depth_image_matches_reference_float64(rellis, rng):
 
 
 def test_depth_image_float32(rellis, rng):
-    pts = _random_points(rng, 20000).astype(np.float32)
+    pts = random_points(rng, 20000).astype(np.float32)
     ref = _reference_depth(rellis, pts.astype(np.float64))
     depth = depth_image(torch.from_numpy(pts), CameraTensor.from_camera(rellis))
     assert depth.dtype == torch.float32
@@ -186,7 +186,7 @@ def _three_cameras() -> list[PinholeCamera]:
 
 def test_ragged_batch_equals_single_frames(rng):
     cams = _three_cameras()
-    clouds = [_random_points(rng, n) for n in (3000, 500, 1700)]
+    clouds = [random_points(rng, n) for n in (3000, 500, 1700)]
     points = np.concatenate(clouds)
     batch_index = np.repeat(np.arange(3), [len(c) for c in clouds])
     order = rng.permutation(len(points))  # frames interleaved: the batch index, not the order, assigns frames
@@ -211,7 +211,7 @@ def test_ragged_batch_equals_single_frames(rng):
 
 def test_batch_with_uniform_cameras_and_empty_frame(rng):
     cam = _three_cameras()[1]
-    clouds = [_random_points(rng, 800), np.zeros((0, 3)), _random_points(rng, 900)]
+    clouds = [random_points(rng, 800), np.zeros((0, 3)), random_points(rng, 900)]
     points = np.concatenate(clouds)
     batch_index = torch.from_numpy(np.repeat(np.arange(3), [len(c) for c in clouds]))
     cams_t = CameraTensor.from_cameras([cam] * 3)
@@ -322,7 +322,7 @@ def test_none_mode_and_unknown_mode():
 @pytest.mark.parametrize("mode", INTERPOLATION_MODES)
 def test_network_depth_every_mode(rng, mode):
     cams = _three_cameras()
-    clouds = [_random_points(rng, 2000) for _ in cams]
+    clouds = [random_points(rng, 2000) for _ in cams]
     points = _t(np.concatenate(clouds))
     batch_index = torch.from_numpy(np.repeat(np.arange(3), [len(c) for c in clouds]))
     cams_t = CameraTensor.from_cameras(cams)

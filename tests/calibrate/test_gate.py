@@ -4,7 +4,7 @@ import numpy as np
 
 from pipeline.core.geometry import euler_xyz_to_matrix, invert_transform, make_transform
 from pipeline.calibrate.gate import CANDIDATES, _paired, decide, refinement_candidates
-from tests.test_alignment_score import CAMERA, _rectangle_image, _rectangle_points
+from tests.calibrate.test_edge_score import CAMERA, rectangle_image, rectangle_points
 
 from pipeline.calibrate.edge_score import edge_map
 
@@ -43,8 +43,8 @@ def _frames(T_true: np.ndarray, n: int = 4) -> list:
     """The exact rectangle scene seen ``n`` times (LiDAR frame = camera frame moved by ``inv(T_true)``), with a
     little per-frame noise on the points so that paired gains have a spread."""
     rng = np.random.default_rng(0)
-    points, _ = _rectangle_points(z_far=8.0)
-    edges = edge_map(_rectangle_image())
+    points, _ = rectangle_points(z_far=8.0)
+    edges = edge_map(rectangle_image())
     lidar = invert_transform(T_true)
     frames = []
     for _ in range(n):

@@ -9,7 +9,7 @@ from pipeline.config import load_config
 from pipeline.workflow.experiments import EXPERIMENTS, equal_sample_overrides, rows_of
 from pipeline.workflow.experiment_runs import experiment_table
 
-CONFIGS = Path(__file__).resolve().parents[1] / "configs"
+CONFIGS = Path(__file__).resolve().parents[2] / "configs"
 
 
 def test_variants_are_valid_overrides_of_the_paper_setup():
@@ -32,7 +32,7 @@ def _summary(value: float) -> dict:
 
 
 def test_tables_put_each_variant_beside_the_baseline():
-    config = load_config(Path(__file__).resolve().parents[1] / "configs" / "tiny.yaml")
+    config = load_config(Path(__file__).resolve().parents[2] / "configs" / "tiny.yaml")
     metrics = {"single": {s.name: {"baseline": _summary(9.0), "model": _summary(1.0 + i)}
                           for i, s in enumerate(config.stages)},
                "chain": {"baseline": _summary(9.0), **{f"after_{s.name}": _summary(2.0) for s in config.stages}}}

@@ -1,135 +1,22 @@
 """DriveReader on real MCAP files of the three profiles (ROS 2, ROS 1, Foxglove protobuf), written here with the
-profile's own writer, and on bad input: truncated files, files that are not MCAP, missing topics, unsupported camera
-models, empty clouds, NaN/inf points, images that do not decode, schemas that cannot be decoded."""
+profile's own writer: inventories, stamps, clouds bit for bit, images, camera models, transforms, and bad messages
+(empty clouds, NaN/inf points, images that do not decode, schemas that cannot be decoded)."""
 
 from __future__ import annotations
-
 import cv2
 import numpy as np
 import pytest
-from foxglove_schemas_protobuf.CameraCalibration_pb2 import CameraCalibration
-from foxglove_schemas_protobuf.CompressedImage_pb2 import CompressedImage as FoxgloveCompressedImage
-from foxglove_schemas_protobuf.FrameTransform_pb2 import FrameTransform
-from foxglove_schemas_protobuf.FrameTransforms_pb2 import FrameTransforms
-from foxglove_schemas_protobuf.PackedElementField_pb2 import PackedElementField
-from foxglove_schemas_protobuf.PointCloud_pb2 import PointCloud
-from foxglove_schemas_protobuf.RawImage_pb2 import RawImage
-from mcap.reader import FOOTER_SIZE, make_reader
-from mcap.records import Footer
-from mcap.stream_reader import MAGIC_SIZE, StreamReader
-from mcap.writer import IndexType
 from mcap.writer import Writer as McapWriter
-from mcap_protobuf.writer import Writer as ProtobufWriter
 from mcap_ros1._vendor.genpy.dynamic import generate_dynamic
 from mcap_ros1.writer import Writer as Ros1Writer
-from mcap_ros2.writer import Writer as Ros2Writer
-
 from pipeline.core.camera import PinholeCamera
 from pipeline.io.mcap_reader import DriveError, DriveReader, Stamp
 from pipeline.io.mcap_writer import DriveWriter
 from pipeline.core.geometry import matrix_to_quaternion_xyzw
 from pipeline.io.pointcloud2 import LAYOUTS, fields_from_dtype
 from pipeline.io.ros2_schemas import SCHEMAS, header_msg
-from tests.test_drive_writer import _random_points, _random_rigid
-
-T0 = 1_717_171_717_123_456_789  # a 2024 epoch time in ns, not a whole second
-LATENCY = 7_654_321  # log_time - stamp, ns
-K = np.array([[721.5377, 0.0, 609.5593], [0.0, 721.5377, 172.854], [0.0, 0.0, 1.0]])
-D = np.array([-0.3691481, 0.1968681, 0.00135370, 0.00056720, -0.0681100])
-H, W = 48, 64
-
-LIVOX = np.dtype(  # livox_ros_driver2 xfer_format 0: packed, f64 timestamp at the unaligned offset 18
-    {
-        "names": ["x", "y", "z", "intensity", "tag", "line", "timestamp"],
-        "formats": ["<f4", "<f4", "<f4", "<f4", "u1", "u1", "<f8"],
-        "offsets": [0, 4, 8, 12, 16, 17, 18],
-        "itemsize": 26,
-    }
-)
-HESAI_U8 = np.dtype(  # Hesai-derived tools: u8 intensity, point_step 23
-    {
-        "names": ["x", "y", "z", "intensity", "ring", "timestamp"],
-        "formats": ["<f4", "<f4", "<f4", "u1", "<u2", "<f8"],
-        "offsets": [0, 4, 8, 12, 13, 15],
-        "itemsize": 23,
-    }
-)
-CLOUD_TOPICS = {  # topic -> (layout, height)
-    "/velodyne_points": (LAYOUTS["velodyne"], 1),
-    "/ouster/points": (LAYOUTS["ouster"], 16),
-    "/livox/lidar": (LIVOX, 1),
-    "/hesai/points": (HESAI_U8, 1),
-}
-
-
-def _xyz(points: np.ndarray) -> np.ndarray:
-    flat = points.reshape(-1)
-    return np.stack([flat["x"], flat["y"], flat["z"]], axis=1).astype(np.float32)
-
-
-def _image(rng: np.random.Generator) -> np.ndarray:
-    yy, xx = np.mgrid[0:H, 0:W]
-    img = np.stack([xx * 255 // W, yy * 255 // H, (xx + yy) * 127 // (H + W)], axis=-1)
-    return (img + rng.integers(0, 3, img.shape)).clip(0, 255).astype(np.uint8)
-
-
-def _write_ros2(path, messages) -> None:
-    """A ROS 2 MCAP of ``(topic, type name, message dict, log time)`` tuples, with the schema texts of ros2_schemas."""
-    with open(path, "wb") as f, Ros2Writer(f) as writer:
-        schemas = {}
-        for topic, type_name, message, log_time in messages:
-            if type_name not in schemas:
-                schemas[type_name] = writer.register_msgdef(type_name, SCHEMAS[type_name])
-            writer.write_message(topic, schemas[type_name], message, log_time=log_time, publish_time=log_time)
-
-
-def _footer(f) -> Footer:
-    f.seek(-(FOOTER_SIZE + MAGIC_SIZE), 2)
-    return next(StreamReader(f, skip_magic=True).records)
-
-
-def _cut(path, out_dir, fraction: float | None = None, size: int | None = None):
-    """A copy of the file cut at ``fraction`` of its size or at ``size`` bytes."""
-    data = path.read_bytes()
-    out = out_dir / f"cut_{path.name}"
-    out.write_bytes(data[: size if size is not None else int(len(data) * fraction)])
-    return out
-
-
-# ---------------------------------------------------------------------------------------------------- ROS 2
-
-
-@pytest.fixture(scope="module")
-def ros2(tmp_path_factory):
-    """A ROS 2 drive: TF, 3 camera frames (info + jpeg + png + bgr8 + rgb8 + mono8), 3 clouds in each of 4 driver
-    layouts (the second Velodyne one with NaN and inf), one empty cloud."""
-    rng = np.random.default_rng(7)
-    truth = {
-        "T": {"velodyne": _random_rigid(rng), "camera_optical": _random_rigid(rng)},
-        "images": [_image(rng) for _ in range(3)],
-        "cam_stamps": [T0 + i * 33_333_333 for i in range(3)],
-        "cloud_stamps": [T0 + 5 + i * 100_000_000 for i in range(3)],
-        "clouds": {topic: [_random_points(rng, dtype, 512) for _ in range(3)] for topic, (dtype, _) in CLOUD_TOPICS.items()},
-    }
-    velo = truth["clouds"]["/velodyne_points"][1]
-    velo["x"][::7] = np.nan
-    velo["z"][3::11] = np.inf
-    velo["y"][5::13] = -np.inf
-    path = tmp_path_factory.mktemp("ros2") / "drive.mcap"
-    with DriveWriter(path, chunk_size=32 * 1024) as w:
-        w.write_tf_static([("base_link", c, T) for c, T in truth["T"].items()], stamp_ns=T0 - 1, log_time_ns=T0)
-        for i, (img, s) in enumerate(zip(truth["images"], truth["cam_stamps"])):
-            w.write_camera_info("/camera/camera_info", s, s + LATENCY, "camera_optical", W, H, K, D)
-            w.write_compressed_image("/camera/image_raw/compressed", s, s + LATENCY, "camera_optical", img)
-            w.write_compressed_image("/camera/png/compressed", s, s + LATENCY, "camera_optical", img, format="png")
-            w.write_image("/camera/image_raw", s, s + LATENCY, "camera_optical", img)
-            w.write_image("/camera/rgb", s, s + LATENCY, "camera_optical", img[..., ::-1], encoding="rgb8")
-            w.write_image("/camera/mono", s, s + LATENCY, "camera_optical", img[..., 1], encoding="mono8")
-        for i, s in enumerate(truth["cloud_stamps"]):
-            for topic, (_, height) in CLOUD_TOPICS.items():
-                w.write_cloud(topic, s, s + LATENCY, "lidar", truth["clouds"][topic][i], height=height)
-        w.write_cloud("/empty/points", T0, T0 + LATENCY, "lidar", np.zeros(0, LAYOUTS["velodyne"]))
-    return path, truth
+from tests.io.test_mcap_writer import random_points, random_rigid
+from tests.io.mcap_drives import CLOUD_TOPICS, D, FOXGLOVE_TYPES, H, K, LATENCY, T0, W, finite_xyz, random_image, write_ros2
 
 
 def test_ros2_inventory(ros2):
@@ -170,7 +57,7 @@ def test_ros2_cloud_layouts_bit_exact(ros2, topic):
         Stamp(i, s + LATENCY, s, "lidar") for i, s in enumerate(truth["cloud_stamps"])
     ]
     for i, cloud in enumerate(clouds):
-        expected = _xyz(truth["clouds"][topic][i])
+        expected = finite_xyz(truth["clouds"][topic][i])
         finite = np.isfinite(expected).all(axis=1)
         assert cloud.xyz.dtype == np.float32 and cloud.xyz.shape == (finite.sum(), 3)
         assert cloud.xyz.tobytes() == expected[finite].tobytes()
@@ -205,7 +92,7 @@ def test_clouds_only_requested_indices_in_order(ros2):
         assert list(reader.clouds("/livox/lidar", [])) == []
     assert cold == [0, 2]
     assert [c.stamp.index for c in warm] == [1, 2]
-    assert warm[1].xyz.tobytes() == _xyz(truth["clouds"]["/livox/lidar"][2]).tobytes()
+    assert warm[1].xyz.tobytes() == finite_xyz(truth["clouds"]["/livox/lidar"][2]).tobytes()
 
 
 def test_ros2_images(ros2):
@@ -295,118 +182,6 @@ def test_no_topic_of_a_kind(tmp_path):
     )
 
 
-# ---------------------------------------------------------------------------------------------------- bad input
-
-
-def test_truncated_file_reads_what_is_there(ros2, tmp_path):
-    path, truth = ros2
-    cut = _cut(path, tmp_path, fraction=0.6)
-    with DriveReader(path) as full, DriveReader(cut) as reader:
-        inv = reader.inventory
-        assert inv.truncated is not None and inv.truncated.startswith("cut inside a chunk record at byte ")
-        assert f" of {cut.stat().st_size} (" in inv.truncated and "messages of the" in inv.truncated
-        assert reader.warnings == [f"{cut}: truncated: {inv.truncated}"]
-        topics = {t.topic: t.count for t in inv.topics}
-        full_topics = {t.topic: t.count for t in full.inventory.topics}
-        assert 0 < sum(topics.values()) < sum(full_topics.values())
-        assert all(topics[t] <= full_topics[t] for t in topics)
-        for topic in ("/velodyne_points", "/camera/png/compressed"):
-            stamps = reader.stamps(topic)
-            assert len(stamps) == topics[topic] and stamps == full.stamps(topic)[: len(stamps)]
-        n = topics["/ouster/points"]
-        assert n >= 1
-        for cloud, i in zip(reader.clouds("/ouster/points", range(n)), range(n)):
-            assert cloud.xyz.tobytes() == _xyz(truth["clouds"]["/ouster/points"][i]).tobytes()
-        assert len(reader.static_transforms()) == 2
-        assert inv.end_ns < full.inventory.end_ns
-
-
-def test_truncated_in_summary_section_reads_every_message(ros2, tmp_path):
-    path, _ = ros2
-    cut = _cut(path, tmp_path, size=path.stat().st_size - 40)
-    with DriveReader(path) as full, DriveReader(cut) as reader:
-        assert "every message was read" in reader.inventory.truncated
-        assert reader.inventory.topics == full.inventory.topics
-        assert reader.stamps("/hesai/points") == full.stamps("/hesai/points")
-
-
-def test_truncated_before_any_message(ros2, tmp_path):
-    path, _ = ros2
-    cut = _cut(path, tmp_path, size=30)
-    with DriveReader(cut) as reader:
-        assert reader.inventory.topics == () and reader.inventory.start_ns is None
-        assert reader.inventory.truncated.startswith("cut inside a header record at byte 8 of 30")
-        with pytest.raises(DriveError, match="no PointCloud2/PointCloud topic with messages; topics: none"):
-            reader.topic_for("cloud")
-
-
-def test_damaged_summary_section(ros2, tmp_path):
-    path, _ = ros2
-    with open(path, "rb") as f:
-        summary_start = _footer(f).summary_start
-    data = bytearray(path.read_bytes())
-    footer_start = len(data) - FOOTER_SIZE - MAGIC_SIZE
-    data[summary_start:footer_start] = np.random.default_rng(0).bytes(footer_start - summary_start)
-    damaged = tmp_path / "damaged.mcap"
-    damaged.write_bytes(bytes(data))
-    with DriveReader(path) as full, DriveReader(damaged) as reader:
-        (warning,) = reader.warnings
-        assert warning.startswith(f"{damaged}: damaged: the summary section is unreadable (RecordLengthLimitExceeded")
-        assert warning.endswith(f"at byte {summary_start} of {len(data)}; every message was read")
-        assert reader.inventory.topics == full.inventory.topics
-        assert reader.stamps("/camera/mono") == full.stamps("/camera/mono")
-
-
-def test_finished_file_without_summary_is_indexed_by_a_scan(ros2, tmp_path):
-    path, truth = ros2
-    bare = tmp_path / "bare.mcap"  # the Hesai topic copied into a file with no statistics and no indexes
-    with open(path, "rb") as src, open(bare, "wb") as dst:
-        writer = McapWriter(dst, chunk_size=4096, index_types=IndexType.NONE, use_statistics=False,
-                            repeat_channels=False, repeat_schemas=False)
-        writer.start("ros2", "test")
-        channel_ids = {}
-        for schema, channel, message in make_reader(src).iter_messages(topics=["/hesai/points"]):
-            if channel.id not in channel_ids:
-                schema_id = writer.register_schema(schema.name, schema.encoding, schema.data)
-                channel_ids[channel.id] = writer.register_channel(channel.topic, channel.message_encoding, schema_id)
-            writer.add_message(channel_ids[channel.id], message.log_time, message.data, message.publish_time)
-        writer.finish()
-    with DriveReader(bare) as reader:
-        assert reader.warnings == [] and reader.inventory.truncated is None
-        assert [(t.topic, t.count) for t in reader.inventory.topics] == [("/hesai/points", 3)]
-        assert [s.stamp_ns for s in reader.stamps("/hesai/points")] == truth["cloud_stamps"]
-        (cloud,) = reader.clouds("/hesai/points", [2])
-        assert cloud.xyz.tobytes() == _xyz(truth["clouds"]["/hesai/points"][2]).tobytes()
-
-
-@pytest.mark.parametrize(
-    "content, why",
-    [
-        (b"", "empty file"),
-        (b"\x89MC", "only 3 bytes"),
-        (np.random.default_rng(0).bytes(4096), "starts with bytes "),
-        (b"\x89MCAP0\r\n", None),  # the magic alone: a file cut right after it is an MCAP with nothing in it
-    ],
-)
-def test_not_mcap(tmp_path, content, why):
-    path = tmp_path / "bad.mcap"
-    path.write_bytes(content)
-    if why is None:
-        with DriveReader(path) as reader:
-            assert reader.inventory.topics == () and reader.inventory.truncated is not None
-        return
-    with pytest.raises(DriveError) as error:
-        DriveReader(path)
-    assert str(error.value).startswith(f"{path}: not an MCAP file ({why}")
-
-
-def test_missing_path_and_directory(tmp_path):
-    with pytest.raises(DriveError, match=r"nope\.mcap: no such file$"):
-        DriveReader(tmp_path / "nope.mcap")
-    with pytest.raises(DriveError, match="is a directory, expected an MCAP file"):
-        DriveReader(tmp_path)
-
-
 @pytest.mark.parametrize(
     "model, coefficients, expected",
     [
@@ -423,7 +198,7 @@ def test_camera_models(tmp_path, model, coefficients, expected):
     path = tmp_path / "info.mcap"
     info = {"header": header_msg(T0, "cam"), "height": H, "width": W, "distortion_model": model,
             "d": [float(c) for c in coefficients], "k": K.reshape(-1).tolist()}
-    _write_ros2(path, [("/info", "sensor_msgs/msg/CameraInfo", info, T0)])
+    write_ros2(path, [("/info", "sensor_msgs/msg/CameraInfo", info, T0)])
     with DriveReader(path) as reader:
         if isinstance(expected, str):
             with pytest.raises(DriveError) as error:
@@ -444,12 +219,12 @@ def test_camera_info_with_zero_k(tmp_path):
 
 def test_images_that_do_not_decode(tmp_path, rng):
     path = tmp_path / "bad_images.mcap"
-    img = _image(rng)
+    img = random_image(rng)
     padded = np.zeros((H, W * 3 + 8), np.uint8)  # bgr8 rows padded by 8 bytes
     padded[:, : W * 3] = img.reshape(H, W * 3)
     padded[:, W * 3:] = 255
     raw = {"header": header_msg(T0, "cam"), "height": H, "width": W, "is_bigendian": 0}
-    _write_ros2(path, [
+    write_ros2(path, [
         ("/raw", "sensor_msgs/msg/Image", {**raw, "encoding": enc, "step": step, "data": data}, T0 + i)
         for i, (enc, step, data) in enumerate([
             ("bgr8", W * 3 + 8, padded.tobytes()),  # padded rows: read exactly
@@ -458,7 +233,7 @@ def test_images_that_do_not_decode(tmp_path, rng):
         ])
     ])
     jpeg = {"header": header_msg(T0, "cam"), "format": "jpeg"}
-    _write_ros2(tmp_path / "bad_jpeg.mcap", [
+    write_ros2(tmp_path / "bad_jpeg.mcap", [
         ("/jpeg", "sensor_msgs/msg/CompressedImage", {**jpeg, "data": cv2.imencode(".jpg", img)[1].tobytes()}, T0),
         ("/jpeg", "sensor_msgs/msg/CompressedImage", {**jpeg, "data": b"\xff\xd8 not a jpeg"}, T0 + 1),
     ])
@@ -531,9 +306,9 @@ def test_topic_with_channels_of_two_schemas(tmp_path):
                                    "it is not read"]
 
 
-# ---------------------------------------------------------------------------------------------------- ROS 1
-
 _SEP = "=" * 80
+
+
 _ROS1_MSG = {  # the public ROS 1 definitions (ros/common_msgs, ros/std_msgs, geometry2), comments stripped
     "std_msgs/Header": "uint32 seq\ntime stamp\nstring frame_id",
     "sensor_msgs/PointField": "uint8 INT8=1\nuint8 UINT8=2\nuint8 INT16=3\nuint8 UINT16=4\nuint8 INT32=5\n"
@@ -552,6 +327,8 @@ _ROS1_MSG = {  # the public ROS 1 definitions (ros/common_msgs, ros/std_msgs, ge
     "geometry_msgs/TransformStamped": "Header header\nstring child_frame_id\nTransform transform",
     "tf2_msgs/TFMessage": "geometry_msgs/TransformStamped[] transforms",
 }
+
+
 _ROS1_DEPS = {
     "sensor_msgs/PointCloud2": ["std_msgs/Header", "sensor_msgs/PointField"],
     "sensor_msgs/Image": ["std_msgs/Header"],
@@ -578,8 +355,8 @@ def ros1(tmp_path_factory):
     pc2 = _ros1_class("sensor_msgs/PointCloud2")
     image, compressed = _ros1_class("sensor_msgs/Image"), _ros1_class("sensor_msgs/CompressedImage")
     info, tf = _ros1_class("sensor_msgs/CameraInfo"), _ros1_class("tf2_msgs/TFMessage")
-    truth = {"T": _random_rigid(rng), "points": [_random_points(rng, LAYOUTS["velodyne"], 300) for _ in range(2)],
-             "image": _image(rng)}
+    truth = {"T": random_rigid(rng), "points": [random_points(rng, LAYOUTS["velodyne"], 300) for _ in range(2)],
+             "image": random_image(rng)}
     truth["points"][0]["y"][::5] = np.nan
     path = tmp_path_factory.mktemp("ros1") / "drive.mcap"
     with open(path, "wb") as f, Ros1Writer(f, chunk_size=16 * 1024) as w:
@@ -643,7 +420,7 @@ def test_ros1_profile(ros1):
         intrinsics = reader.camera_info("/camera/camera_info")
         ((parent, child, T),) = reader.static_transforms()
     for cloud, points in zip(clouds, truth["points"]):
-        xyz = _xyz(points)
+        xyz = finite_xyz(points)
         finite = np.isfinite(xyz).all(axis=1)
         assert cloud.xyz.tobytes() == xyz[finite].tobytes() and cloud.dropped_points == (~finite).sum()
     assert clouds[0].dropped_points == 60
@@ -654,87 +431,6 @@ def test_ros1_profile(ros1):
     assert (intrinsics.frame_id, intrinsics.width, intrinsics.height) == ("camera_optical", W, H)
     assert (parent, child) == ("base_link", "velodyne")
     np.testing.assert_allclose(T, truth["T"], rtol=0, atol=1e-12)
-
-
-# ---------------------------------------------------------------------------------------------------- Foxglove
-
-# PackedElementField.NumericType (foxglove numbering) -> numpy type of the same values.
-_FOXGLOVE_TYPES = {1: "u1", 2: "i1", 3: "<u2", 4: "<i2", 5: "<u4", 6: "<i4", 7: "<f4", 8: "<f8"}
-
-
-def _foxglove_cloud(xyz: np.ndarray, numeric_type: int, stamp_ns: int, extra_u8: bool = True) -> PointCloud:
-    """x, y, z of one numeric type, then (optionally) a UINT8 intensity, packed."""
-    code = _FOXGLOVE_TYPES[numeric_type]
-    names, formats = ["x", "y", "z"], [code] * 3
-    if extra_u8:
-        names, formats = [*names, "intensity"], [*formats, "u1"]
-    packed = np.zeros(len(xyz), np.dtype({"names": names, "formats": formats}))
-    packed["x"], packed["y"], packed["z"] = xyz.T
-    msg = PointCloud(frame_id="lidar", point_stride=packed.dtype.itemsize, data=packed.tobytes())
-    msg.timestamp.FromNanoseconds(stamp_ns)
-    for name in names:
-        kind = numeric_type if name != "intensity" else PackedElementField.UINT8
-        msg.fields.append(PackedElementField(name=name, offset=packed.dtype.fields[name][1], type=kind))
-    return msg
-
-
-@pytest.fixture(scope="module")
-def foxglove(tmp_path_factory):
-    rng = np.random.default_rng(5)
-    truth = {"image": _image(rng), "T": [_random_rigid(rng) for _ in range(3)], "xyz": {}}
-    path = tmp_path_factory.mktemp("foxglove") / "drive.mcap"
-    with open(path, "wb") as f, ProtobufWriter(f, chunk_size=16 * 1024) as w:
-        for numeric_type, code in _FOXGLOVE_TYPES.items():
-            info = np.iinfo(code) if np.dtype(code).kind in "iu" else None
-            lo, hi = (info.min, info.max) if info else (-50.0, 50.0)
-            xyz = rng.uniform(lo, hi, (40, 3)).astype(code)
-            if info is None:
-                xyz[3] = np.nan
-            truth["xyz"][numeric_type] = xyz
-            for i in range(2):
-                s = T0 + i * 100_000_000
-                w.write_message(f"/points/type{numeric_type}", _foxglove_cloud(xyz, numeric_type, s),
-                                log_time=s + LATENCY, publish_time=s + LATENCY)
-        posed = _foxglove_cloud(truth["xyz"][7], 7, T0, extra_u8=False)
-        posed.pose.position.x, posed.pose.position.z = 1.5, -2.0
-        posed.pose.orientation.w = 1.0
-        w.write_message("/points/posed", posed, log_time=T0, publish_time=T0)
-        empty = PointCloud(frame_id="lidar", point_stride=12)
-        w.write_message("/points/empty", empty, log_time=T0, publish_time=T0)
-
-        for i, fmt in enumerate(["png", "jpeg"]):
-            ext = ".png" if fmt == "png" else ".jpg"
-            image = FoxgloveCompressedImage(frame_id="camera_optical", format=fmt,
-                                            data=cv2.imencode(ext, truth["image"])[1].tobytes())
-            image.timestamp.FromNanoseconds(T0 + i)
-            w.write_message("/camera/compressed", image, log_time=T0 + i + LATENCY, publish_time=T0 + i + LATENCY)
-        bad = FoxgloveCompressedImage(frame_id="camera_optical", format="jpeg", data=b"garbage")
-        w.write_message("/camera/compressed", bad, log_time=T0 + 2 + LATENCY, publish_time=T0 + 2 + LATENCY)
-        raw = RawImage(frame_id="camera_optical", width=W, height=H, encoding="mono8", step=W + 3,
-                       data=np.pad(truth["image"][..., 2], ((0, 0), (0, 3))).tobytes())
-        raw.timestamp.FromNanoseconds(T0)
-        w.write_message("/camera/raw", raw, log_time=T0, publish_time=T0)
-
-        calibration = CameraCalibration(frame_id="camera_optical", width=W, height=H, distortion_model="plumb_bob",
-                                        D=D.tolist(), K=K.reshape(-1).tolist())
-        calibration.timestamp.FromNanoseconds(T0)
-        w.write_message("/camera/calibration", calibration, log_time=T0, publish_time=T0)
-
-        def frame_transform(parent, child, T):
-            t, q = T[:3, 3], matrix_to_quaternion_xyzw(T[:3, :3])
-            msg = FrameTransform(parent_frame_id=parent, child_frame_id=child)
-            msg.translation.x, msg.translation.y, msg.translation.z = t
-            msg.rotation.x, msg.rotation.y, msg.rotation.z, msg.rotation.w = q
-            msg.timestamp.FromNanoseconds(T0)
-            return msg
-
-        w.write_message("/tf_static", FrameTransforms(transforms=[
-            frame_transform("base_link", "lidar", truth["T"][0]),
-            frame_transform("base_link", "camera_optical", truth["T"][1]),
-        ]), log_time=T0, publish_time=T0)
-        w.write_message("/lidar_mount", frame_transform("base_link", "lidar", truth["T"][2]),
-                        log_time=T0 + 1, publish_time=T0 + 1)
-    return path, truth
 
 
 def test_foxglove_inventory(foxglove):
@@ -749,7 +445,7 @@ def test_foxglove_inventory(foxglove):
     assert kinds["/lidar_mount"] == ("foxglove.FrameTransform", "protobuf", "transforms")
 
 
-@pytest.mark.parametrize("numeric_type", sorted(_FOXGLOVE_TYPES))
+@pytest.mark.parametrize("numeric_type", sorted(FOXGLOVE_TYPES))
 def test_foxglove_numeric_types(foxglove, numeric_type):
     """Each foxglove NumericType reads as itself (a ROS-numbered map would read UINT8 as INT8, INT16 as UINT16...)."""
     path, truth = foxglove
@@ -801,13 +497,3 @@ def test_foxglove_transforms(foxglove):
     np.testing.assert_allclose(default[0][2], truth["T"][2], rtol=0, atol=1e-12)
     np.testing.assert_allclose(default[1][2], truth["T"][1], rtol=0, atol=1e-12)
     np.testing.assert_allclose(only_static[0][2], truth["T"][0], rtol=0, atol=1e-12)
-
-
-def test_foxglove_truncated(foxglove, tmp_path):
-    path, _ = foxglove
-    cut = _cut(path, tmp_path, fraction=0.6)
-    with DriveReader(cut) as reader:
-        assert reader.inventory.truncated is not None
-        counts = {t.topic: t.count for t in reader.inventory.topics}
-        assert counts["/points/type1"] == 2
-        assert len(list(reader.clouds("/points/type1", [0, 1]))) == 2

@@ -16,8 +16,7 @@ from pipeline.workflow.cache import KEY_DIGITS, MANIFEST
 from pipeline.config import Config, config_from_dict, load_config
 from pipeline.workflow.runner import Pipeline, canonical_json
 
-sys.path.insert(0, str(Path(__file__).parent))
-from stage_fixtures import toy_specs  # noqa: E402
+from tests.workflow.stage_fixtures import toy_specs
 
 FIXTURE_SCRIPT = Path(__file__).parent / "stage_fixtures.py"
 
@@ -125,7 +124,7 @@ def test_status_reports_cached_missing_and_stale_with_the_changed_keys(tmp_path:
 
 
 def _start(tmp_path: Path, mode: str) -> subprocess.Popen:
-    env = {**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[1])}
+    env = {**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[2])}
     return subprocess.Popen(
         [sys.executable, str(FIXTURE_SCRIPT), str(tmp_path / "work"), str(tmp_path / "work.log"), mode],
         stdout=subprocess.PIPE, stderr=subprocess.STDOUT, env=env, text=True,

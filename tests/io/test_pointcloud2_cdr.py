@@ -9,12 +9,12 @@ from mcap_ros2.decoder import DecoderFactory
 from pipeline.io.pointcloud2_cdr import PointCloud2Factory, decode_pointcloud2
 from pipeline.io.mcap_writer import DriveWriter
 from pipeline.io.pointcloud2 import LAYOUTS, cloud_to_array
-from tests.test_drive_writer import _random_points
+from tests.io.test_mcap_writer import random_points
 
 
 def _payloads(tmp_path, layout: str, height: int):
     rng = np.random.default_rng(1)
-    points = _random_points(rng, LAYOUTS[layout], 64 * height)
+    points = random_points(rng, LAYOUTS[layout], 64 * height)
     path = tmp_path / f"{layout}.mcap"
     with DriveWriter(path) as w:
         w.write_cloud("/points", 1_700_000_000_123_456_789, 1_700_000_000_200_000_000, "lidar_frame",

@@ -38,7 +38,7 @@ def test_torchrun_two_cpu_processes_train_one_valid_model(tmp_path: Path):
         command += ["--set", assignment]
     command += ["train", "--stage", "50cm_5deg"]
     env = {**os.environ, "OMP_NUM_THREADS": "1"}
-    done = subprocess.run(command, capture_output=True, text=True, timeout=600, env=env, cwd=Path(__file__).parents[1])
+    done = subprocess.run(command, capture_output=True, text=True, timeout=600, env=env, cwd=Path(__file__).parents[2])
     assert done.returncode == 0, done.stderr[-3000:]
     entries = [p for p in (workdir / "train").iterdir() if p.is_dir() and not p.name.endswith(".partial")]
     assert len(entries) == 1 and not list((workdir / "train").glob("*.partial"))

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import yaml
 
-WORKFLOW = Path(__file__).resolve().parents[1] / "workflows" / "nightly.yml"
+WORKFLOW = Path(__file__).resolve().parents[2] / "workflows" / "nightly.yml"
 
 
 def test_nightly_workflow_runs_the_pipeline_through_the_stage_cache() -> None:

@@ -31,7 +31,7 @@ Z_NEAR = 2.0
 U0, U1, V0, V1 = 99.5, 219.5, 69.5, 149.5  # the rectangle's pixel boundaries
 
 
-def _rectangle_image() -> np.ndarray:
+def rectangle_image() -> np.ndarray:
     image = np.zeros((CAMERA.height, CAMERA.width, 3), np.uint8)
     image[70:150, 100:220] = 255
     return image
@@ -43,7 +43,7 @@ def _scan_rays(step_az_deg: float = 0.1, step_el_deg: float = 0.4) -> np.ndarray
     return np.stack([np.tan(az), np.tan(el), np.ones_like(az)], axis=-1).reshape(-1, 3)
 
 
-def _rectangle_points(z_far: float | None) -> tuple[np.ndarray, np.ndarray]:
+def rectangle_points(z_far: float | None) -> tuple[np.ndarray, np.ndarray]:
     """Points of the scene (camera frame) and the mask of those on the near rectangle; ``z_far=None``: no plane."""
     rays = _scan_rays()
     u = CAMERA.fx * rays[:, 0] + CAMERA.cx
@@ -99,18 +99,18 @@ def test_depth_edges_are_the_near_side_of_the_silhouette():
     """Exactly the near-rectangle points in its left and right boundary pixels, on every scan line, weighted by the
     clipped relative jump."""
     for z_far, weight in ((6.0, 1.0), (3.0, 0.5)):
-        points, near = _rectangle_points(z_far)
+        points, near = rectangle_points(z_far)
         uv, w = depth_discontinuities(points, CAMERA)
         np.testing.assert_allclose(w, weight, rtol=1e-6)
         np.testing.assert_array_equal(np.sort(uv, axis=0), _boundary_pixel_points(points[near]))
-    points, _ = _rectangle_points(2.4)  # a 20 % jump is below the default 30 %
+    points, _ = rectangle_points(2.4)  # a 20 % jump is below the default 30 %
     assert depth_discontinuities(points, CAMERA)[1].size == 0
 
 
 def test_depth_edges_against_no_return_and_not_at_the_image_border():
     """An object against the sky: its boundary points (beam lost beyond them) have weight 1; a plane that fills the
     view has no depth edge at the image border."""
-    points, _ = _rectangle_points(None)
+    points, _ = rectangle_points(None)
     uv, w = depth_discontinuities(points, CAMERA)
     assert np.all(w == 1.0)
     np.testing.assert_array_equal(np.sort(uv, axis=0), _boundary_pixel_points(points))
@@ -119,8 +119,8 @@ def test_depth_edges_against_no_return_and_not_at_the_image_border():
 
 
 def test_no_point_in_view_gives_nan():
-    edges = edge_map(_rectangle_image())
-    points, _ = _rectangle_points(6.0)
+    edges = edge_map(rectangle_image())
+    points, _ = rectangle_points(6.0)
     behind = points * np.array([1.0, 1.0, -1.0])
     uv, w = depth_discontinuities(behind, CAMERA)
     assert uv.shape == (0, 2) and w.shape == (0,)
@@ -149,8 +149,8 @@ def _axis_perturbations() -> list[tuple[str, np.ndarray]]:
 
 
 def test_true_extrinsic_beats_every_perturbation_on_the_rectangle_scene():
-    edges = edge_map(_rectangle_image())
-    points, _ = _rectangle_points(6.0)
+    edges = edge_map(rectangle_image())
+    points, _ = rectangle_points(6.0)
     true = alignment_score(edges, points, CAMERA)
     assert true > 0.8
     worse = {name: alignment_score(edges, transform_points(H, points), CAMERA) for name, H in _axis_perturbations()}

@@ -19,7 +19,7 @@ RELLIS_D = [-0.134313, -0.025905, 0.002181, 0.00084, 0.0]
 EXAMPLE = Path("rellis3d/utils/example")
 
 
-def _random_rigid(rng: np.random.Generator) -> np.ndarray:
+def random_rigid(rng: np.random.Generator) -> np.ndarray:
     return make_transform(euler_xyz_to_matrix(*rng.uniform(-np.pi, np.pi, 3)), rng.normal(0, 2, 3))
 
 
@@ -61,7 +61,7 @@ def test_camera_info_round_trip(tmp_path, rng):
 def test_transforms_yaml_round_trip(tmp_path, rng):
     p = tmp_path / "transforms.yaml"
     for _ in range(20):
-        T = _random_rigid(rng)
+        T = random_rigid(rng)
         rf.write_transforms_yaml(p, T)
         np.testing.assert_allclose(rf.read_transforms_yaml(p), T, rtol=0, atol=1e-12)
     T = make_transform(euler_xyz_to_matrix(1e-7, 0, 0), [1e-05, -3e-20, 1e17])  # exponent floats stay floats
@@ -78,7 +78,7 @@ def test_transforms_yaml_round_trip(tmp_path, rng):
 
 
 def test_transforms_yaml_textual_style(tmp_path, rng):
-    rf.write_transforms_yaml(tmp_path / "t.yaml", _random_rigid(rng))
+    rf.write_transforms_yaml(tmp_path / "t.yaml", random_rigid(rng))
     skeleton = re.sub(r": -?[0-9][0-9.e+-]*\n", ": N\n", (tmp_path / "t.yaml").read_text())
     assert skeleton == (
         "os1_cloud_node-pylon_camera_node:\n  q:\n    w: N\n    x: N\n    y: N\n    z: N\n"
@@ -97,7 +97,7 @@ def test_calib_and_poses_round_trip(tmp_path, rng):
     back = rf.read_calib_txt(tmp_path / "c2.txt")
     for k in custom:
         np.testing.assert_array_equal(back[k], custom[k])
-    poses = np.stack([_random_rigid(rng) for _ in range(30)])
+    poses = np.stack([random_rigid(rng) for _ in range(30)])
     rf.write_poses_txt(tmp_path / "poses.txt", poses)
     assert len((tmp_path / "poses.txt").read_text().splitlines()) == 30
     np.testing.assert_array_equal(rf.read_poses_txt(tmp_path / "poses.txt"), poses)

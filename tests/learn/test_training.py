@@ -251,7 +251,7 @@ def test_an_scl_step_composes_b3_inputs_in_a_range_and_b2_in_a_phase() -> None:
     from pipeline.synth.rig import rellis_camera
     from pipeline.learn.training import FrameSet, StepNetwork, training_step
 
-    config = load_config(Path(__file__).resolve().parents[1] / "configs" / "tiny.yaml",
+    config = load_config(Path(__file__).resolve().parents[2] / "configs" / "tiny.yaml",
                          ["precompute.input_height=32", "precompute.input_width=48", "train.scl_batch_size=2"])
     seen = []
 

@@ -22,7 +22,7 @@ def _perturbation(xi: np.ndarray) -> np.ndarray:
     return make_transform(so3_exp(np.asarray(xi[3:])), xi[:3])
 
 
-def _random_rigid(rng: np.random.Generator) -> np.ndarray:
+def random_rigid(rng: np.random.Generator) -> np.ndarray:
     return make_transform(euler_xyz_to_matrix(*rng.uniform(-np.pi, np.pi, 3)), rng.normal(0, 1, 3))
 
 
@@ -110,7 +110,7 @@ def test_change_of_lidar_frame_moves_the_result_exactly(rng):
     transforms, _ = _with_outliers(rng)
     base = robust_mean_se3(transforms)
     for _ in range(3):
-        G = _random_rigid(rng)
+        G = random_rigid(rng)
         moved = robust_mean_se3(transforms @ G)
         np.testing.assert_allclose(moved.T, base.T @ G, atol=1e-9)
         np.testing.assert_array_equal(moved.inliers, base.inliers)

@@ -32,11 +32,11 @@ K = np.array([[721.5377, 0.0, 609.5593], [0.0, 721.5377, 172.854], [0.0, 0.0, 1.
 D = np.array([-0.3691481, 0.1968681, 0.00135370, 0.00056720, -0.0681100])
 
 
-def _random_rigid(rng: np.random.Generator) -> np.ndarray:
+def random_rigid(rng: np.random.Generator) -> np.ndarray:
     return make_transform(euler_xyz_to_matrix(*rng.uniform(-np.pi, np.pi, 3)), rng.uniform(-3, 3, 3))
 
 
-def _random_points(rng: np.random.Generator, dtype: np.dtype, n: int) -> np.ndarray:
+def random_points(rng: np.random.Generator, dtype: np.dtype, n: int) -> np.ndarray:
     pts = np.zeros(n, dtype)
     for name in dtype.names:
         field = dtype[name]
@@ -58,11 +58,11 @@ def drive(tmp_path, rng, request):
     """A drive with 2 TF pairs, 3 camera frames (info + jpeg + png + bgr8 + mono8 each), 3 Velodyne
     clouds and 2 organised Ouster clouds."""
     compression = getattr(request, "param", "zstd")
-    T_base_lidar, T_base_cam = _random_rigid(rng), _random_rigid(rng)
+    T_base_lidar, T_base_cam = random_rigid(rng), random_rigid(rng)
     images = [_smooth_image(rng) for _ in range(3)]
-    velo = [_random_points(rng, VELODYNE_XYZIRT, 500) for _ in range(3)]
+    velo = [random_points(rng, VELODYNE_XYZIRT, 500) for _ in range(3)]
     velo[1]["x"][::7] = np.nan  # not dense
-    ouster = [_random_points(rng, OUSTER_POINT, 16 * 32) for _ in range(2)]
+    ouster = [random_points(rng, OUSTER_POINT, 16 * 32) for _ in range(2)]
     stamps = {
         "cam": [T0 + i * 33_333_333 for i in range(3)],
         "velo": [T0 + 5 + i * 100_000_000 for i in range(3)],
@@ -206,7 +206,7 @@ def test_negative_stamp_decodes_with_embedded_int32_time(tmp_path):
 
 def test_transform_msg_round_trip_and_validation(rng):
     for _ in range(20):
-        T = _random_rigid(rng)
+        T = random_rigid(rng)
         msg = rigid_to_transform_msg(T)
         assert msg["rotation"]["w"] >= 0
         np.testing.assert_allclose(transform_msg_to_rigid(msg), T, rtol=0, atol=1e-12)
