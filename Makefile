@@ -1,5 +1,5 @@
 # The two commands of the README: `make demo` (the whole pipeline on the tiny synthetic config) and
-# `make test` (the test suite). Both create .venv when it is missing.
+# `make test` (ruff, then the test suite). Both create .venv when it is missing.
 
 PYTHON ?= python3
 VENV ?= .venv
@@ -20,6 +20,7 @@ demo: $(VENV)/.installed
 	$(BIN)/calibpipe --config configs/tiny.yaml --workdir $(WORKDIR) demo
 
 test: $(VENV)/.installed
+	$(BIN)/ruff check .
 	$(BIN)/python -m pytest $(PYTEST_ARGS)
 
 bench: $(VENV)/.installed

@@ -133,7 +133,9 @@ class PrecomputeConfig:
     subsample_rate: Literal[1, 2, 4, 8] = 1  # keep every k-th point (or beam) of each scan
     subsample_mode: Literal["point", "ring"] = "point"  # uniform point subsampling or every k-th beam
     max_depth_m: float = _field(80.0, POSITIVE)  # depth normalisation: value = z / max_depth_m (LCCNet: 80)
-    cull_margin_deg: float = _field(5.0, NON_NEGATIVE)  # extra cone angle kept around the view (see pipeline/data/precompute.py)
+    cull_margin_deg: float = _field(
+        5.0, NON_NEGATIVE
+    )  # extra cone angle kept around the view (see pipeline/data/precompute.py)
     eval_seed: int = _field(1, NON_NEGATIVE)  # seed of the fixed validation/test perturbations
 
 
@@ -220,15 +222,23 @@ class CalibrateConfig:
     pair_tolerance_ms: float = _field(25.0, POSITIVE)  # max |image stamp - scan stamp| of a scan-image pair, ms
     max_frames: int = _field(100, POSITIVE)  # pairs used per drive at most, taken evenly over the drive
     min_frames: int = _field(5, POSITIVE)  # a drive with fewer usable pairs is an error
-    min_points_in_view: int = _field(200, NON_NEGATIVE)  # skip pairs with fewer LiDAR points in the image (initial guess)
+    min_points_in_view: int = _field(
+        200, NON_NEGATIVE
+    )  # skip pairs with fewer LiDAR points in the image (initial guess)
     batch_size: int = _field(16, POSITIVE)  # frames per forward pass of the chain
-    outlier_sigmas: float = _field(3.0, POSITIVE)  # per-frame estimates farther than this many robust sigmas are outliers
+    outlier_sigmas: float = _field(
+        3.0, POSITIVE
+    )  # per-frame estimates farther than this many robust sigmas are outliers
     min_score_gain: float = _field(0.0, NON_NEGATIVE)  # a refinement must raise the mean edge score by more than this
     min_score_t: float = _field(3.0, NON_NEGATIVE)  # ... with a paired t-statistic over the frames of at least this
-    min_axis_gain: float = _field(0.1, FRACTION)  # a model moves an axis only if its validation error there is this fraction below no correction
+    min_axis_gain: float = _field(
+        0.1, FRACTION
+    )  # a model moves an axis only if its validation error there is this fraction below no correction
     start_stage: str | None = None  # range whose model starts the chain (wider ones left out); null = the widest
     jobs: int = _field(1, POSITIVE)  # drives calibrated in parallel (--jobs)
-    backend: str = "loky"  # joblib backend of the batch (loky, multiprocessing, threading, or a registered dask/ray one)
+    backend: str = (
+        "loky"  # joblib backend of the batch (loky, multiprocessing, threading, or a registered dask/ray one)
+    )
     threads: int = _field(0, NON_NEGATIVE)  # torch CPU threads per drive (0 = torch's default)
     device: Literal["auto", "cpu", "cuda"] = "auto"  # where the chain runs; auto = CUDA when available
 
@@ -470,7 +480,9 @@ class _YamlLoader(yaml.SafeLoader):
 
 
 _YamlLoader.yaml_implicit_resolvers = {
-    first: [(tag, regexp) for tag, regexp in resolvers if tag not in ("tag:yaml.org,2002:int", "tag:yaml.org,2002:float")]
+    first: [
+        (tag, regexp) for tag, regexp in resolvers if tag not in ("tag:yaml.org,2002:int", "tag:yaml.org,2002:float")
+    ]
     for first, resolvers in yaml.SafeLoader.yaml_implicit_resolvers.items()
 }
 _YamlLoader.add_implicit_resolver("tag:yaml.org,2002:int", re.compile(r"^[-+]?(0|[1-9][0-9_]*)$"), list("-+0123456789"))

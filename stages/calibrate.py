@@ -15,8 +15,8 @@ from __future__ import annotations
 from pathlib import Path
 
 from pipeline.calibrate.batch import calibrate_batch
-from pipeline.calibrate.user_inputs import DriveOptions
 from pipeline.calibrate.truth import truth_metrics, truth_row
+from pipeline.calibrate.user_inputs import DriveOptions
 from pipeline.config import Config, to_plain
 from pipeline.core.atomic_files import write_json_atomic
 from pipeline.errors import StageError

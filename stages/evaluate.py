@@ -35,9 +35,12 @@ def run(stage: StageRun) -> dict:
     (stage.out_dir / "metrics.json").write_text(json.dumps(metrics, indent=1))
     (stage.out_dir / "table.md").write_text(render_tables(metrics))
     final, baseline = metrics["chain"][f"after_{config.stages[-1].name}"], metrics["chain"]["baseline"]
-    return {"chain_mean_translation_cm": final["mean_translation_cm"], "chain_mean_rotation_deg": final["mean_rotation_deg"],
-            "baseline_mean_translation_cm": baseline["mean_translation_cm"],
-            "baseline_mean_rotation_deg": baseline["mean_rotation_deg"]}
+    return {
+        "chain_mean_translation_cm": final["mean_translation_cm"],
+        "chain_mean_rotation_deg": final["mean_rotation_deg"],
+        "baseline_mean_translation_cm": baseline["mean_translation_cm"],
+        "baseline_mean_rotation_deg": baseline["mean_rotation_deg"],
+    }
 
 
 def specs(config: Config) -> list[StageSpec]:

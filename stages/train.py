@@ -2,7 +2,8 @@
 
 Each range is its own cache entry (``<workdir>/train/<key>/``) keyed by that range, ``model``, ``scl``, ``train``
 (except ``train.threads``; with SCL off, ``scl`` is only ``enabled`` and ``train.scl_batch_size`` is left out, since
-neither changes what is trained) and its upstream keys: ``precompute`` (and so everything before it), ``ingest`` (the native
+neither changes what is trained) and its upstream keys: ``precompute`` (and so everything before it), ``ingest`` (the
+native
 cameras), and, with ``train.init_from_previous``, the previous (wider) range, whose weights it starts from. With
 ``train.init_weights`` the first range starts from that ``model.pt`` instead of fresh weights (fine-tuning, or a
 curriculum across configs); the file's SHA-256 joins that range's key, and a file whose weights do not fit the
@@ -11,7 +12,8 @@ trains a network on offsets alone (no rotation; some axes only with ``translatio
 the first range starts from the last phase; no phase is part of the chain (docs/results.md: without rotation the
 sideways offset learns, with the height left out the forward one, and with ``model.decoder_context: lidar`` the first
 range keeps them).
-Outputs: ``model.pt`` (weights, range, key, architecture, network input), ``metrics.jsonl`` (one line per epoch), ``curves.png`` (the losses
+Outputs: ``model.pt`` (weights, range, key, architecture, network input), ``metrics.jsonl`` (one line per epoch),
+``curves.png`` (the losses
 per epoch) and ``checkpoint.pt`` (written
 atomically every epoch; an interrupted training resumes from it, also when the range was initialised from another).
 """

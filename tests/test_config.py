@@ -26,7 +26,9 @@ def test_paper_setup_is_the_default() -> None:
     assert (config.train.lr, config.train.weight_decay, config.train.batch_size) == (3e-4, 5e-6, 120)
 
 
-PIPELINE_CONFIGS = sorted(p.name for p in CONFIGS.glob("*.yaml") if p.name != "regression.yaml")  # that one holds limits
+PIPELINE_CONFIGS = sorted(
+    p.name for p in CONFIGS.glob("*.yaml") if p.name != "regression.yaml"
+)  # that one holds limits
 
 
 @pytest.mark.parametrize("name", PIPELINE_CONFIGS)
@@ -53,17 +55,31 @@ def test_dump_then_load_round_trips(tmp_path: Path) -> None:
         ({"scl": {"enabled": "yes please"}}, 'scl.enabled: expected true or false, got "yes please"'),
         ({"precompute": {"interpolation": "cubic"}}, 'precompute.interpolation: expected one of "none", "maxpool"'),
         ({"dataset": {"distortion": [1, 2]}}, "dataset.distortion: expected a list of 5 numbers, got [1, 2]"),
-        ({"stages": [{"name": "x", "max_rotation_deg": 0}]}, "stages.0.max_rotation_deg: expected a positive float, got 0"),
+        (
+            {"stages": [{"name": "x", "max_rotation_deg": 0}]},
+            "stages.0.max_rotation_deg: expected a positive float, got 0",
+        ),
         ({"train": 3}, "train: expected a mapping, got 3"),
         ({"train": {"dropout": 0.1}}, "train.dropout: unknown key"),
         ({"model": {"dropout": 1.5}}, "model.dropout: expected a float with 0 <= value <= 1, got 1.5"),
-        ({"train": {"pretrain": [{"translation_axes": ["x", "x"]}]}},
-         'train.pretrain.0.translation_axes: expected a non-empty list, no item twice, each one of "x", "y", "z", got ["x", "x"]'),
-        ({"stages": [{"name": "s", "translation_axes": []}]}, "stages.0.translation_axes: expected a non-empty list, no item twice"),
+        (
+            {"train": {"pretrain": [{"translation_axes": ["x", "x"]}]}},
+            'train.pretrain.0.translation_axes: expected a non-empty list, no item twice, each one of "x", "y", "z", '
+            'got ["x", "x"]',
+        ),
+        (
+            {"stages": [{"name": "s", "translation_axes": []}]},
+            "stages.0.translation_axes: expected a non-empty list, no item twice",
+        ),
         ({"train": {"pretrain": [{"epochs": 0}]}}, "train.pretrain.0.epochs: expected a positive integer, got 0"),
-        ({"stages": [{"name": "s", "lr_gamma": 0}]}, "stages.0.lr_gamma: expected a float with 0 < value <= 1 or null, got 0"),
-        ({"stages": [{"name": "s", "translation_axes": ["w"]}]},
-         'stages.0.translation_axes.0: expected one of "x", "y", "z", got "w"'),
+        (
+            {"stages": [{"name": "s", "lr_gamma": 0}]},
+            "stages.0.lr_gamma: expected a float with 0 < value <= 1 or null, got 0",
+        ),
+        (
+            {"stages": [{"name": "s", "translation_axes": ["w"]}]},
+            'stages.0.translation_axes.0: expected one of "x", "y", "z", got "w"',
+        ),
     ],
 )
 def test_invalid_values_name_the_key_and_what_was_expected(data: dict, message: str) -> None:
@@ -89,7 +105,12 @@ def test_file_errors_name_the_file(tmp_path: Path) -> None:
 
 
 def test_yaml_scalars_keep_sequence_names_and_read_exponents() -> None:
-    assert parse_yaml("a: 00001\nb: 3e-4\nc: 12\nd: [00000, 00004]") == {"a": "00001", "b": 3e-4, "c": 12, "d": ["00000", "00004"]}
+    assert parse_yaml("a: 00001\nb: 3e-4\nc: 12\nd: [00000, 00004]") == {
+        "a": "00001",
+        "b": 3e-4,
+        "c": 12,
+        "d": ["00000", "00004"],
+    }
     assert load_config(None, ["dataset.sequences=[00000,00003]"]).dataset.sequences == ("00000", "00003")
 
 

@@ -88,7 +88,7 @@ def test_no_module_imports_a_higher_layer_and_no_stage_imports_click():
 
 @pytest.mark.parametrize("argv", [["--help"], ["train", "--help"], ["calibrate", "--help"]])
 def test_help_loads_no_torch(argv):
-    code = ("import sys\nfrom pipeline.cli import main\ntry:\n    main(%r)\nexcept SystemExit:\n    pass\n"
-            "print('torch' in sys.modules, 'zarr' in sys.modules, 'cv2' in sys.modules)" % argv)
+    code = (f"import sys\nfrom pipeline.cli import main\ntry:\n    main({argv!r})\nexcept SystemExit:\n    pass\n"
+            "print('torch' in sys.modules, 'zarr' in sys.modules, 'cv2' in sys.modules)")
     result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT, check=True)
     assert result.stdout.strip().splitlines()[-1] == "False False False"

@@ -21,14 +21,14 @@ from pathlib import Path
 import torch
 from joblib import Parallel, delayed
 
-from pipeline.core.atomic_files import write_json_atomic
-from pipeline.calibrate.drive import calibrate_drive
-from pipeline.calibrate.user_inputs import CalibrationError, DriveOptions
-from pipeline.core.device import device_for
-from pipeline.calibrate.report import SCHEMA_VERSION
-from pipeline.config import CalibrateConfig
-from pipeline.errors import CalibpipeError
 from pipeline.calibrate.chain import ModelChain
+from pipeline.calibrate.drive import calibrate_drive
+from pipeline.calibrate.report import SCHEMA_VERSION
+from pipeline.calibrate.user_inputs import CalibrationError, DriveOptions
+from pipeline.config import CalibrateConfig
+from pipeline.core.atomic_files import write_json_atomic
+from pipeline.core.device import device_for
+from pipeline.errors import CalibpipeError
 from pipeline.learn.model_file import load_model
 
 __all__ = ["expand_drives", "report_paths", "calibrate_one", "calibrate_batch"]
@@ -99,10 +99,14 @@ def calibrate_batch(drives: list[Path], out_dir: Path, model_files: list[Path], 
     for row in rows:
         if "report" in row:
             row["report"] = str(Path(row["report"]).relative_to(out_dir))
-    summary = {"schema_version": SCHEMA_VERSION, "drives": len(rows),
-               "succeeded": sum(r["status"] == "ok" for r in rows), "failed": sum(r["status"] == "failed" for r in rows),
-               "accepted": sum(bool(r.get("accepted")) for r in rows),
-               "results": [{k: v for k, v in r.items() if k != "traceback"} for r in rows]}
+    summary = {
+        "schema_version": SCHEMA_VERSION,
+        "drives": len(rows),
+        "succeeded": sum(r["status"] == "ok" for r in rows),
+        "failed": sum(r["status"] == "failed" for r in rows),
+        "accepted": sum(bool(r.get("accepted")) for r in rows),
+        "results": [{k: v for k, v in r.items() if k != "traceback"} for r in rows],
+    }
     out_dir.mkdir(parents=True, exist_ok=True)
     write_json_atomic(out_dir / "summary.json", summary)
     summary["tracebacks"] = [r["traceback"] for r in rows if "traceback" in r]

@@ -25,9 +25,9 @@ import numpy as np
 import torch
 
 from pipeline.core.camera import PinholeCamera
+from pipeline.data.precompute import resize_rgb
 from pipeline.learn.evaluation import chain
 from pipeline.learn.model_file import AXES, ModelFileError, TrainedModel
-from pipeline.data.precompute import resize_rgb
 
 
 class ModelChain:

@@ -24,7 +24,8 @@ decaying with distance (a smooth, bounded version of Levinson–Thrun's inverse 
 
 Depth edges (:func:`depth_discontinuities`), Levinson–Thrun's comparison of a point with its neighbours along the
 scan line, moved to the image so that it needs no ring indices: the points in view are z-buffered into a sparse
-depth image (camera z of the nearest point per pixel, 0 where empty: the rule of :func:`pipeline.core.depth.depth_image`,
+depth image (camera z of the nearest point per pixel, 0 where empty: the rule of
+:func:`pipeline.core.depth.depth_image`,
 done here in NumPy on the pixels :meth:`PinholeCamera.project` already gave, without a second projection and
 without torch's thread pool, which costs more than the work on a frame's few thousand points), max-filtered over
 ``+-band_deg`` vertically (LiDAR scan lines are nearly horizontal in the image; the band follows a slightly tilted
@@ -53,7 +54,7 @@ are angles converted with the camera's focal lengths, so the depth-edge test doe
 
 from __future__ import annotations
 
-from typing import Sequence
+from collections.abc import Sequence
 
 import cv2
 import numpy as np

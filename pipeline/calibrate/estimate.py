@@ -32,8 +32,10 @@ def estimate(selection: DriveSelection, chain: ModelChain, settings: CalibrateCo
     warnings = []
     held = chain.held_axes
     if held:
-        warnings.append(f"no model of the chain learned {', '.join(held)} on its validation set (calibrate.min_axis_gain "
-                        f"= {settings.min_axis_gain:g}); {'they keep' if len(held) > 1 else 'it keeps'} the initial guess")
+        warnings.append(
+            f"no model of the chain learned {', '.join(held)} on its validation set (calibrate.min_axis_gain "
+            f"= {settings.min_axis_gain:g}); {'they keep' if len(held) > 1 else 'it keeps'} the initial guess"
+        )
     per_frame = chain.refine(selection.images, selection.clouds_xyz, selection.camera, selection.T_initial,
                              settings.batch_size)
     mean = robust_mean_se3(per_frame, outlier_sigmas=settings.outlier_sigmas)

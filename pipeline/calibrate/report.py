@@ -21,7 +21,6 @@ from pipeline.calibrate.chain import ModelChain
 from pipeline.calibrate.estimate import ChainEstimate
 from pipeline.calibrate.gate import GateDecision
 from pipeline.calibrate.selection import DriveSelection
-
 from pipeline.core.geometry import (
     describe_transform,
     invert_transform,
@@ -89,38 +88,72 @@ def build_report(drive: Path, s: DriveSelection, chain: ModelChain, chain_estima
     return {
         "schema_version": SCHEMA_VERSION,
         "calibpipe_version": metadata.version("calibpipe"),
-        "drive": {"path": str(drive), "size_bytes": inventory.size_bytes, "profile": inventory.profile,
-                  "duration_s": inventory.duration_s, "start_ns": inventory.start_ns, "end_ns": inventory.end_ns,
-                  "truncated": inventory.truncated,
-                  "topics": [{"topic": t.topic, "schema": t.schema, "encoding": t.message_encoding, "count": t.count}
-                             for t in inventory.topics],
-                  "lidar_topic": s.lidar_topic, "image_topic": s.image_topic, "lidar_frame": s.lidar_frame,
-                  "camera_frame": s.camera_frame},
-        "frames": {"scans": len(s.scan_stamps), "images": len(s.image_stamps), "pairs": len(s.pairs),
-                   "used": len(s.used),
-                   "rejected": {"unpaired_scans": s.pairs.unpaired_scans, "too_few_points_in_view": int(s.too_few_points),
-                                "not_selected": int(len(s.candidates) - len(s.chosen)),
-                                "images_not_decoded": int(s.undecodable), "outliers": int((~estimate.inliers).sum())},
-                   "pairing_clock": s.pairs.clock,
-                   "time_offset_ms": {"median": float(np.median(offsets_ms)), "max": float(offsets_ms.max())},
-                   "per_frame": [{"scan": int(s.pairs.scans[row]), "image": int(s.pairs.images[row]),
-                                  "stamp_ns": int(s.scan_stamps[int(s.pairs.scans[row])].stamp_ns),
-                                  "points_in_view": int(s.in_view[row]), "inlier": bool(estimate.inliers[j]),
-                                  "correction": correction_section(s.T_initial, chain_estimate.per_frame[j])}
-                                 for j, row in enumerate(used)]},
+        "drive": {
+            "path": str(drive),
+            "size_bytes": inventory.size_bytes,
+            "profile": inventory.profile,
+            "duration_s": inventory.duration_s,
+            "start_ns": inventory.start_ns,
+            "end_ns": inventory.end_ns,
+            "truncated": inventory.truncated,
+            "topics": [
+                {"topic": t.topic, "schema": t.schema, "encoding": t.message_encoding, "count": t.count}
+                for t in inventory.topics
+            ],
+            "lidar_topic": s.lidar_topic,
+            "image_topic": s.image_topic,
+            "lidar_frame": s.lidar_frame,
+            "camera_frame": s.camera_frame,
+        },
+        "frames": {
+            "scans": len(s.scan_stamps),
+            "images": len(s.image_stamps),
+            "pairs": len(s.pairs),
+            "used": len(s.used),
+            "rejected": {
+                "unpaired_scans": s.pairs.unpaired_scans,
+                "too_few_points_in_view": int(s.too_few_points),
+                "not_selected": int(len(s.candidates) - len(s.chosen)),
+                "images_not_decoded": int(s.undecodable),
+                "outliers": int((~estimate.inliers).sum()),
+            },
+            "pairing_clock": s.pairs.clock,
+            "time_offset_ms": {"median": float(np.median(offsets_ms)), "max": float(offsets_ms.max())},
+            "per_frame": [
+                {
+                    "scan": int(s.pairs.scans[row]),
+                    "image": int(s.pairs.images[row]),
+                    "stamp_ns": int(s.scan_stamps[int(s.pairs.scans[row])].stamp_ns),
+                    "points_in_view": int(s.in_view[row]),
+                    "inlier": bool(estimate.inliers[j]),
+                    "correction": correction_section(s.T_initial, chain_estimate.per_frame[j]),
+                }
+                for j, row in enumerate(used)
+            ],
+        },
         "camera": s.camera_section,
         "initial": {"T_cam_lidar": s.T_initial.tolist(), **s.initial_section},
         "result": {**result_section(T_result), "refined": gate.choice},
         "correction": correction_section(s.T_initial, T_result),
-        "uncertainty": {"spread_translation_cm": [None if axis in held else _finite(v)
-                                                  for axis, v in zip(AXES[:3], estimate.spread_translation_cm)],
-                        "spread_rotation_deg": [None if axis in held else _finite(v)
-                                                for axis, v in zip(AXES[3:], estimate.spread_rotation_deg)],
-                        "held_axes": held, "inlier_fraction": estimate.inlier_fraction, "frames": len(s.used)},
-        "quality": {"metric": "edge alignment (LiDAR depth edges on image edges; higher is better)",
-                    "before": _finite(gate.before), "after": _finite(gate.after), "accepted": gate.choice is not None,
-                    "candidates": {name: {k: _finite(v) for k, v in c.items()} for name, c in gate.candidates.items()},
-                    "proposed_correction": correction_section(s.T_initial, estimate.T)},
+        "uncertainty": {
+            "spread_translation_cm": [
+                None if axis in held else _finite(v) for axis, v in zip(AXES[:3], estimate.spread_translation_cm)
+            ],
+            "spread_rotation_deg": [
+                None if axis in held else _finite(v) for axis, v in zip(AXES[3:], estimate.spread_rotation_deg)
+            ],
+            "held_axes": held,
+            "inlier_fraction": estimate.inlier_fraction,
+            "frames": len(s.used),
+        },
+        "quality": {
+            "metric": "edge alignment (LiDAR depth edges on image edges; higher is better)",
+            "before": _finite(gate.before),
+            "after": _finite(gate.after),
+            "accepted": gate.choice is not None,
+            "candidates": {name: {k: _finite(v) for k, v in c.items()} for name, c in gate.candidates.items()},
+            "proposed_correction": correction_section(s.T_initial, estimate.T),
+        },
         "models": chain.describe(),
         "ros": ros_snippets(s.T_parent_lidar @ invert_transform(T_result), s.parent, s.camera_frame),
         "overlays": overlays,

@@ -23,7 +23,7 @@ from pipeline.calibrate.user_inputs import CalibrationError, DriveOptions, read_
 from pipeline.config import CalibrateConfig
 from pipeline.core.camera import PinholeCamera
 from pipeline.core.geometry import transform_points
-from pipeline.io.mcap_reader import DriveError, DriveReader, DriveInventory, Stamp
+from pipeline.io.mcap_reader import DriveError, DriveInventory, DriveReader, Stamp
 from pipeline.io.tf_tree import lookup, normalise_frame
 
 
@@ -122,9 +122,11 @@ def _pairs(reader: DriveReader, lidar_topic: str, image_topic: str, settings: Ca
         scan_t = np.array([s.stamp_ns if pairs.clock == "header.stamp" else s.log_time_ns for s in scans])
         image_t = np.sort([s.stamp_ns if pairs.clock == "header.stamp" else s.log_time_ns for s in images])
         nearest = np.abs(image_t[np.clip(np.searchsorted(image_t, scan_t), 0, len(image_t) - 1)] - scan_t).min()
-        raise CalibrationError(f"{path}: no scan on {lidar_topic} has a camera frame on {image_topic} within "
-                               f"{settings.pair_tolerance_ms:g} ms ({pairs.clock}; the nearest is {nearest / 1e6:.1f} ms "
-                               "away); raise calibrate.pair_tolerance_ms if the clocks are known to be offset")
+        raise CalibrationError(
+            f"{path}: no scan on {lidar_topic} has a camera frame on {image_topic} within "
+            f"{settings.pair_tolerance_ms:g} ms ({pairs.clock}; the nearest is {nearest / 1e6:.1f} ms "
+            "away); raise calibrate.pair_tolerance_ms if the clocks are known to be offset"
+        )
     return pairs, scans, images
 
 
@@ -139,7 +141,9 @@ def select_frames(drive: Path, settings: CalibrateConfig, options: DriveOptions)
         pairs, scan_stamps, image_stamps = _pairs(reader, lidar_topic, image_topic, settings, warnings)
         lidar_frame = scan_stamps[0].frame_id
         camera_frame = camera_section.get("frame_id") or image_stamps[0].frame_id
-        T_initial, initial_section, parent, T_parent_lidar = _initial(reader, options, camera_frame, lidar_frame, warnings)
+        T_initial, initial_section, parent, T_parent_lidar = _initial(
+            reader, options, camera_frame, lidar_frame, warnings
+        )
 
         in_view = np.array([_points_in_view(camera, T_initial, cloud.xyz)
                             for cloud in reader.clouds(lidar_topic, pairs.scans.tolist())], dtype=np.int64)
@@ -170,5 +174,6 @@ def _check_usable(drive: Path, s: DriveSelection, settings: CalibrateConfig) -> 
         raise CalibrationError(
             f"{drive}: only {len(s.used)} usable scan-image pairs, fewer than calibrate.min_frames = "
             f"{settings.min_frames} ({len(s.scan_stamps)} scans, {len(s.pairs)} paired within "
-            f"{settings.pair_tolerance_ms:g} ms, {s.too_few_points} with fewer than {settings.min_points_in_view} points "
-            f"in view, {s.undecodable} images that do not decode)")
+            f"{settings.pair_tolerance_ms:g} ms, {s.too_few_points} with fewer than {settings.min_points_in_view} "
+            f"points in view, {s.undecodable} images that do not decode)"
+        )

@@ -19,7 +19,10 @@ from pipeline.learn.model_file import AXES
 def axis_errors(T_estimate: np.ndarray, T_true: np.ndarray) -> dict:
     """``{"translation_cm": [x, y, z], "rotation_deg": [roll, pitch, yaw]}`` of ``T_estimate`` against ``T_true``."""
     E = T_estimate @ invert_transform(T_true)
-    return {"translation_cm": (E[:3, 3] * 100).tolist(), "rotation_deg": np.rad2deg(matrix_to_euler_xyz(E[:3, :3])).tolist()}
+    return {
+        "translation_cm": (E[:3, 3] * 100).tolist(),
+        "rotation_deg": np.rad2deg(matrix_to_euler_xyz(E[:3, :3])).tolist(),
+    }
 
 
 def truth_row(report_path: Path, truth_path: Path) -> dict:
@@ -34,10 +37,22 @@ def truth_row(report_path: Path, truth_path: Path) -> dict:
     spreads = u["spread_translation_cm"] + u["spread_rotation_deg"]  # null on a held axis (and where undefined)
     covered = all(spread is not None and error <= 3 * spread
                   for axis, error, spread in zip(AXES, errors, spreads) if axis not in u["held_axes"])
-    return {"drive": truth["drive"], "initial_error": initial, "final_error": final, "accepted": report["quality"]["accepted"],
-            "held_axes": u["held_axes"], "spread_covers_final_error_3sigma": covered,
-            "initial_mean_abs": [float(np.mean(np.abs(initial["translation_cm"]))), float(np.mean(np.abs(initial["rotation_deg"])))],
-            "final_mean_abs": [float(np.mean(np.abs(final["translation_cm"]))), float(np.mean(np.abs(final["rotation_deg"])))]}
+    return {
+        "drive": truth["drive"],
+        "initial_error": initial,
+        "final_error": final,
+        "accepted": report["quality"]["accepted"],
+        "held_axes": u["held_axes"],
+        "spread_covers_final_error_3sigma": covered,
+        "initial_mean_abs": [
+            float(np.mean(np.abs(initial["translation_cm"]))),
+            float(np.mean(np.abs(initial["rotation_deg"]))),
+        ],
+        "final_mean_abs": [
+            float(np.mean(np.abs(final["translation_cm"]))),
+            float(np.mean(np.abs(final["rotation_deg"]))),
+        ],
+    }
 
 
 def truth_metrics(rows: list[dict], accepted: int) -> dict:

@@ -37,11 +37,19 @@ import numpy as np
 import yaml
 
 from pipeline.core.camera import PinholeCamera, plumb_bob_coefficients
-from pipeline.errors import InputError
 from pipeline.core.geometry import invert_transform, make_transform, quaternion_xyzw_to_matrix
+from pipeline.errors import InputError
 
-__all__ = ["CalibrationError", "CalibrationInputError", "DriveOptions", "InitialGuessError", "IntrinsicsError", "camera_from_parameters",
-           "read_initial_guess", "read_intrinsics"]
+__all__ = [
+    "CalibrationError",
+    "CalibrationInputError",
+    "DriveOptions",
+    "InitialGuessError",
+    "IntrinsicsError",
+    "camera_from_parameters",
+    "read_initial_guess",
+    "read_intrinsics",
+]
 
 _RIGID_TOL = 1e-6
 FORMS = "T_cam_lidar (4x4), T_lidar_cam (4x4), translation + quaternion_xyzw, or a calibpipe report.json"
@@ -168,7 +176,13 @@ def read_intrinsics(path: str | Path) -> PinholeCamera:
     if "camera_matrix" in data:
         coefficients = data.get("distortion_coefficients")
         D = coefficients.get("data") if isinstance(coefficients, dict) else coefficients
-        return camera_from_parameters(_data(data, "camera_matrix", where), D, data.get("image_width"), data.get("image_height"),
-                                      str(data.get("distortion_model", "plumb_bob")), where)
+        return camera_from_parameters(
+            _data(data, "camera_matrix", where),
+            D,
+            data.get("image_width"),
+            data.get("image_height"),
+            str(data.get("distortion_model", "plumb_bob")),
+            where,
+        )
     return camera_from_parameters(_data(data, "K", where), data.get("D"), data.get("width"), data.get("height"),
                                   str(data.get("distortion_model", "plumb_bob")), where)

@@ -84,14 +84,22 @@ def check_ranges(session: Session, names: tuple[str, ...]) -> list[str]:
 
 
 @click.group(context_settings={"help_option_names": ["-h", "--help"], "max_content_width": 100})
-@click.option("--config", "config_path", metavar="FILE", help="YAML config file or built-in name (default: the paper's setup).")
-@click.option("--set", "overrides", multiple=True, metavar="KEY=VALUE", help="Override a config field, e.g. --set train.lr=1e-4.")
-@click.option("--workdir", default=DEFAULT_WORKDIR, show_default=True, metavar="DIR", help="Where stage outputs are cached.")
+@click.option(
+    "--config", "config_path", metavar="FILE", help="YAML config file or built-in name (default: the paper's setup)."
+)
+@click.option(
+    "--set", "overrides", multiple=True, metavar="KEY=VALUE", help="Override a config field, e.g. --set train.lr=1e-4."
+)
+@click.option(
+    "--workdir", default=DEFAULT_WORKDIR, show_default=True, metavar="DIR", help="Where stage outputs are cached."
+)
 @click.option("-v", "--verbose", is_flag=True, help="Debug logging and tracebacks on errors.")
 @click.option("-q", "--quiet", is_flag=True, help="No progress bars and fewer messages (for CI logs).")
 @click.version_option(package_name="calibpipe")
 @click.pass_context
-def cli(ctx: click.Context, config_path: str | None, overrides: tuple[str, ...], workdir: str, verbose: bool, quiet: bool) -> None:
+def cli(
+    ctx: click.Context, config_path: str | None, overrides: tuple[str, ...], workdir: str, verbose: bool, quiet: bool
+) -> None:
     """Targetless LiDAR-camera calibration for low-resolution LiDAR: dataset prep, training, batch calibration."""
     global _verbose
     _verbose = verbose

@@ -47,16 +47,29 @@ def _print_summary(summary: dict, out_dir: Path) -> None:
 @click.option("--out", type=click.Path(dir_okay=False, path_type=Path), help="Report file of a single drive.")
 @click.option("--out-dir", type=click.Path(file_okay=False, path_type=Path),
               help="Folder for one report per drive and summary.json (several drives).")
-@click.option("--models", type=click.Path(path_type=Path), help="Folder of model.pt files instead of this config's train stages.")
-@click.option("--initial", type=click.Path(dir_okay=False, path_type=Path), help="Initial T_cam_lidar (YAML/JSON) instead of /tf_static.")
-@click.option("--intrinsics", type=click.Path(dir_okay=False, path_type=Path), help="Camera intrinsics (YAML/JSON) instead of CameraInfo.")
+@click.option(
+    "--models", type=click.Path(path_type=Path), help="Folder of model.pt files instead of this config's train stages."
+)
+@click.option(
+    "--initial",
+    type=click.Path(dir_okay=False, path_type=Path),
+    help="Initial T_cam_lidar (YAML/JSON) instead of /tf_static.",
+)
+@click.option(
+    "--intrinsics",
+    type=click.Path(dir_okay=False, path_type=Path),
+    help="Camera intrinsics (YAML/JSON) instead of CameraInfo.",
+)
 @click.option("--lidar-topic", help="PointCloud2 topic, when the drive has several.")
 @click.option("--image-topic", help="Image or CompressedImage topic, when the drive has several.")
 @click.option("--camera-info-topic", help="CameraInfo topic, when the drive has several.")
 @click.option("--jobs", type=click.IntRange(min=1), help="Drives calibrated in parallel (calibrate.jobs).")
 @click.option("--backend", help="joblib backend of the batch (calibrate.backend), e.g. loky, threading, dask.")
-@click.option("--start-stage", metavar="NAME",
-              help="Start the chain at this range's model (calibrate.start_stage), for an initial guess known to be closer.")
+@click.option(
+    "--start-stage",
+    metavar="NAME",
+    help="Start the chain at this range's model (calibrate.start_stage), for an initial guess known to be closer.",
+)
 @click.pass_obj
 def calibrate_command(session: Session, drives: tuple[str, ...], out: Path | None, out_dir: Path | None,
                       models: Path | None, initial: Path | None, intrinsics: Path | None, lidar_topic: str | None,
@@ -85,7 +98,9 @@ def calibrate_command(session: Session, drives: tuple[str, ...], out: Path | Non
         raise click.UsageError(f"{len(paths)} drives: use --out-dir DIR for one report per drive")
     model_files = find_model_files(models) if models is not None else trained_model_files(session.pipeline(), config)
     if settings.start_stage is not None:  # refuse an unknown range once, before any drive is read
-        ModelChain([load_model(p, torch.device("cpu")) for p in model_files], settings.min_axis_gain, settings.start_stage)
+        ModelChain(
+            [load_model(p, torch.device("cpu")) for p in model_files], settings.min_axis_gain, settings.start_stage
+        )
     options = DriveOptions(lidar_topic, image_topic, camera_info_topic, initial, intrinsics)
     if out is not None:
         _print_report(calibrate_one(paths[0], out, model_files, settings, options), out)
@@ -93,4 +108,6 @@ def calibrate_command(session: Session, drives: tuple[str, ...], out: Path | Non
     summary = calibrate_batch(paths, out_dir, model_files, settings, options)
     _print_summary(summary, out_dir)
     if summary["failed"]:
-        raise CalibrationError(f"{summary['failed']} of {summary['drives']} drives failed (see {out_dir / 'summary.json'})")
+        raise CalibrationError(
+            f"{summary['failed']} of {summary['drives']} drives failed (see {out_dir / 'summary.json'})"
+        )

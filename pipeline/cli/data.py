@@ -1,4 +1,5 @@
-"""Data commands: ``synth`` (the synthetic world), ``ingest`` (dataset -> Zarr store), ``precompute`` (network inputs)."""
+"""Data commands: ``synth`` (the synthetic world), ``ingest`` (dataset -> Zarr store), ``precompute`` (network
+inputs)."""
 
 from __future__ import annotations
 
@@ -38,7 +39,9 @@ def synth_command(session: Session, out: Path | None, jobs: int | None, force: b
 
 
 @cli.command("ingest")
-@click.option("--root", type=click.Path(file_okay=False), help="Dataset root (dataset.root); default: the synthetic world.")
+@click.option(
+    "--root", type=click.Path(file_okay=False), help="Dataset root (dataset.root); default: the synthetic world."
+)
 @stage_options
 @click.pass_obj
 def ingest_command(session: Session, root: str | None, force: bool, dry_run: bool) -> None:

@@ -32,7 +32,9 @@ def train_command(session: Session, names: tuple[str, ...], all_stages: bool, fo
 
 
 @cli.command("evaluate")
-@click.option("--stage", "names", multiple=True, metavar="NAME", help="Print this range's single-stage rows (repeatable).")
+@click.option(
+    "--stage", "names", multiple=True, metavar="NAME", help="Print this range's single-stage rows (repeatable)."
+)
 @click.option("--chain", is_flag=True, help="Print the chain table.")
 @stage_options
 @click.pass_obj

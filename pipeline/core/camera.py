@@ -102,12 +102,12 @@ class PinholeCamera:
     @classmethod
     def from_intrinsics(
         cls, fx: float, fy: float, cx: float, cy: float, D: np.ndarray | list[float] | None, width: int, height: int
-    ) -> "PinholeCamera":
+    ) -> PinholeCamera:
         """Camera from ``fx, fy, cx, cy`` (pixels), ``D`` (``None`` means no distortion) and the image size."""
         K = np.array([[fx, 0.0, cx], [0.0, fy, cy], [0.0, 0.0, 1.0]], dtype=np.float64)
         return cls(K, np.zeros(5) if D is None else D, width, height)
 
-    def scaled(self, width: int, height: int) -> "PinholeCamera":
+    def scaled(self, width: int, height: int) -> PinholeCamera:
         """The camera of the same image resized to ``width`` x ``height`` (e.g. by ``cv2.resize``).
 
         Exact pixel-centre mapping ``u' = (u + 0.5) * sx - 0.5`` (see the module docstring); D unchanged."""

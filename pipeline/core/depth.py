@@ -73,8 +73,8 @@ Sizes are ``(height, width)``. Zeros are "no point" but every pooling below trea
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Sequence
 
 import numpy as np
 import torch
@@ -168,14 +168,14 @@ class CameraTensor:
 
     # ------------------------------------------------------------------ construction
     @classmethod
-    def from_camera(cls, cam: PinholeCamera, device: torch.device | str | None = None) -> "CameraTensor":
+    def from_camera(cls, cam: PinholeCamera, device: torch.device | str | None = None) -> CameraTensor:
         """Unbatched camera from a :class:`PinholeCamera` (its ``max_r2`` is carried over)."""
         return cls(torch.tensor(cam.K, dtype=torch.float64, device=device),
                    torch.tensor(cam.D, dtype=torch.float64, device=device),
                    torch.tensor(cam.max_r2, dtype=torch.float64), cam.height, cam.width)
 
     @classmethod
-    def from_cameras(cls, cams: Sequence[PinholeCamera], device: torch.device | str | None = None) -> "CameraTensor":
+    def from_cameras(cls, cams: Sequence[PinholeCamera], device: torch.device | str | None = None) -> CameraTensor:
         """Batched camera (``B = len(cams)``) from cameras that share one image size."""
         cams = list(cams)
         if not cams:
@@ -206,16 +206,16 @@ class CameraTensor:
         """True when every camera of the batch has the same parameters (or the camera is unbatched)."""
         return bool((self._host == self._host[:1]).all())
 
-    def to(self, device: torch.device | str) -> "CameraTensor":
+    def to(self, device: torch.device | str) -> CameraTensor:
         return CameraTensor(self.K.to(device), self.D.to(device), self.max_r2.to(device), self.height, self.width)
 
-    def camera(self, index: int) -> "CameraTensor":
+    def camera(self, index: int) -> CameraTensor:
         """Unbatched camera ``index`` of a batch."""
         if not self.batched:
             raise ValueError("CameraTensor.camera: the camera is not batched")
         return CameraTensor(self.K[index], self.D[index], self.max_r2[index], self.height, self.width)
 
-    def scaled(self, width: int, height: int) -> "CameraTensor":
+    def scaled(self, width: int, height: int) -> CameraTensor:
         """The camera(s) of the image resized to ``width`` x ``height``: ``fx' = fx sx``, ``cx' = (cx + 0.5) sx - 0.5``
         (likewise y), ``sx = W'/W``; D and max_r2 unchanged (same arithmetic as :meth:`PinholeCamera.scaled`)."""
         sx = width / self.width

@@ -143,7 +143,9 @@ def matrix_to_euler_xyz(rotation: np.ndarray) -> np.ndarray:
 
 def rotation_angle(rotation: np.ndarray) -> float:
     """Geodesic angle (radians, in [0, pi]) of a rotation matrix: its distance from the identity."""
-    q = matrix_to_quaternion_xyzw(rotation)  # 2 atan2(|v|, |w|) stays accurate near 0, where arccos of the trace does not
+    q = matrix_to_quaternion_xyzw(
+        rotation
+    )  # 2 atan2(|v|, |w|) stays accurate near 0, where arccos of the trace does not
     return float(2.0 * np.arctan2(np.linalg.norm(q[:3]), abs(q[3])))
 
 

@@ -37,7 +37,9 @@ def draw_depth_overlay(
     return out
 
 
-def side_by_side(left: np.ndarray, right: np.ndarray, labels: tuple[str, str] = ("", ""), gap_px: int = 8) -> np.ndarray:
+def side_by_side(
+    left: np.ndarray, right: np.ndarray, labels: tuple[str, str] = ("", ""), gap_px: int = 8
+) -> np.ndarray:
     """Two images of the same height next to each other, with an optional caption on each."""
     if left.shape[0] != right.shape[0]:
         raise ValueError(f"side_by_side: heights differ ({left.shape[0]} vs {right.shape[0]})")
@@ -47,6 +49,8 @@ def side_by_side(left: np.ndarray, right: np.ndarray, labels: tuple[str, str] = 
         image = image.copy()
         if label:
             scale = max(0.4, image.shape[0] / 600)
-            cv2.putText(image, label, (8, int(24 * scale)), cv2.FONT_HERSHEY_SIMPLEX, scale, (255, 255, 255), 2, cv2.LINE_AA)
+            cv2.putText(
+                image, label, (8, int(24 * scale)), cv2.FONT_HERSHEY_SIMPLEX, scale, (255, 255, 255), 2, cv2.LINE_AA
+            )
         panels.append(image)
     return np.concatenate([panels[0], gap, panels[1]], axis=1)

@@ -19,11 +19,10 @@ import numpy as np
 from joblib import Parallel, delayed
 
 from pipeline import __version__
-
+from pipeline.core.progress import progress_bar
 from pipeline.data import store
 from pipeline.data.frames import SPLITS, DatasetIndex, FrameRef, read_scan
 from pipeline.errors import CalibpipeError, InputError
-from pipeline.core.progress import progress_bar
 from pipeline.io.rellis_files import FormatError
 
 log = logging.getLogger("calibpipe")
@@ -84,10 +83,19 @@ def write_store(path: Path, index: DatasetIndex, jobs: int, skip_errors: bool) -
                                          max(s.image_size[1] for s in index.sequences))
     group = _open_for_resume(path, digest)
     if group is None:
-        group = store.create_store(path, len(index.frames), {
-            "dataset": index.kind, "lidar": index.lidar, "source_root": str(index.root), "calibpipe_version": __version__,
-            "pairing": index.pairing, "split_source": index.split_source, "index_digest": digest,
-        })
+        group = store.create_store(
+            path,
+            len(index.frames),
+            {
+                "dataset": index.kind,
+                "lidar": index.lidar,
+                "source_root": str(index.root),
+                "calibpipe_version": __version__,
+                "pairing": index.pairing,
+                "split_source": index.split_source,
+                "index_digest": digest,
+            },
+        )
         _write_metadata(group, index)
     start = int(group.attrs["frames_written"])
     if start:
@@ -159,8 +167,12 @@ def _write_metadata(group, index: DatasetIndex) -> None:
     position = {name: i for i, name in enumerate(names)}
     frames = index.frames
     group["sequence"][:] = np.array([position[f.sequence] for f in frames], dtype=np.int32)
-    group["image_stamp_ns"][:] = np.array([-1 if f.image_stamp_ns is None else f.image_stamp_ns for f in frames], dtype=np.int64)
-    group["scan_stamp_ns"][:] = np.array([-1 if f.scan_stamp_ns is None else f.scan_stamp_ns for f in frames], dtype=np.int64)
+    group["image_stamp_ns"][:] = np.array(
+        [-1 if f.image_stamp_ns is None else f.image_stamp_ns for f in frames], dtype=np.int64
+    )
+    group["scan_stamp_ns"][:] = np.array(
+        [-1 if f.scan_stamp_ns is None else f.scan_stamp_ns for f in frames], dtype=np.int64
+    )
     store.write_string_array(group, "source_image", [str(f.image_path.relative_to(index.root)) for f in frames])
     store.write_string_array(group, "source_scan", [str(f.scan_path.relative_to(index.root)) for f in frames])
     sequences = group.require_group("sequences")

@@ -4,7 +4,8 @@ Layout, for the ``M`` frames of every split (``<workdir>/precompute/<key>/inputs
 
     frames        (M,) int64            the store frame each row comes from
     rgb           (M, h, w, 3) uint8    RGB resized once to the network input size, one frame per chunk
-    points        (Q, 3) float32        ground-truth camera-frame clouds, subsampled and culled (pipeline/data/precompute.py)
+    points        (Q, 3) float32        ground-truth camera-frame clouds, subsampled and culled
+    (pipeline/data/precompute.py)
     offsets       (M + 1,) int64        row i's points are points[offsets[i]:offsets[i + 1]]
     splits/{train,val,test}             rows of each split
     eval/<stage>/<split>/perturbation   (n, 6) float64 fixed [tx, ty, tz, rx, ry, rz] (m, rad), p_mis = H @ p_cam
@@ -93,7 +94,9 @@ def write_inputs(path: Path, store_path: Path, settings: PrecomputeConfig, range
     row_of = {int(f): i for i, f in enumerate(frames)}
     out = zarr.open_group(str(path), mode="w")
     h, w = settings.input_height, settings.input_width
-    out.create_array("rgb", shape=(len(frames), h, w, 3), chunks=(1, h, w, 3), dtype="uint8", compressors=ZstdCodec(level=3))
+    out.create_array(
+        "rgb", shape=(len(frames), h, w, 3), chunks=(1, h, w, 3), dtype="uint8", compressors=ZstdCodec(level=3)
+    )
     widest_rot = max(np.deg2rad(s.max_rotation_deg) for s in ranges)
     widest_t = max(s.max_translation_m for s in ranges)
     clouds, offsets = [], [0]
@@ -114,8 +117,15 @@ def write_inputs(path: Path, store_path: Path, settings: PrecomputeConfig, range
     for split, members in split_rows.items():
         store.write_array(splits, split, np.array([row_of[int(f)] for f in members], dtype=np.int64))
     _write_evaluation_sets(out, path.parent / "lccnet", source, frames, offsets, settings, ranges)
-    out.attrs.update({"input_size": [h, w], "interpolation": settings.interpolation, "max_depth_m": settings.max_depth_m,
-                      "subsample": [settings.subsample_rate, settings.subsample_mode], "stages": [s.name for s in ranges]})
+    out.attrs.update(
+        {
+            "input_size": [h, w],
+            "interpolation": settings.interpolation,
+            "max_depth_m": settings.max_depth_m,
+            "subsample": [settings.subsample_rate, settings.subsample_mode],
+            "stages": [s.name for s in ranges],
+        }
+    )
     return {"frames": int(len(frames)), "points": int(offsets[-1]),
             "splits": {s: int(len(r)) for s, r in split_rows.items()},
             "mean_points_per_frame": round(offsets[-1] / max(1, len(frames)), 1)}

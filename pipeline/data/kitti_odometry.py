@@ -65,7 +65,9 @@ def index_kitti_odometry(root: Path, sequences: tuple[str, ...] = ()) -> Dataset
         raise InputError(f"{seq_root}: no sequences with image_2/ and velodyne/")
     missing = [s for s in sequences if s not in found]
     if missing:
-        raise InputError(f"dataset.sequences: {', '.join(missing)} not found under {seq_root} (found: {', '.join(found)})")
+        raise InputError(
+            f"dataset.sequences: {', '.join(missing)} not found under {seq_root} (found: {', '.join(found)})"
+        )
     index = DatasetIndex("kitti_odometry", "hdl64", root, [], [], "index", "LCCNet (sequence 00 for val and test)")
     for name in sequences or found:
         seq_dir = seq_root / name
@@ -76,11 +78,17 @@ def index_kitti_odometry(root: Path, sequences: tuple[str, ...] = ()) -> Dataset
         if not common:
             raise InputError(f"{seq_dir}: no frame has both image_2/NNNNNN.png and velodyne/NNNNNN.bin")
         if len(common) < max(len(images), len(scans)):
-            index.warnings.append(f"{name}: {max(len(images), len(scans)) - len(common)} frames lack an image or a scan")
+            index.warnings.append(
+                f"{name}: {max(len(images), len(scans)) - len(common)} frames lack an image or a scan"
+            )
         sizes = np.array([png_size(images[i]) for i in common])
-        bound = sizes.max(axis=0) if index.max_image_size is None else np.maximum(sizes.max(axis=0), index.max_image_size)
+        bound = (
+            sizes.max(axis=0) if index.max_image_size is None else np.maximum(sizes.max(axis=0), index.max_image_size)
+        )
         index.max_image_size = (int(bound[0]), int(bound[1]))
-        index.sequences.append(SequenceCalibration(name, K, np.zeros(5), (int(sizes[0, 0]), int(sizes[0, 1])), T_cam_velo))
+        index.sequences.append(
+            SequenceCalibration(name, K, np.zeros(5), (int(sizes[0, 0]), int(sizes[0, 1])), T_cam_velo)
+        )
         times = _times(seq_dir / "times.txt")
         splits = ("val", "test") if name == VALIDATION_SEQUENCE else ("train",)
         for i in common:

@@ -2,7 +2,8 @@
 fixed evaluation perturbations with their depth images.
 
 Conventions: clouds are ``(n, 3)`` float32 in the camera optical frame, ground-truth aligned
-(``p_cam = T_cam_lidar @ p_lidar``); perturbations follow :mod:`pipeline.core.geometry` (``p_mis = H @ p_cam``), stored as
+(``p_cam = T_cam_lidar @ p_lidar``); perturbations follow :mod:`pipeline.core.geometry` (``p_mis = H @ p_cam``),
+stored as
 ``[tx, ty, tz, rx, ry, rz]`` in metres and radians (``H = Trans(t) @ Rz(rz) Ry(ry) Rx(rx)``), the same six numbers
 and order as LCCNet's CSV files, whose rows are also the sampled ``H``.
 
@@ -21,8 +22,14 @@ import cv2
 import numpy as np
 
 from pipeline.core.camera import PinholeCamera
+from pipeline.core.geometry import (
+    TRANSLATION_AXES,
+    euler_xyz_to_matrix,
+    make_transform,
+    sample_perturbation,
+    transform_points,
+)
 from pipeline.errors import InputError
-from pipeline.core.geometry import TRANSLATION_AXES, euler_xyz_to_matrix, make_transform, sample_perturbation, transform_points
 
 
 def subsample(points: np.ndarray, ring: np.ndarray, rate: int, mode: str) -> np.ndarray:
@@ -34,8 +41,10 @@ def subsample(points: np.ndarray, ring: np.ndarray, rate: int, mode: str) -> np.
         return np.arange(0, len(points), rate)
     if mode == "ring":
         if len(ring) and ring.min() < 0:
-            raise InputError("precompute.subsample_mode: ring needs each point's beam, which this dataset does not give "
-                             "(use subsample_mode: point)")
+            raise InputError(
+                "precompute.subsample_mode: ring needs each point's beam, which this dataset does not give "
+                "(use subsample_mode: point)"
+            )
         return np.flatnonzero(ring % rate == 0)
     raise ValueError(f"unknown subsample mode {mode!r}")
 

@@ -31,11 +31,11 @@ from pathlib import Path
 
 import numpy as np
 
-from pipeline.io import rellis_files as rf
-from pipeline.data.frames import SPLITS, DatasetIndex, FrameRef, SequenceCalibration, read_image
-from pipeline.errors import InputError
 from pipeline.core.geometry import invert_transform
 from pipeline.core.lidar_beams import VLP32C_ELEVATIONS_DEG
+from pipeline.data.frames import SPLITS, DatasetIndex, FrameRef, SequenceCalibration, read_image
+from pipeline.errors import InputError
+from pipeline.io import rellis_files as rf
 
 SCAN_DIRS = {"os1": "os1_cloud_node_kitti_bin", "vel": "vel_cloud_node_kitti_bin"}
 PLY_DIR = "os1_cloud_node_color_ply"
@@ -152,12 +152,16 @@ def index_rellis3d(
     root = find_root(root)
     seq_dirs = _sequence_dirs(root)
     if not seq_dirs:
-        raise InputError(f"{root}: no RELLIS-3D sequences found (expected <seq>/{IMAGE_DIR}/frameNNNNNN-<sec>_<msec>.jpg)")
+        raise InputError(
+            f"{root}: no RELLIS-3D sequences found (expected <seq>/{IMAGE_DIR}/frameNNNNNN-<sec>_<msec>.jpg)"
+        )
     if sequences:
         by_name = {p.name: p for p in seq_dirs}
         missing = [s for s in sequences if s not in by_name]
         if missing:
-            raise InputError(f"dataset.sequences: {', '.join(missing)} not found under {root} (found: {', '.join(by_name)})")
+            raise InputError(
+                f"dataset.sequences: {', '.join(missing)} not found under {root} (found: {', '.join(by_name)})"
+            )
         seq_dirs = [by_name[s] for s in sequences]
 
     index = DatasetIndex("rellis3d", lidar, root, [], [], "timestamp", "official lists")

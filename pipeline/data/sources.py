@@ -28,7 +28,12 @@ def fingerprint(root: Path) -> dict:
             path = Path(folder) / name
             files.append([str(path.relative_to(root)), path.stat().st_size])
     listing = hashlib.sha256(json.dumps(files).encode()).hexdigest()
-    return {"root": str(root.resolve()), "files": len(files), "bytes": sum(s for _, s in files), "listing_sha256": listing}
+    return {
+        "root": str(root.resolve()),
+        "files": len(files),
+        "bytes": sum(s for _, s in files),
+        "listing_sha256": listing,
+    }
 
 
 def index_dataset(root: Path, dataset: DatasetConfig, ingest: IngestConfig) -> DatasetIndex:

@@ -72,7 +72,9 @@ def create_store(path: Path, n_frames: int, attrs: dict) -> zarr.Group:
     group.create_array("image_bytes", shape=(0,), chunks=(IMAGE_BYTES_CHUNK,), dtype="uint8", compressors=None)
     group.create_array("image_offsets", shape=(n_frames + 1,), dtype="int64", fill_value=0)
     group.create_array("image_size", shape=(n_frames, 2), dtype="int32", fill_value=0)
-    group.create_array("points", shape=(0, 4), chunks=(POINTS_CHUNK, 4), dtype="float32", compressors=ZstdCodec(level=1))
+    group.create_array(
+        "points", shape=(0, 4), chunks=(POINTS_CHUNK, 4), dtype="float32", compressors=ZstdCodec(level=1)
+    )
     group.create_array("ring", shape=(0,), chunks=(POINTS_CHUNK,), dtype="int16", compressors=ZstdCodec(level=1))
     group.create_array("offsets", shape=(n_frames + 1,), dtype="int64", fill_value=0)
     for name in ("image_stamp_ns", "scan_stamp_ns"):

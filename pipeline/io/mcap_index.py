@@ -6,7 +6,8 @@
 - A file without its footer (truncated, or a recording that was killed): ``SeekingReader`` cannot use it (it
   reads the footer at the end first), so one linear pass at open walks the records from the start, keeps every
   complete chunk and rebuilds the schemas, channels, chunk indexes and message counts from them, and stops at the
-  cut. Reads then go through the same ``SeekingReader`` over the rebuilt index (its ``get_summary`` overridden). ``inventory.truncated`` and a
+  cut. Reads then go through the same ``SeekingReader`` over the rebuilt index (its ``get_summary`` overridden).
+  ``inventory.truncated`` and a
   warning say what was cut and what was read. A finished file without a summary, statistics or chunk indexes is
   indexed the same way, silently. A truncated file without chunks cannot be read (:class:`DriveError`).
 

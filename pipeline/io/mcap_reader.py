@@ -39,8 +39,9 @@ from __future__ import annotations
 
 import os
 from bisect import bisect_left
+from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass
-from typing import Any, Callable, Iterable, Iterator
+from typing import Any
 
 import numpy as np
 from mcap.decoder import DecoderFactory
@@ -51,7 +52,15 @@ from mcap_ros1.decoder import DecoderFactory as Ros1DecoderFactory
 from mcap_ros2.decoder import DecoderFactory as Ros2DecoderFactory
 
 from pipeline.core.camera import PinholeCamera, plumb_bob_coefficients
-from pipeline.io.pointcloud2_cdr import PointCloud2Factory
+from pipeline.io.mcap_index import (
+    UNREADABLE,
+    DriveError,
+    DriveIndex,
+    IndexedReader,
+    describe_error,
+    open_mcap,
+    read_index,
+)
 from pipeline.io.messages import (
     FAMILIES,
     KINDS,
@@ -64,7 +73,7 @@ from pipeline.io.messages import (
     stamp_and_frame,
     transforms,
 )
-from pipeline.io.mcap_index import UNREADABLE, DriveError, DriveIndex, IndexedReader, describe_error, open_mcap, read_index
+from pipeline.io.pointcloud2_cdr import PointCloud2Factory
 
 __all__ = [
     "DriveError",
@@ -223,7 +232,7 @@ class DriveReader:
         self._decoders: dict[int, Callable[[bytes], Any]] = {}
         self._log_times: dict[str, list[int]] = {}
 
-    def __enter__(self) -> "DriveReader":
+    def __enter__(self) -> DriveReader:
         return self
 
     def __exit__(self, *exc: Any) -> None:
@@ -343,7 +352,9 @@ class DriveReader:
         try:
             stamp_ns, frame_id = stamp_and_frame(decoded, family)
         except (AttributeError, ValueError) as exc:
-            raise DriveError(f"{self.path}: message {index} of topic {topic} has no header: {describe_error(exc)}") from exc
+            raise DriveError(
+                f"{self.path}: message {index} of topic {topic} has no header: {describe_error(exc)}"
+            ) from exc
         return Stamp(index, item[2].log_time, stamp_ns, frame_id)
 
     # ------------------------------------------------------------------ public reads

@@ -99,7 +99,7 @@ class DriveWriter:
         self._sequences: dict[str, int] = {}
         self._closed = False
 
-    def __enter__(self) -> "DriveWriter":
+    def __enter__(self) -> DriveWriter:
         return self
 
     def __exit__(self, *exc: Any) -> None:

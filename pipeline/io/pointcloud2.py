@@ -44,7 +44,8 @@ that ``mcap_ros2.writer.Writer.write_message`` takes from a structured array (da
 
 from __future__ import annotations
 
-from typing import Any, Iterable
+from collections.abc import Iterable
+from typing import Any
 
 import numpy as np
 

@@ -21,8 +21,9 @@ mcap_ros2's objects. A payload that does not parse (truncated, lengths past the 
 from __future__ import annotations
 
 import struct
+from collections.abc import Callable
 from types import SimpleNamespace
-from typing import Any, Callable
+from typing import Any
 
 from mcap.decoder import DecoderFactory
 from mcap.records import Schema

@@ -11,7 +11,8 @@ Formats
     Ouster OS1-64: organised 64 x 2048 = 131,072 points in *column-major* order (point ``i`` is ring ``i % 64``,
     column ``i // 64``; ring 0 is the top beam); no-return points are kept with ``x = y = z = 0`` (53,364 of
     131,072 in the example; their PLY ``range`` is 0, but most still carry a small non-zero intensity, so filter
-    with ``|xyz| > 0``, not on the whole row). Ouster intensity is the PLY intensity / 65535 (range about 0 to 0.012); Velodyne
+    with ``|xyz| > 0``, not on the whole row). Ouster intensity is the PLY intensity / 65535 (range about 0 to 0.012);
+    Velodyne
     (``vel_cloud_node_kitti_bin``) intensity is raw 0..235 steps and has no zero points.
 ``NNNNNN.label`` (SemanticKITTI)
     uint32 little-endian per point; semantic class = ``v & 0xFFFF``, instance = ``v >> 16``.
@@ -45,14 +46,15 @@ import math
 import operator
 import os
 import re
+from collections.abc import Iterable, Mapping
 from pathlib import Path
-from typing import Any, Iterable, Mapping
+from typing import Any
 
 import numpy as np
 import yaml
 
-from pipeline.errors import InputError
 from pipeline.core.geometry import make_transform, matrix_to_quaternion_xyzw, quaternion_xyzw_to_matrix
+from pipeline.errors import InputError
 
 __all__ = [
     "FormatError",
@@ -214,7 +216,7 @@ def read_camera_info_txt(path: PathLike) -> tuple[float, float, float, float]:
 
 def write_camera_info_txt(path: PathLike, fx: float, fy: float, cx: float, cy: float) -> None:
     """Write ``"fx fy cx cy\\n"`` as the dataset's extract script did (shortest round-trip float text)."""
-    Path(path).write_text("{} {} {} {}\n".format(float(fx), float(fy), float(cx), float(cy)), encoding="utf-8")
+    Path(path).write_text(f"{float(fx)} {float(fy)} {float(cx)} {float(cy)}\n", encoding="utf-8")
 
 
 # ---------------------------------------------------------------------------------------------------- transforms.yaml

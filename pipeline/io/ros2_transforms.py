@@ -13,7 +13,8 @@ Quaternions are ``[x, y, z, w]``; the one written has ``w >= 0``.
 
 from __future__ import annotations
 
-from typing import Any, Iterable
+from collections.abc import Iterable
+from typing import Any
 
 import numpy as np
 

@@ -17,8 +17,8 @@ from collections import deque
 
 import numpy as np
 
-from pipeline.errors import InputError
 from pipeline.core.geometry import invert_transform
+from pipeline.errors import InputError
 
 __all__ = ["TransformTreeError", "normalise_frame", "lookup"]
 

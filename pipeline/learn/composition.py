@@ -97,8 +97,8 @@ def compose(b: int, device: torch.device | str | None = None, *, rotations: int 
     translations (see the module docstring for the order)."""
     _check_b(b)
     rotations = b if rotations is None else _check_b(rotations, "rotations")
-    index = lambda n: torch.arange(n, dtype=torch.long, device=device)
-    pair, rotation, translation = torch.meshgrid(index(b), index(rotations), index(b), indexing="ij")  # last fastest
+    pair, rotation, translation = torch.meshgrid(  # last fastest
+        *(torch.arange(n, dtype=torch.long, device=device) for n in (b, rotations, b)), indexing="ij")
     return Composition(b=b, rotations=rotations, pair=pair.reshape(-1), rotation=rotation.reshape(-1),
                        translation=translation.reshape(-1))
 

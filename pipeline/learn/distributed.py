@@ -6,7 +6,8 @@
 - joins one process group (:func:`context`): ``nccl`` when the training device is CUDA, else ``gloo`` (CPU);
 - runs every stage but the training ones once, on whichever rank takes its cache lock first (the others wait on the
   lock and reuse the result, the cache's ordinary behaviour);
-- runs each training stage on all ranks together (:attr:`pipeline.workflow.runner.StageSpec.distributed`): rank 0 holds the
+- runs each training stage on all ranks together (:attr:`pipeline.workflow.runner.StageSpec.distributed`): rank 0
+holds the
   cache lock and prepares the stage's ``.partial`` folder, the others wait for it at a barrier and train with it;
   only rank 0 writes (checkpoints, metrics, curves, the model), and the others return once rank 0 has committed;
 - wraps the network in :class:`torch.nn.parallel.DistributedDataParallel`, which averages the gradients of every

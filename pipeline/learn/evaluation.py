@@ -1,7 +1,8 @@
 """Evaluation of trained stages on the fixed test perturbations: single-stage and chained, per axis.
 
 For a frame with perturbation ``H`` (``p_mis = H @ p_cam``) and predicted corrections ``C_1 .. C_k``, the residual is
-``E = C_k @ ... @ C_1 @ H`` (identity = perfect). Errors are read off ``E`` with :func:`pipeline.core.geometry.transform_error`:
+``E = C_k @ ... @ C_1 @ H`` (identity = perfect). Errors are read off ``E`` with
+:func:`pipeline.core.geometry.transform_error`:
 absolute x, y, z offsets in cm and absolute roll, pitch, yaw (the XYZ Euler angles of ``E`` about the camera axes)
 in degrees, the translation norm and the geodesic rotation angle. Statistics are per axis over frames (mean, median,
 RMSE), their averages over the three axes as the paper prints them, and success rates (share of frames under
@@ -22,9 +23,9 @@ import zarr
 from pipeline.config import PrecomputeConfig, StageRange
 from pipeline.core.depth import CameraTensor, network_depth
 from pipeline.core.geometry import TRANSLATION_AXES, keep_axes, transform_error
-from pipeline.learn.losses import quaternion_xyzw_to_matrix
 from pipeline.data import precompute as pc
 from pipeline.data.inputs import NetworkInputs
+from pipeline.learn.losses import quaternion_xyzw_to_matrix
 from pipeline.learn.model.lccnet import LCCNet
 
 AXES_T = TRANSLATION_AXES
@@ -66,7 +67,11 @@ def summarise(errors: dict[str, np.ndarray]) -> dict:
     def stats(values: np.ndarray) -> dict:
         if len(values) == 0:
             return {"mean": None, "median": None, "rmse": None}
-        return {"mean": float(values.mean()), "median": float(np.median(values)), "rmse": float(np.sqrt((values ** 2).mean()))}
+        return {
+            "mean": float(values.mean()),
+            "median": float(np.median(values)),
+            "rmse": float(np.sqrt((values**2).mean())),
+        }
 
     out = {"frames": n}
     out["translation_cm"] = {axis: stats(t[:, i]) for i, axis in enumerate(AXES_T)}

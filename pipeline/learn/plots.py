@@ -12,7 +12,9 @@ COLOURS = [(200, 60, 30), (30, 140, 30), (30, 30, 200), (160, 30, 160), (20, 140
            (0, 200, 200), (120, 60, 0), (0, 90, 160), (200, 0, 120), (60, 160, 120), (0, 0, 0)]  # BGR, all distinct
 
 
-def plot_curves(history: list[dict], keys: list[str], path: Path, title: str = "", size: tuple[int, int] = (720, 420)) -> None:
+def plot_curves(
+    history: list[dict], keys: list[str], path: Path, title: str = "", size: tuple[int, int] = (720, 420)
+) -> None:
     """Write ``path`` (PNG): ``history`` is a list of per-epoch records with an ``epoch`` field and the ``keys``."""
     width, height = size
     left, right, top = 60, 20, 40
@@ -34,7 +36,9 @@ def plot_curves(history: list[dict], keys: list[str], path: Path, title: str = "
         colour = COLOURS[k % len(COLOURS)]
         cv2.polylines(image, [np.stack([xs, ys], 1).round().astype(np.int32)], False, colour, 2, cv2.LINE_AA)
         label = f"{key}: {values[finite][0]:.4g} -> {values[finite][-1]:.4g} (range {lo:.4g}..{hi:.4g})"
-        cv2.putText(image, label, (left, top + plot_h + 30 + 18 * k), cv2.FONT_HERSHEY_SIMPLEX, 0.45, colour, 1, cv2.LINE_AA)
+        cv2.putText(
+            image, label, (left, top + plot_h + 30 + 18 * k), cv2.FONT_HERSHEY_SIMPLEX, 0.45, colour, 1, cv2.LINE_AA
+        )
     cv2.putText(image, "epoch", (left + plot_w - 45, top + plot_h + 15), cv2.FONT_HERSHEY_SIMPLEX, 0.4, (0, 0, 0), 1)
     path.parent.mkdir(parents=True, exist_ok=True)
     if not cv2.imwrite(str(path), image):

@@ -15,7 +15,12 @@ HEADER = ("| | x (cm) | y (cm) | z (cm) | mean (cm) | roll (°) | pitch (°) | y
 def table_row(label: str, s: dict) -> str:
     """One row of the paper-shaped table from a :func:`pipeline.learn.evaluation.summarise` dict."""
     t, r = s["translation_cm"], s["rotation_deg"]
-    cells = [t[a]["mean"] for a in AXES_T] + [s["mean_translation_cm"]] + [r[a]["mean"] for a in AXES_R] + [s["mean_rotation_deg"]]
+    cells = (
+        [t[a]["mean"] for a in AXES_T]
+        + [s["mean_translation_cm"]]
+        + [r[a]["mean"] for a in AXES_R]
+        + [s["mean_rotation_deg"]]
+    )
     return f"| {label} | " + " | ".join("—" if c is None else f"{c:.2f}" for c in cells) + " |"
 
 
@@ -28,7 +33,10 @@ def render_tables(metrics: dict, stages: list[str] | None = None, chain: bool = 
         lines += ["", "## Single stage (each model on its own range)", "", HEADER]
         for name in names:
             single = metrics["single"][name]
-            lines += [table_row(f"{name} no correction", single["baseline"]), table_row(f"{name} model", single["model"])]
+            lines += [
+                table_row(f"{name} no correction", single["baseline"]),
+                table_row(f"{name} model", single["model"]),
+            ]
     if chain:
         lines += ["", f"## Chain from the {metrics['widest']} perturbations", "", HEADER]
         lines += [table_row("no correction" if key == "baseline" else key.replace("_", " ", 1), value)

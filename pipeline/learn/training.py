@@ -7,7 +7,8 @@ training device (:func:`pipeline.core.depth.network_depth`), as LCCNet does. The
 at ``train``'s where the stage gives none (:func:`lr_schedule`).
 
 A step with SCL on (``scl.enabled``) takes ``b = train.scl_batch_size`` (image, cloud) pairs and ``b`` rotations and
-``b`` translations and builds all ``b^3`` inputs of the paper's Table 1 (:mod:`pipeline.learn.composition`). Each of the ``b``
+``b`` translations and builds all ``b^3`` inputs of the paper's Table 1 (:mod:`pipeline.learn.composition`). Each of
+the ``b``
 images is encoded once and its features are reused for its ``b^2`` compositions (``b`` in a phase, below). The loss
 is LCCNet's ``(1 - w_pc) * calibration + w_pc * cloud distance`` over the ``b^3`` samples plus
 ``scl.weight_rotation * scl(rotation features, rotation labels) + scl.weight_translation * scl(translation features,
@@ -38,20 +39,19 @@ import torch
 import torch.nn.functional as F
 from torch.nn.parallel import DistributedDataParallel
 
-from pipeline.learn import distributed
-
-from pipeline.data import store
-from pipeline.learn.composition import compose, compose_perturbations, sample_rotations, sample_translations
 from pipeline.config import Config, StageRange
+from pipeline.core.atomic_files import write_text_atomic
 from pipeline.core.depth import CameraTensor, network_depth
+from pipeline.core.progress import progress_bar
+from pipeline.data import store
+from pipeline.data.inputs import NetworkInputs
+from pipeline.learn import distributed
+from pipeline.learn.composition import compose, compose_perturbations, sample_rotations, sample_translations
 from pipeline.learn.evaluation import AXES_R, AXES_T, corrections, residual_errors
 from pipeline.learn.losses import scl, total_loss
 from pipeline.learn.model.lccnet import LCCNet
-from pipeline.learn.plots import plot_curves
-from pipeline.data.inputs import NetworkInputs
-from pipeline.core.progress import progress_bar
-from pipeline.core.atomic_files import write_text_atomic
 from pipeline.learn.model_file import MODEL_FILE, model_contents, save_torch_atomic
+from pipeline.learn.plots import plot_curves
 
 CHECKPOINT = "checkpoint.pt"
 METRICS = "metrics.jsonl"
@@ -229,7 +229,9 @@ def validation_errors(model: LCCNet, inputs_path: Path, stage: StageRange, batch
     rgb = inputs.rgb(rows)
     depth = inputs.depth(stage.name, "val")
     device = next(model.parameters()).device
-    errors = residual_errors(np.einsum("nij,njk->nik", corrections(model, rgb.to(device), depth.to(device), batch_size), H))
+    errors = residual_errors(
+        np.einsum("nij,njk->nik", corrections(model, rgb.to(device), depth.to(device), batch_size), H)
+    )
     model.train()
     out = {_metric_key(axis): value for axis, value in _axis_means(errors).items()}
     out["val_mean_translation_cm"] = float(errors["translation_cm"].mean())
@@ -263,7 +265,8 @@ def train_stage(out_dir: Path, inputs_path: Path, store_path: Path, stage: Stage
                 init_weights: Path | None, stage_key: str, device: torch.device, log=print) -> dict:
     """Train (or resume training) one stage into ``out_dir``; returns the final validation figures.
 
-    Under ``torchrun`` every rank calls this with the same ``out_dir`` (:mod:`pipeline.learn.distributed`): the network is
+    Under ``torchrun`` every rank calls this with the same ``out_dir`` (:mod:`pipeline.learn.distributed`): the
+    network is
     wrapped in DistributedDataParallel, each rank trains on its own block of every step's pairs, and rank 0 alone
     validates and writes. With ``train.mixed_precision`` on CUDA the forward pass and the losses run under bfloat16
     autocast (no gradient scaling is needed for bfloat16)."""
@@ -327,13 +330,31 @@ def train_stage(out_dir: Path, inputs_path: Path, store_path: Path, stage: Stage
         totals = {k: distributed.average(v, ctx) for k, v in totals.items()}
         if not ctx.is_writer:
             continue
-        record = {"epoch": epoch + 1, "lr": lr, "seconds": round(time.perf_counter() - t0, 2),
-                  **{k: round(v, 6) for k, v in totals.items()},
-                  **{k: round(v, 4) for k, v in validation_errors(model, inputs_path, stage, config.evaluate.batch_size).items()}}
+        record = {
+            "epoch": epoch + 1,
+            "lr": lr,
+            "seconds": round(time.perf_counter() - t0, 2),
+            **{k: round(v, 6) for k, v in totals.items()},
+            **{
+                k: round(v, 4)
+                for k, v in validation_errors(model, inputs_path, stage, config.evaluate.batch_size).items()
+            },
+        }
         history.append(record)
-        save_torch_atomic({"model": model.state_dict(), "optimizer": optimizer.state_dict(), "scheduler": scheduler.state_dict(),
-                     "generator": generator.get_state(), "epoch": epoch, "history": history}, checkpoint_path)
-        write_text_atomic(out_dir / METRICS, "".join(json.dumps(record) + "\n" for record in history))  # rewritten from the checkpoint's history: never ahead of it
+        save_torch_atomic(
+            {
+                "model": model.state_dict(),
+                "optimizer": optimizer.state_dict(),
+                "scheduler": scheduler.state_dict(),
+                "generator": generator.get_state(),
+                "epoch": epoch,
+                "history": history,
+            },
+            checkpoint_path,
+        )
+        write_text_atomic(
+            out_dir / METRICS, "".join(json.dumps(record) + "\n" for record in history)
+        )  # rewritten from the checkpoint's history: never ahead of it
         plot_curves(history, [k for k in record if k.startswith("loss") or k.startswith("val_mean")], out_dir / CURVES,
                     title=f"training {stage.name}: losses and validation errors")
         log(f"{stage.name}: epoch {epoch + 1}/{stage.epochs} loss {record['loss']:.4f}")

@@ -2,18 +2,21 @@
 
 Layout written under ``out_dir`` (``<seq>`` = 00000, 00001, ...)::
 
-    Rellis-3D/pt_train.lst, pt_val.lst, pt_test.lst     "<seq>/os1_cloud_node_kitti_bin/NNNNNN.bin <seq>/os1_cloud_node_semantickitti_label_id/NNNNNN.label"
+    Rellis-3D/pt_train.lst, pt_val.lst, pt_test.lst     "<seq>/os1_cloud_node_kitti_bin/NNNNNN.bin
+    <seq>/os1_cloud_node_semantickitti_label_id/NNNNNN.label"
     Rellis-3D/<seq>/pylon_camera_node/frameNNNNNN-<sec>_<msec>.jpg        camera images (image counter)
     Rellis-3D/<seq>/pylon_camera_node_label_id/frameNNNNNN-<sec>_<msec>.png   per-pixel RELLIS class ids
     Rellis-3D/<seq>/os1_cloud_node_kitti_bin/NNNNNN.bin                  Ouster, organised 64x2048 (scan counter)
     Rellis-3D/<seq>/os1_cloud_node_semantickitti_label_id/NNNNNN.label   per-point class ids
     Rellis-3D/<seq>/os1_cloud_node_color_ply/frameNNNNNN-<sec>_<msec>.ply  the same scan, named by its timestamp
-    Rellis-3D/<seq>/vel_cloud_node_kitti_bin/NNNNNN.bin                  Velodyne (same scan counter), no-returns dropped
+    Rellis-3D/<seq>/vel_cloud_node_kitti_bin/NNNNNN.bin                  Velodyne (same scan counter), no-returns
+    dropped
     Rellis-3D/<seq>/vel_cloud_node_semantickitti_label_id/NNNNNN.label
     Rellis-3D/<seq>/camera_info.txt, transforms.yaml, vel2os1.yaml, calib.txt (identity), poses.txt
     drives/drive_NN.mcap, drives/drive_NN.truth.json                    see pipeline/synth/drive.py
     truth.json                                                          what the generator meant to write
-    previews/<seq>.png                                                  first frame of each sequence, scans drawn over it
+    previews/<seq>.png                                                  first frame of each sequence, scans drawn over
+    it
 
 Timing, as in the real dataset: the LiDAR runs at 10 Hz and starts a few scans before the camera; the camera
 frame of a scan is stamped 5-30 ms later and is occasionally dropped, so the image counter and the scan counter
@@ -37,12 +40,12 @@ import cv2
 import numpy as np
 from joblib import Parallel, delayed
 
-from pipeline.io import rellis_files as rf
-from pipeline.core.camera import PinholeCamera
 from pipeline.config import SynthConfig
-from pipeline.errors import InputError
+from pipeline.core.camera import PinholeCamera
 from pipeline.core.geometry import euler_xyz_to_matrix, invert_transform, make_transform, transform_points
 from pipeline.core.overlay import draw_depth_overlay, side_by_side
+from pipeline.errors import InputError
+from pipeline.io import rellis_files as rf
 from pipeline.synth.drive import write_drive
 from pipeline.synth.rig import Rig, T_base_os1, rellis_camera, sample_rig
 from pipeline.synth.scene import Scene, SceneParams, generate_scene
@@ -119,7 +122,9 @@ def _render_slot(
     if slot.image_index is not None:
         render = render_camera(scene, rays, slot.T_world_os1 @ rig.T_os1_cam, rng)
         image_name = rf.image_file_name(slot.image_index, slot.image_stamp_ns)
-        ok = cv2.imwrite(str(seq_dir / IMAGE_DIRS[0] / image_name), render.image_bgr, [cv2.IMWRITE_JPEG_QUALITY, JPEG_QUALITY])
+        ok = cv2.imwrite(
+            str(seq_dir / IMAGE_DIRS[0] / image_name), render.image_bgr, [cv2.IMWRITE_JPEG_QUALITY, JPEG_QUALITY]
+        )
         ok &= cv2.imwrite(str(seq_dir / IMAGE_DIRS[1] / image_name.replace(".jpg", ".png")), render.class_id)
         if not ok:
             raise OSError(f"{seq_dir}: could not write frame {image_name}")
@@ -141,7 +146,9 @@ def write_sequence(root: Path, seq_index: int, synth: SynthConfig, jobs: int) ->
         (seq_dir / d).mkdir(parents=True, exist_ok=True)
     rays = camera.pixel_grid_rays()
     Parallel(n_jobs=jobs)(
-        delayed(_render_slot)(seq_dir, scene, rig, camera, rays, slot, lidars, (synth.seed, 0, seq_index, slot.scan_index))
+        delayed(_render_slot)(
+            seq_dir, scene, rig, camera, rays, slot, lidars, (synth.seed, 0, seq_index, slot.scan_index)
+        )
         for slot in slots
     )
     rf.write_camera_info_txt(seq_dir / "camera_info.txt", camera.fx, camera.fy, camera.cx, camera.cy)

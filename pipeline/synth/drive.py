@@ -35,8 +35,8 @@ import numpy as np
 from joblib import Parallel, delayed
 
 from pipeline.config import SynthConfig
-from pipeline.io.mcap_writer import DriveWriter
 from pipeline.core.geometry import describe_transform, invert_transform, sample_perturbation
+from pipeline.io.mcap_writer import DriveWriter
 from pipeline.io.pointcloud2 import LAYOUTS
 from pipeline.synth.rig import Rig, T_base_os1, rellis_camera, sample_rig
 from pipeline.synth.scene import Scene, SceneParams, generate_scene
@@ -125,7 +125,9 @@ def write_drive(drives_dir: Path, drive_index: int, synth: SynthConfig, jobs: in
             image_stamp = scan_stamp + int(offsets_ns[i])
             scan_log = scan_stamp + int(delay * rng.uniform(0.8, 1.2))
             image_log = image_stamp + int(delay * rng.uniform(0.8, 1.2))
-            writer.write_cloud(lidar_topic, scan_stamp, scan_log, lidar_frame, cloud, height=cloud.shape[0] if cloud.ndim == 2 else 1)
+            writer.write_cloud(
+                lidar_topic, scan_stamp, scan_log, lidar_frame, cloud, height=cloud.shape[0] if cloud.ndim == 2 else 1
+            )
             writer.write_camera_info(f"{CAMERA_TOPIC}/camera_info", image_stamp, image_log, CAMERA_FRAME,
                                      camera.width, camera.height, camera.K, camera.D)
             if synth.drive_image == "jpeg":

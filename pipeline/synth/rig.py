@@ -34,7 +34,9 @@ NOMINAL_T_OS1_CAM = make_transform(
 )
 # RELLIS-3D utils/example/vel2os1.yaml (Velodyne points into the Ouster frame).
 NOMINAL_T_OS1_VEL = make_transform(
-    quaternion_xyzw_to_matrix([0.00021657374105704352, -0.0001811754269666679, 0.9999999421723929, 0.00018954284517174916]),
+    quaternion_xyzw_to_matrix(
+        [0.00021657374105704352, -0.0001811754269666679, 0.9999999421723929, 0.00018954284517174916]
+    ),
     [-0.25209722874775564, 0.0010963734677045065, -0.09197253613570998],
 )
 T_BASE_OS1_ROTATION = euler_xyz_to_matrix(0.0, 0.0, np.pi)  # os1 x points backward

@@ -31,7 +31,11 @@ def load_checks(path: Path) -> list[dict]:
     if not isinstance(checks, list):
         raise ConfigError(f"{path}: expected a mapping with a list under 'checks'")
     for i, check in enumerate(checks):
-        if not isinstance(check, dict) or not {"stage", "file", "metric"} <= set(check) or not ({"min", "max"} & set(check)):
+        if (
+            not isinstance(check, dict)
+            or not {"stage", "file", "metric"} <= set(check)
+            or not ({"min", "max"} & set(check))
+        ):
             raise ConfigError(f"{path}: checks.{i}: expected stage, file, metric and min and/or max")
     return checks
 

@@ -26,16 +26,15 @@ import numpy as np
 import torch
 from mcap.reader import make_reader
 
+from pipeline.calibrate.chain import ModelChain
 from pipeline.calibrate.drive import calibrate_drive
+from pipeline.calibrate.pairing import pair_nearest
 from pipeline.calibrate.user_inputs import DriveOptions
 from pipeline.config import load_config
 from pipeline.io.mcap_reader import DriveReader
 from pipeline.learn.model.lccnet import LCCNet
-from pipeline.calibrate.chain import ModelChain
-from pipeline.learn.model_file import AXES, load_model
-from pipeline.calibrate.pairing import pair_nearest
+from pipeline.learn.model_file import AXES, load_model, model_contents
 from pipeline.synth.drive import write_drive
-from pipeline.learn.model_file import model_contents
 
 REPO = Path(__file__).resolve().parents[2]
 # untrained models with validation figures that let them move every axis: the benchmark times the whole path
@@ -74,7 +73,9 @@ def main() -> None:
 
         def raw() -> None:
             with open(drive, "rb") as f:
-                for _ in make_reader(f).iter_messages(topics=["/velodyne_points", "/pylon_camera_node/image_raw/compressed"]):
+                for _ in make_reader(f).iter_messages(
+                    topics=["/velodyne_points", "/pylon_camera_node/image_raw/compressed"]
+                ):
                     pass
 
         def read_and_pair() -> None:
@@ -93,7 +94,9 @@ def main() -> None:
         reports = []
 
         def whole() -> None:
-            reports.append(calibrate_drive(drive, tmp / "report.json", chain, settings, DriveOptions(), torch.device("cpu")))
+            reports.append(
+                calibrate_drive(drive, tmp / "report.json", chain, settings, DriveOptions(), torch.device("cpu"))
+            )
 
         t_raw, t_read, t_whole = (best_of(args.repeat, f) for f in (raw, read_and_pair, whole))
         n = args.frames

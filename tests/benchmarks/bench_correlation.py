@@ -223,13 +223,17 @@ def bench_model(args, device) -> None:
         opt = torch.optim.Adam(model.parameters(), lr=3e-4, weight_decay=5e-6)
         gen = torch.Generator().manual_seed(1)
         rgb = torch.rand(batch, 3, *size, generator=gen).to(device)
-        depth = (torch.rand(batch, 1, *size, generator=gen) * (torch.rand(batch, 1, *size, generator=gen) < 0.1)).to(device)
+        depth = (torch.rand(batch, 1, *size, generator=gen) * (torch.rand(batch, 1, *size, generator=gen) < 0.1)).to(
+            device
+        )
         t_gt = torch.randn(batch, 3, generator=gen).to(device)
         q_gt = F.normalize(torch.randn(batch, 4, generator=gen), dim=1).to(device)
 
         def step():
             out = model(rgb, depth)
-            loss = F.smooth_l1_loss(out["translation"], t_gt) + (1 - (out["quaternion_xyzw"] * q_gt).sum(1).abs()).mean()
+            loss = (
+                F.smooth_l1_loss(out["translation"], t_gt) + (1 - (out["quaternion_xyzw"] * q_gt).sum(1).abs()).mean()
+            )
             opt.zero_grad(set_to_none=True)
             loss.backward()
             opt.step()
@@ -244,9 +248,11 @@ def bench_model(args, device) -> None:
         g = torch.randn(batch, (2 * D + 1) ** 2, *fmap, device=device)
         t_corr = float(np.median(time_blocks({"c": lambda: correlation(f1, f2, D).backward(g)}, 10, 1, device)["c"]))
         print(f"\nLCCNet training step, {name} ({device}): {params:,} parameters")
-        print(f"  {1e3 * sec:8.1f} ms/step (best {1e3 * times.min():.1f}) = {batch / sec:7.2f} samples/s; "
-              f"correlation fwd+bwd ({batch}x{c}x{fmap[0]}x{fmap[1]}) {1e3 * t_corr:.2f} ms = {100 * t_corr / sec:.1f} % "
-              f"of the step")
+        print(
+            f"  {1e3 * sec:8.1f} ms/step (best {1e3 * times.min():.1f}) = {batch / sec:7.2f} samples/s; "
+            f"correlation fwd+bwd ({batch}x{c}x{fmap[0]}x{fmap[1]}) {1e3 * t_corr:.2f} ms = {100 * t_corr / sec:.1f} % "
+            f"of the step"
+        )
 
 
 def main() -> None:

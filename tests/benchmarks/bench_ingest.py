@@ -27,23 +27,32 @@ import cv2
 import zarr
 from zarr.codecs import ZstdCodec
 
-from pipeline.io import rellis_files as rf
 from pipeline.data.frames import read_image, read_scan
-from pipeline.data.rellis3d import index_rellis3d
 from pipeline.data.ingest import write_store
+from pipeline.data.rellis3d import index_rellis3d
+from pipeline.io import rellis_files as rf
 
 EXAMPLE = Path(__file__).resolve().parents[2].parent / "shared" / "realdata" / "rellis3d" / "utils" / "example"
 
 
 def real_tree(root: Path, frames: int) -> Path:
     seq = root / "Rellis-3D" / "00000"
-    for folder in ("pylon_camera_node", "os1_cloud_node_kitti_bin", "os1_cloud_node_color_ply", "vel_cloud_node_kitti_bin"):
+    for folder in (
+        "pylon_camera_node",
+        "os1_cloud_node_kitti_bin",
+        "os1_cloud_node_color_ply",
+        "vel_cloud_node_kitti_bin",
+    ):
         (seq / folder).mkdir(parents=True)
     t0 = 1581624663_149_000_000
     for i in range(frames):
         stamp = t0 + i * 100_000_000
-        (seq / "pylon_camera_node" / rf.image_file_name(i, stamp)).symlink_to(EXAMPLE / "frame000104-1581624663_149.jpg")
-        (seq / "os1_cloud_node_color_ply" / rf.ply_file_name(i, stamp + 21_000_000)).symlink_to(EXAMPLE / "frame000104-1581624663_170.ply")
+        (seq / "pylon_camera_node" / rf.image_file_name(i, stamp)).symlink_to(
+            EXAMPLE / "frame000104-1581624663_149.jpg"
+        )
+        (seq / "os1_cloud_node_color_ply" / rf.ply_file_name(i, stamp + 21_000_000)).symlink_to(
+            EXAMPLE / "frame000104-1581624663_170.ply"
+        )
         (seq / "os1_cloud_node_kitti_bin" / rf.scan_file_name(i)).symlink_to(EXAMPLE / "000104.bin")
         (seq / "vel_cloud_node_kitti_bin" / rf.scan_file_name(i)).symlink_to(EXAMPLE / "vel000104.bin")
     for name in ("camera_info.txt", "transforms.yaml", "vel2os1.yaml"):

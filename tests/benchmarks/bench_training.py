@@ -1,7 +1,8 @@
 """Benchmark: real training steps of MPSCL, with and without the b^3 composition, and an offsets pretraining phase's
 b^2 one (a script, not a test); also the GPU throughput script of the training issue (``--device cuda --steps 300``).
 
-Each step is :func:`pipeline.learn.training.training_step` + backward + ``Adam.step``: fresh perturbations, the depth images
+Each step is :func:`pipeline.learn.training.training_step` + backward + ``Adam.step``: fresh perturbations, the depth
+images
 projected on the device at the native camera and interpolated (max-pooling), LCCNet forward, LCCNet's losses and, with
 SCL, the two supervised contrastive terms. Frames are synthetic (random RGB, a random cloud of 30,000 points in front of
 the camera: the work per step does not depend on what the pixels show), on RELLIS-3D's camera at the native size.
@@ -28,8 +29,8 @@ import torch
 
 from pipeline.config import load_config
 from pipeline.learn.model.lccnet import LCCNet
-from pipeline.synth.rig import rellis_camera
 from pipeline.learn.training import FrameSet, StepNetwork, training_step
+from pipeline.synth.rig import rellis_camera
 
 REPO = Path(__file__).resolve().parents[2]
 NATIVE = {"tiny": (384, 240), "default": (1920, 1200)}
@@ -88,7 +89,9 @@ def bench(size: str, mode: str, args, device: torch.device) -> None:
         if step >= args.warmup:
             times.append(time.perf_counter() - t0)
     sec = float(np.median(times))
-    memory = f", peak GPU memory {torch.cuda.max_memory_allocated(device) / 2**20:.0f} MiB" if device.type == "cuda" else ""
+    memory = (
+        f", peak GPU memory {torch.cuda.max_memory_allocated(device) / 2**20:.0f} MiB" if device.type == "cuda" else ""
+    )
     label = {"b^3": f"b^3, b={b}", "b^2": f"phase b^2, b={b}", "none": f"batch {batch}, no SCL"}[mode]
     print(f"  {size:7s} {label:18s} {per_step:4d} samples/step  {1e3 * sec:8.1f} ms/step  "
           f"{per_step / sec:8.1f} samples/s{memory}", flush=True)

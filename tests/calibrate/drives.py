@@ -5,15 +5,17 @@ networks saved as the train stage saves them, so the chain runs for real; their 
 what the score gate is for. Error drives are rewritten copies of the synthetic one (a topic dropped, images garbled)."""
 
 from __future__ import annotations
+
 from pathlib import Path
+
 import numpy as np
 import torch
 from mcap.reader import make_reader
 from mcap.writer import Writer
-from pipeline.config import CalibrateConfig, SynthConfig
-from pipeline.calibrate.chain import ModelChain
-from pipeline.learn.model_file import load_model
 
+from pipeline.calibrate.chain import ModelChain
+from pipeline.config import CalibrateConfig, SynthConfig
+from pipeline.learn.model_file import load_model
 
 AXES = ("x", "y", "z", "roll", "pitch", "yaw")
 

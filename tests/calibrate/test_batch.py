@@ -1,12 +1,15 @@
 """Batches of drives: expanding the arguments, report paths, a failing drive among good ones."""
 
 from __future__ import annotations
+
 import json
 from dataclasses import replace
 from pathlib import Path
+
 import pytest
-from pipeline.calibrate.user_inputs import CalibrationError, DriveOptions
+
 from pipeline.calibrate.batch import calibrate_batch, expand_drives, report_paths
+from pipeline.calibrate.user_inputs import CalibrationError, DriveOptions
 from tests.calibrate.drives import SETTINGS
 
 

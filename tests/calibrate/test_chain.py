@@ -1,12 +1,15 @@
 """The trained chain: which models it runs, where it starts, which model files it refuses."""
 
 from __future__ import annotations
+
 import shutil
 from pathlib import Path
+
 import pytest
 import torch
-from pipeline.errors import InputError
+
 from pipeline.calibrate.chain import ModelChain
+from pipeline.errors import InputError
 from pipeline.learn.model_file import ModelFileError, load_model
 from tests.calibrate.drives import CPU, chain_of
 
@@ -27,8 +30,11 @@ def test_the_chain_can_start_at_a_narrower_range(models: Path) -> None:
     files = [load_model(p, CPU) for p in sorted(models.rglob("model.pt"))]
     assert [m.stage for m in ModelChain(files, 0.1, "20cm_2deg").models] == ["20cm_2deg"]
     assert [m.stage for m in ModelChain(files, 0.1, "50cm_5deg").models] == ["50cm_5deg", "20cm_2deg"]
-    with pytest.raises(ModelFileError, match=r"^calibrate.start_stage: no model of the range 'wide' \(the models are of: "
-                                             r"50cm_5deg, 20cm_2deg\)$"):
+    with pytest.raises(
+        ModelFileError,
+        match=r"^calibrate.start_stage: no model of the range 'wide' \(the models are of: "
+        r"50cm_5deg, 20cm_2deg\)$",
+    ):
         ModelChain(files, 0.1, "wide")
 
 

@@ -2,21 +2,35 @@
 be calibrated."""
 
 from __future__ import annotations
+
 import json
 from dataclasses import replace
 from pathlib import Path
+
 import cv2
 import numpy as np
 import pytest
 from mcap.reader import make_reader
+
 from pipeline.calibrate.drive import calibrate_drive
-from pipeline.calibrate.user_inputs import CalibrationError, DriveOptions
-from pipeline.io.mcap_reader import DriveError
-from pipeline.errors import InputError
-from pipeline.core.geometry import invert_transform
 from pipeline.calibrate.gate import CANDIDATES
+from pipeline.calibrate.user_inputs import CalibrationError, DriveOptions
+from pipeline.core.geometry import invert_transform
+from pipeline.errors import InputError
+from pipeline.io.mcap_reader import DriveError
 from pipeline.io.tf_tree import TransformTreeError
-from tests.calibrate.drives import AXES, CPU, LEARNED, SETTINGS, SYNTH, as_foxglove, chain_of, poison_clouds, rewrite_drive, rewrite_validation
+from tests.calibrate.drives import (
+    AXES,
+    CPU,
+    LEARNED,
+    SETTINGS,
+    SYNTH,
+    as_foxglove,
+    chain_of,
+    poison_clouds,
+    rewrite_drive,
+    rewrite_validation,
+)
 
 
 def test_report_of_a_synthetic_drive(drive, models, tmp_path):
@@ -46,7 +60,9 @@ def test_report_of_a_synthetic_drive(drive, models, tmp_path):
     assert q["accepted"] == bool(passing)
     if not q["accepted"]:
         np.testing.assert_array_equal(report["result"]["T_cam_lidar"], report["initial"]["T_cam_lidar"])
-        assert report["correction"]["translation_norm_cm"] < 1e-9 and any("keeping the initial" in w for w in report["warnings"])
+        assert report["correction"]["translation_norm_cm"] < 1e-9 and any(
+            "keeping the initial" in w for w in report["warnings"]
+        )
     np.testing.assert_allclose(np.array(report["result"]["T_lidar_cam"]) @ np.array(report["result"]["T_cam_lidar"]),
                                np.eye(4), atol=1e-12)
     # ROS snippets publish the camera under its parent in the tree (base_link), consistent with the result
@@ -126,14 +142,36 @@ def test_intrinsics_file_replaces_a_missing_camera_info(drive, models, tmp_path)
     assert report["result"]["T_cam_lidar"] == with_info["result"]["T_cam_lidar"]
 
 
-@pytest.mark.parametrize("settings, options, error, message", [
-    (replace(SETTINGS, pair_tolerance_ms=0.5), DriveOptions(), CalibrationError,
-     r"no scan on /velodyne_points has a camera frame .* within 0.5 ms \(header.stamp; the nearest is [0-9.]+ ms away\)"),
-    (replace(SETTINGS, min_frames=50), DriveOptions(), CalibrationError,
-     r"only 6 usable scan-image pairs, fewer than calibrate.min_frames = 50"),
-    (replace(SETTINGS, min_points_in_view=10**7), DriveOptions(), CalibrationError, "6 with fewer than 10000000 points in view"),
-    (SETTINGS, DriveOptions(lidar_topic="/os1_cloud_node/points"), DriveError, r"/os1_cloud_node/points.*/velodyne_points"),
-])
+@pytest.mark.parametrize(
+    "settings, options, error, message",
+    [
+        (
+            replace(SETTINGS, pair_tolerance_ms=0.5),
+            DriveOptions(),
+            CalibrationError,
+            r"no scan on /velodyne_points has a camera frame .* within 0.5 ms "
+            r"\(header.stamp; the nearest is [0-9.]+ ms away\)",
+        ),
+        (
+            replace(SETTINGS, min_frames=50),
+            DriveOptions(),
+            CalibrationError,
+            r"only 6 usable scan-image pairs, fewer than calibrate.min_frames = 50",
+        ),
+        (
+            replace(SETTINGS, min_points_in_view=10**7),
+            DriveOptions(),
+            CalibrationError,
+            "6 with fewer than 10000000 points in view",
+        ),
+        (
+            SETTINGS,
+            DriveOptions(lidar_topic="/os1_cloud_node/points"),
+            DriveError,
+            r"/os1_cloud_node/points.*/velodyne_points",
+        ),
+    ],
+)
 def test_drives_that_cannot_be_calibrated_say_why(drive, models, tmp_path, settings, options, error, message):
     with pytest.raises(error, match=message):
         calibrate_drive(drive[0], tmp_path / "r.json", chain_of(models), settings, options, CPU)
@@ -149,7 +187,9 @@ def test_tf_static_without_a_path_between_the_frames(drive, models, tmp_path):
     tf_only = tmp_path / "tf.mcap"
     with open(tf_only, "rb") as f:
         tf_payload = next(m.data for _, c, m in make_reader(f).iter_messages() if c.topic == "/tf_static")
-    broken = rewrite_drive(path, tmp_path / "broken_tf.mcap", edit=lambda topic, data: tf_payload if topic == "/tf_static" else data)
+    broken = rewrite_drive(
+        path, tmp_path / "broken_tf.mcap", edit=lambda topic, data: tf_payload if topic == "/tf_static" else data
+    )
     with pytest.raises(TransformTreeError, match=rf"from 'velodyne' to '{truth['camera_frame']}'"):
         calibrate_drive(broken, tmp_path / "r.json", chain_of(models), SETTINGS, DriveOptions(), CPU)
 

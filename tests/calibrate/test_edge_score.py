@@ -9,7 +9,6 @@ import cv2
 import numpy as np
 import pytest
 
-from pipeline.io import rellis_files as rf
 from pipeline.calibrate.edge_score import alignment_score, depth_discontinuities, drive_score, edge_map
 from pipeline.core.camera import PinholeCamera
 from pipeline.core.geometry import (
@@ -19,6 +18,7 @@ from pipeline.core.geometry import (
     sample_perturbation,
     transform_points,
 )
+from pipeline.io import rellis_files as rf
 from pipeline.synth.rig import T_base_os1, rellis_camera, sample_rig
 from pipeline.synth.scene import SceneParams, generate_scene
 from pipeline.synth.sensors import LIDAR_MODELS, render_camera, scan_lidar

@@ -2,11 +2,10 @@
 
 import numpy as np
 
-from pipeline.core.geometry import euler_xyz_to_matrix, invert_transform, make_transform
-from pipeline.calibrate.gate import CANDIDATES, _paired, decide, refinement_candidates
-from tests.calibrate.test_edge_score import CAMERA, rectangle_image, rectangle_points
-
 from pipeline.calibrate.edge_score import edge_map
+from pipeline.calibrate.gate import CANDIDATES, _paired, decide, refinement_candidates
+from pipeline.core.geometry import euler_xyz_to_matrix, invert_transform, make_transform
+from tests.calibrate.test_edge_score import CAMERA, rectangle_image, rectangle_points
 
 
 def test_candidates_split_the_correction_in_the_camera_frame():

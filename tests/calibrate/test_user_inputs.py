@@ -5,8 +5,8 @@ import json
 import numpy as np
 import pytest
 
-from pipeline.core.geometry import euler_xyz_to_matrix, invert_transform, make_transform, matrix_to_quaternion_xyzw
 from pipeline.calibrate.user_inputs import InitialGuessError, IntrinsicsError, read_initial_guess, read_intrinsics
+from pipeline.core.geometry import euler_xyz_to_matrix, invert_transform, make_transform, matrix_to_quaternion_xyzw
 
 T = make_transform(euler_xyz_to_matrix(-1.55, 0.02, -1.6), [0.1, -0.3, 0.05])
 
@@ -71,18 +71,29 @@ def test_ros_camera_calibration_yaml(tmp_path):
 
 def test_plain_form_pads_distortion(tmp_path):
     path = tmp_path / "camera.json"
-    path.write_text(json.dumps({"width": 640, "height": 480, "K": [500, 0, 320, 0, 500, 240, 0, 0, 1], "D": [0.1, -0.2]}))
+    path.write_text(
+        json.dumps({"width": 640, "height": 480, "K": [500, 0, 320, 0, 500, 240, 0, 0, 1], "D": [0.1, -0.2]})
+    )
     camera = read_intrinsics(path)
     np.testing.assert_array_equal(camera.D, [0.1, -0.2, 0, 0, 0])
 
 
-@pytest.mark.parametrize("content, message", [
-    (ROS_YAML.replace("plumb_bob", "equidistant"), "distortion model .equidistant. with 5 coefficients is not supported"),
-    ("width: 10\nheight: 10\nK: [1, 0, 0, 0, 1, 0, 0, 0, 1]\nD: [0, 0, 0, 0, 0, 0.1, 0, 0]", "plumb_bob has 5 coefficients, got 8"),
-    ("K: [500, 0, 320, 0, 500, 240, 0, 0, 1]", "missing the image width and height"),
-    ("width: 640\nheight: 480\nK: [-5, 0, 320, 0, 500, 240, 0, 0, 1]", "focal lengths must be positive"),
-    ("width: 640\nheight: 480", "missing K"),
-])
+@pytest.mark.parametrize(
+    "content, message",
+    [
+        (
+            ROS_YAML.replace("plumb_bob", "equidistant"),
+            "distortion model .equidistant. with 5 coefficients is not supported",
+        ),
+        (
+            "width: 10\nheight: 10\nK: [1, 0, 0, 0, 1, 0, 0, 0, 1]\nD: [0, 0, 0, 0, 0, 0.1, 0, 0]",
+            "plumb_bob has 5 coefficients, got 8",
+        ),
+        ("K: [500, 0, 320, 0, 500, 240, 0, 0, 1]", "missing the image width and height"),
+        ("width: 640\nheight: 480\nK: [-5, 0, 320, 0, 500, 240, 0, 0, 1]", "focal lengths must be positive"),
+        ("width: 640\nheight: 480", "missing K"),
+    ],
+)
 def test_bad_intrinsics_files(tmp_path, content, message):
     path = tmp_path / "camera.yaml"
     path.write_text(content)

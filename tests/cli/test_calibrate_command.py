@@ -1,7 +1,9 @@
 """``calibpipe calibrate`` as a user runs it: one drive, a batch, and no trained models."""
 
 from __future__ import annotations
+
 import pytest
+
 from pipeline.cli import main
 from tests.calibrate.drives import rewrite_drive
 
@@ -12,8 +14,18 @@ def test_cli_single_drive_and_batch(drive, models, tmp_path, capsys):
           "calibrate.threads=1", "calibrate", str(path), "--out", str(tmp_path / "one.json"), "--models", str(models)])
     assert (tmp_path / "one.json").is_file() and "report:" in capsys.readouterr().out
     with pytest.raises(SystemExit) as exit_info:
-        main(["-q", "calibrate", str(path), str(rewrite_drive(path, tmp_path / "copy.mcap")), "--out", str(tmp_path / "two.json"),
-              "--models", str(models)])
+        main(
+            [
+                "-q",
+                "calibrate",
+                str(path),
+                str(rewrite_drive(path, tmp_path / "copy.mcap")),
+                "--out",
+                str(tmp_path / "two.json"),
+                "--models",
+                str(models),
+            ]
+        )
     assert exit_info.value.code == 2
     assert capsys.readouterr().err == "error: 2 drives: use --out-dir DIR for one report per drive\n"
     with pytest.raises(SystemExit) as exit_info:

@@ -16,7 +16,9 @@ REPO = Path(__file__).resolve().parents[2]
 
 
 def calibpipe(*args: str, cwd: Path = REPO) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "pipeline", *args], cwd=cwd, capture_output=True, text=True, timeout=120)
+    return subprocess.run(
+        [sys.executable, "-m", "pipeline", *args], cwd=cwd, capture_output=True, text=True, timeout=120
+    )
 
 
 def test_every_command_has_help() -> None:

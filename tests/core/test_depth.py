@@ -1,4 +1,5 @@
-"""Tests for pipeline.core.depth: z-buffered sparse depth images, agreement with PinholeCamera, batching, interpolation."""
+"""Tests for pipeline.core.depth: z-buffered sparse depth images, agreement with PinholeCamera, batching,
+interpolation."""
 
 from __future__ import annotations
 

@@ -14,17 +14,17 @@ import numpy as np
 import pytest
 import zarr
 
-from pipeline.io import rellis_files as rf
-from pipeline.data import store
-from pipeline.core.camera import PinholeCamera
 from pipeline.config import SynthConfig
+from pipeline.core.camera import PinholeCamera
+from pipeline.core.lidar_beams import VLP32C_ELEVATIONS_DEG
+from pipeline.data import store
 from pipeline.data.frames import ring_from_elevation
+from pipeline.data.ingest import write_store
 from pipeline.data.kitti_odometry import index_kitti_odometry
 from pipeline.data.rellis3d import index_rellis3d
-from pipeline.errors import InputError
-from pipeline.data.ingest import write_store
-from pipeline.core.lidar_beams import VLP32C_ELEVATIONS_DEG
 from pipeline.data.store import frame_image, frame_image_bytes, frame_points, open_store
+from pipeline.errors import InputError
+from pipeline.io import rellis_files as rf
 from pipeline.synth.dataset import write_world
 
 SYNTH = SynthConfig(sequences=3, frames=5, drives=0, lidar="both", width=96, height=60)
@@ -125,7 +125,9 @@ def test_skip_errors_lists_bad_frames_and_keeps_the_rest(synthetic: Path, tmp_pa
     assert summary["frames"] == 14 and len(summary["skipped"]) == 1
     assert "not a decodable image" in summary["skipped"][0] and index.frames[2].image_path.name in summary["skipped"][0]
     group = open_store(tmp_path / "store.zarr")
-    assert not group["valid"][2] and 2 not in np.concatenate([group[f"splits/{s}"][:] for s in ("train", "val", "test")])
+    assert not group["valid"][2] and 2 not in np.concatenate(
+        [group[f"splits/{s}"][:] for s in ("train", "val", "test")]
+    )
     assert frame_image_bytes(group, 2).size == 0 and group["image_offsets"][2] == group["image_offsets"][3]
     with pytest.raises(InputError, match=r"frame 2 \(.*\) has no decodable image \(it was skipped at ingest\)"):
         frame_image(group, 2)
@@ -251,7 +253,9 @@ def test_a_store_of_another_schema_is_refused_clearly_and_rewritten_by_ingest(sy
     old = zarr.open_group(str(path), mode="r+")
     old.attrs["schema_version"] = 1  # as a store of calibpipe's ingest stage version 1 (decoded pixels in images/)
     old.create_array("images", shape=(15, 60, 96, 3), dtype="uint8")
-    message = rf"{re.escape(str(path))}: frame store schema 1, this calibpipe reads schema 2 \(re-run `calibpipe ingest`"
+    message = (
+        rf"{re.escape(str(path))}: frame store schema 1, this calibpipe reads schema 2 \(re-run `calibpipe ingest`"
+    )
     with pytest.raises(InputError, match=message):
         open_store(path)
     write_store(path, index, jobs=1, skip_errors=False)  # same frames, other schema: starts over, no resume
@@ -293,13 +297,21 @@ def _first_seq(tree: Path) -> Path:
 @pytest.mark.parametrize(
     ("breakage", "message"),
     [
-        (lambda seq: (seq / "transforms.yaml").write_text("os1_cloud_node-pylon_camera_node:\n  t: {x: 1, y: 2, z: 3}\n"),
-         r"transforms\.yaml: .*q"),
+        (
+            lambda seq: (seq / "transforms.yaml").write_text(
+                "os1_cloud_node-pylon_camera_node:\n  t: {x: 1, y: 2, z: 3}\n"
+            ),
+            r"transforms\.yaml: .*q",
+        ),
         (lambda seq: (seq / "transforms.yaml").write_text("{not yaml"), r"transforms\.yaml"),
         (lambda seq: (seq / "camera_info.txt").write_text("2813.6 2808.3 969.2\n"), r"camera_info\.txt"),
         (lambda seq: (seq / "camera_info.txt").unlink(), r"camera_info\.txt"),
-        (lambda seq: (seq.parent / "pt_val.lst").write_text("00000/os1_cloud_node_kitti_bin/999999.bin 00000/x/999999.label\n"),
-         r"pt_val\.lst: names 00000/os1_cloud_node_kitti_bin/999999\.bin, which does not exist"),
+        (
+            lambda seq: (seq.parent / "pt_val.lst").write_text(
+                "00000/os1_cloud_node_kitti_bin/999999.bin 00000/x/999999.label\n"
+            ),
+            r"pt_val\.lst: names 00000/os1_cloud_node_kitti_bin/999999\.bin, which does not exist",
+        ),
     ],
 )
 def test_bad_dataset_files_name_the_file(synthetic: Path, tmp_path: Path, breakage, message: str) -> None:

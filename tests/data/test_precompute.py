@@ -11,12 +11,14 @@ import numpy as np
 import pytest
 import zarr
 
-from pipeline.data import precompute as pc
 from pipeline.core.camera import PinholeCamera
-from pipeline.errors import InputError
 from pipeline.core.geometry import invert_transform, sample_perturbation, transform_points
+from pipeline.data import precompute as pc
+from pipeline.errors import InputError
 
-CAMERA = PinholeCamera.from_intrinsics(562.7, 561.7, 191.9, 124.9, (-0.134313, -0.025905, 0.002181, 0.00084, 0.0), 384, 240)
+CAMERA = PinholeCamera.from_intrinsics(
+    562.7, 561.7, 191.9, 124.9, (-0.134313, -0.025905, 0.002181, 0.00084, 0.0), 384, 240
+)
 
 
 def test_point_subsampling_keeps_every_kth_point() -> None:
@@ -77,7 +79,9 @@ def test_lccnet_csv_has_its_header_and_the_sampled_h(tmp_path: Path) -> None:
 
 
 def test_perturbed_depth_undone_by_the_inverse_is_the_true_depth(rng: np.random.Generator) -> None:
-    cloud = np.column_stack([rng.uniform(-8, 8, 3000), rng.uniform(-3, 3, 3000), rng.uniform(2, 40, 3000)]).astype(np.float32)
+    cloud = np.column_stack([rng.uniform(-8, 8, 3000), rng.uniform(-3, 3, 3000), rng.uniform(2, 40, 3000)]).astype(
+        np.float32
+    )
     H, _ = sample_perturbation(rng, np.deg2rad(5), 0.5)
     truth = pc.perturbed_depth(cloud, np.eye(4), CAMERA, (96, 160), "maxpool", 80.0)
     moved = transform_points(H, cloud.astype(np.float64)).astype(np.float32)
@@ -88,11 +92,15 @@ def test_perturbed_depth_undone_by_the_inverse_is_the_true_depth(rng: np.random.
 
 
 def test_precompute_stage_on_the_synthetic_world(tmp_path: Path) -> None:
-    small = ["--set", "synth.sequences=1", "--set", "synth.frames=8", "--set", "synth.drives=0", "--set", "synth.width=96",
-             "--set", "synth.height=60", "--set", "synth.lidar=both", "--set", "precompute.input_height=32",
-             "--set", "precompute.input_width=48", "--set", "precompute.subsample_rate=2"]
-    run = lambda *args: subprocess.run([sys.executable, "-m", "pipeline", "--config", "tiny", "--workdir", "work", *small, *args],
-                                       cwd=tmp_path, capture_output=True, text=True, timeout=300)
+    overrides = ["synth.sequences=1", "synth.frames=8", "synth.drives=0", "synth.width=96", "synth.height=60",
+                 "synth.lidar=both", "precompute.input_height=32", "precompute.input_width=48",
+                 "precompute.subsample_rate=2"]
+    small = [arg for override in overrides for arg in ("--set", override)]
+
+    def run(*args: str) -> subprocess.CompletedProcess:
+        command = [sys.executable, "-m", "pipeline", "--config", "tiny", "--workdir", "work", *small, *args]
+        return subprocess.run(command, cwd=tmp_path, capture_output=True, text=True, timeout=300)
+
     first = run("precompute")
     assert first.returncode == 0, first.stderr
     assert "synth: running" in first.stderr and "ingest: running" in first.stderr
@@ -114,8 +122,11 @@ def test_precompute_stage_on_the_synthetic_world(tmp_path: Path) -> None:
     assert states["precompute"] == "stale (precompute.interpolation)"
     assert states["ingest"].startswith("cached")
     # The offsets pretraining gets fixed perturbations too (offsets only); the chain's ranges keep theirs.
-    pretrain = run("--set", "train.pretrain=[{name: offsets_pretrain, max_translation_m: 1.0, translation_axes: [x, z]}]",
-                   "precompute")
+    pretrain = run(
+        "--set",
+        "train.pretrain=[{name: offsets_pretrain, max_translation_m: 1.0, translation_axes: [x, z]}]",
+        "precompute",
+    )
     assert pretrain.returncode == 0, pretrain.stderr
     with_pretrain = zarr.open_group(str(tmp_path / pretrain.stdout.strip().split(": ", 1)[1]), mode="r")
     table = with_pretrain["eval/offsets_pretrain/val/perturbation"][:]
@@ -123,7 +134,9 @@ def test_precompute_stage_on_the_synthetic_world(tmp_path: Path) -> None:
     assert np.all(table[:, 3:] == 0) and np.all(np.abs(table[:, :3]) <= 1.0) and np.abs(table[:, :3]).max() > 0.5
     assert np.all(table[:, 1] == 0) and np.all(table[:, [0, 2]] != 0)  # translation_axes: x and z only
     for stage in ("50cm_5deg", "20cm_2deg"):
-        assert np.array_equal(with_pretrain[f"eval/{stage}/test/perturbation"][:], inputs[f"eval/{stage}/test/perturbation"][:])
+        assert np.array_equal(
+            with_pretrain[f"eval/{stage}/test/perturbation"][:], inputs[f"eval/{stage}/test/perturbation"][:]
+        )
 
 
 def test_precompute_on_a_tree_built_from_the_real_rellis_example(realdata: Path, tmp_path: Path) -> None:

@@ -1,6 +1,7 @@
 """Module-scoped drives of the ROS 2 and Foxglove profiles (tests/io/mcap_drives.py)."""
 
 from __future__ import annotations
+
 import cv2
 import numpy as np
 import pytest
@@ -11,11 +12,12 @@ from foxglove_schemas_protobuf.FrameTransforms_pb2 import FrameTransforms
 from foxglove_schemas_protobuf.PointCloud_pb2 import PointCloud
 from foxglove_schemas_protobuf.RawImage_pb2 import RawImage
 from mcap_protobuf.writer import Writer as ProtobufWriter
-from pipeline.io.mcap_writer import DriveWriter
+
 from pipeline.core.geometry import matrix_to_quaternion_xyzw
+from pipeline.io.mcap_writer import DriveWriter
 from pipeline.io.pointcloud2 import LAYOUTS
+from tests.io.mcap_drives import CLOUD_TOPICS, FOXGLOVE_TYPES, LATENCY, T0, D, H, K, W, foxglove_cloud, random_image
 from tests.io.test_mcap_writer import random_points, random_rigid
-from tests.io.mcap_drives import CLOUD_TOPICS, D, FOXGLOVE_TYPES, H, K, LATENCY, T0, W, foxglove_cloud, random_image
 
 
 @pytest.fixture(scope="module")
@@ -28,7 +30,9 @@ def ros2(tmp_path_factory):
         "images": [random_image(rng) for _ in range(3)],
         "cam_stamps": [T0 + i * 33_333_333 for i in range(3)],
         "cloud_stamps": [T0 + 5 + i * 100_000_000 for i in range(3)],
-        "clouds": {topic: [random_points(rng, dtype, 512) for _ in range(3)] for topic, (dtype, _) in CLOUD_TOPICS.items()},
+        "clouds": {
+            topic: [random_points(rng, dtype, 512) for _ in range(3)] for topic, (dtype, _) in CLOUD_TOPICS.items()
+        },
     }
     velo = truth["clouds"]["/velodyne_points"][1]
     velo["x"][::7] = np.nan
@@ -37,7 +41,7 @@ def ros2(tmp_path_factory):
     path = tmp_path_factory.mktemp("ros2") / "drive.mcap"
     with DriveWriter(path, chunk_size=32 * 1024) as w:
         w.write_tf_static([("base_link", c, T) for c, T in truth["T"].items()], stamp_ns=T0 - 1, log_time_ns=T0)
-        for i, (img, s) in enumerate(zip(truth["images"], truth["cam_stamps"])):
+        for img, s in zip(truth["images"], truth["cam_stamps"]):
             w.write_camera_info("/camera/camera_info", s, s + LATENCY, "camera_optical", W, H, K, D)
             w.write_compressed_image("/camera/image_raw/compressed", s, s + LATENCY, "camera_optical", img)
             w.write_compressed_image("/camera/png/compressed", s, s + LATENCY, "camera_optical", img, format="png")

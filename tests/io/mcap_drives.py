@@ -1,6 +1,7 @@
 """MCAP drives of the three profiles written with each profile's own writer, for the reader's tests."""
 
 from __future__ import annotations
+
 import numpy as np
 from foxglove_schemas_protobuf.PackedElementField_pb2 import PackedElementField
 from foxglove_schemas_protobuf.PointCloud_pb2 import PointCloud
@@ -8,9 +9,9 @@ from mcap.reader import FOOTER_SIZE
 from mcap.records import Footer
 from mcap.stream_reader import MAGIC_SIZE, StreamReader
 from mcap_ros2.writer import Writer as Ros2Writer
+
 from pipeline.io.pointcloud2 import LAYOUTS
 from pipeline.io.ros2_schemas import SCHEMAS
-
 
 T0 = 1_717_171_717_123_456_789  # a 2024 epoch time in ns, not a whole second
 

@@ -2,12 +2,14 @@
 not MCAP, missing paths."""
 
 from __future__ import annotations
+
 import numpy as np
 import pytest
 from mcap.reader import FOOTER_SIZE, make_reader
 from mcap.stream_reader import MAGIC_SIZE
 from mcap.writer import IndexType
 from mcap.writer import Writer as McapWriter
+
 from pipeline.io.mcap_reader import DriveError, DriveReader
 from tests.io.mcap_drives import cut_copy, finite_xyz, read_footer
 

@@ -3,20 +3,34 @@ profile's own writer: inventories, stamps, clouds bit for bit, images, camera mo
 (empty clouds, NaN/inf points, images that do not decode, schemas that cannot be decoded)."""
 
 from __future__ import annotations
+
 import cv2
 import numpy as np
 import pytest
 from mcap.writer import Writer as McapWriter
 from mcap_ros1._vendor.genpy.dynamic import generate_dynamic
 from mcap_ros1.writer import Writer as Ros1Writer
+
 from pipeline.core.camera import PinholeCamera
+from pipeline.core.geometry import matrix_to_quaternion_xyzw
 from pipeline.io.mcap_reader import DriveError, DriveReader, Stamp
 from pipeline.io.mcap_writer import DriveWriter
-from pipeline.core.geometry import matrix_to_quaternion_xyzw
 from pipeline.io.pointcloud2 import LAYOUTS, fields_from_dtype
 from pipeline.io.ros2_schemas import SCHEMAS, header_msg
+from tests.io.mcap_drives import (
+    CLOUD_TOPICS,
+    FOXGLOVE_TYPES,
+    LATENCY,
+    T0,
+    D,
+    H,
+    K,
+    W,
+    finite_xyz,
+    random_image,
+    write_ros2,
+)
 from tests.io.test_mcap_writer import random_points, random_rigid
-from tests.io.mcap_drives import CLOUD_TOPICS, D, FOXGLOVE_TYPES, H, K, LATENCY, T0, W, finite_xyz, random_image, write_ros2
 
 
 def test_ros2_inventory(ros2):

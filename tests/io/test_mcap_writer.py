@@ -10,8 +10,8 @@ import pytest
 from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
 
-from pipeline.io.mcap_writer import DriveWriter
 from pipeline.core.geometry import euler_xyz_to_matrix, make_transform
+from pipeline.io.mcap_writer import DriveWriter
 from pipeline.io.pointcloud2 import OUSTER_POINT, VELODYNE_XYZIRT, cloud_to_array, fields_from_dtype
 from pipeline.io.ros2_schemas import SCHEMAS, ns_from_time_msg, time_msg_from_ns
 from pipeline.io.ros2_transforms import rigid_from_tf_message, rigid_to_transform_msg, transform_msg_to_rigid

@@ -21,8 +21,8 @@ from pipeline.io.pointcloud2 import (
     dtype_from_fields,
     fields_from_dtype,
     finite_mask,
-    make_cloud_message,
     finite_xyz_float32,
+    make_cloud_message,
     xyz_float32,
 )
 

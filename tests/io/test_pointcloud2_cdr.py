@@ -6,9 +6,9 @@ import pytest
 from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
 
-from pipeline.io.pointcloud2_cdr import PointCloud2Factory, decode_pointcloud2
 from pipeline.io.mcap_writer import DriveWriter
 from pipeline.io.pointcloud2 import LAYOUTS, cloud_to_array
+from pipeline.io.pointcloud2_cdr import PointCloud2Factory, decode_pointcloud2
 from tests.io.test_mcap_writer import random_points
 
 

@@ -10,9 +10,9 @@ import numpy as np
 import pytest
 import yaml
 
-from pipeline.io import rellis_files as rf
 from pipeline.core.camera import PinholeCamera
 from pipeline.core.geometry import euler_xyz_to_matrix, invert_transform, make_transform, transform_points
+from pipeline.io import rellis_files as rf
 from pipeline.io.rellis_files import FormatError
 
 RELLIS_D = [-0.134313, -0.025905, 0.002181, 0.00084, 0.0]

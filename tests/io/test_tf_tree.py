@@ -39,12 +39,18 @@ def test_direct_edge_and_identity():
 
 def test_republished_child_last_wins_with_a_warning():
     warnings: list[str] = []
-    edges = [("base_link", "camera", T_BASE_CAM), ("base_link", "camera", T_BASE_LIDAR), ("base_link", "velodyne", np.eye(4))]
+    edges = [
+        ("base_link", "camera", T_BASE_CAM),
+        ("base_link", "camera", T_BASE_LIDAR),
+        ("base_link", "velodyne", np.eye(4)),
+    ]
     np.testing.assert_allclose(lookup(edges, "base_link", "camera", warnings), T_BASE_LIDAR, atol=1e-15)
     assert len(warnings) == 1 and "camera" in warnings[0]
 
 
 def test_disconnected_frames_name_both_and_list_the_frames():
     edges = [("base_link", "velodyne", T_BASE_LIDAR), ("map", "camera", T_BASE_CAM)]
-    with pytest.raises(TransformTreeError, match=r"from 'velodyne' to 'camera'.*frames: base_link, camera, map, velodyne"):
+    with pytest.raises(
+        TransformTreeError, match=r"from 'velodyne' to 'camera'.*frames: base_link, camera, map, velodyne"
+    ):
         lookup(edges, "camera", "velodyne")

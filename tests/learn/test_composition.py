@@ -51,7 +51,10 @@ def test_table1_b2_literal():
 @pytest.mark.parametrize("b", [1, 2, 3, 4, 5])
 def test_table1_named_rows(b):
     c = compose(b)
-    row = lambda n: (c.pair[n - 1].item(), c.rotation[n - 1].item(), c.translation[n - 1].item())  # 1-based row
+
+    def row(n: int) -> tuple[int, int, int]:  # 1-based row
+        return c.pair[n - 1].item(), c.rotation[n - 1].item(), c.translation[n - 1].item()
+
     assert row(1) == (0, 0, 0)  # I_1 P_1 R_1 T_1
     if b > 1:
         assert row(2) == (0, 0, 1)  # I_1 P_1 R_1 T_2

@@ -48,4 +48,6 @@ def test_torchrun_two_cpu_processes_train_one_valid_model(tmp_path: Path):
     assert [r["epoch"] for r in history] == [1, 2] and all(np.isfinite(r["loss"]) for r in history)
     model = load_model(entries[0] / "model.pt", torch.device("cpu"))
     out = model.network(torch.rand(2, 3, 48, 80), torch.rand(2, 1, 48, 80))
-    assert torch.isfinite(out["translation"]).all() and torch.allclose(out["quaternion_xyzw"].norm(dim=1), torch.ones(2))
+    assert torch.isfinite(out["translation"]).all() and torch.allclose(
+        out["quaternion_xyzw"].norm(dim=1), torch.ones(2)
+    )

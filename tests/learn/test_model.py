@@ -1,4 +1,5 @@
-"""Tests for pipeline.learn.model: torchvision-compatible ResNet-18, the correlation layer, LCCNet, the weights loader."""
+"""Tests for pipeline.learn.model: torchvision-compatible ResNet-18, the correlation layer, LCCNet, the weights
+loader."""
 
 from __future__ import annotations
 
@@ -283,7 +284,9 @@ def test_weights_error_on_width_missing_file_bad_content_and_lidar_encoder(tmp_p
     with pytest.raises(WeightsError, match="RGB ResNetEncoder"):
         load_torchvision_weights(LidarResNetEncoder(width_multiplier=0.25), path)
     # A model built without loading ignores rgb_weights (e.g. before loading a checkpoint).
-    LCCNet(ModelConfig(width_multiplier=0.25, rgb_weights=str(tmp_path / "absent.pth")), (64, 96), load_rgb_weights=False)
+    LCCNet(
+        ModelConfig(width_multiplier=0.25, rgb_weights=str(tmp_path / "absent.pth")), (64, 96), load_rgb_weights=False
+    )
 
 
 # --------------------------------------------------------------------------------------------------
@@ -515,6 +518,8 @@ def test_rgb_normalised_once_inside_the_model():
 
 
 def test_from_config_uses_precompute_size():
-    config = Config(model=ModelConfig(width_multiplier=0.25), precompute=PrecomputeConfig(input_height=64, input_width=96))
+    config = Config(
+        model=ModelConfig(width_multiplier=0.25), precompute=PrecomputeConfig(input_height=64, input_width=96)
+    )
     model = LCCNet.from_config(config)
     assert model.input_size == (64, 96) and model.feature_stride == 32 and model.feature_map_size == (2, 3)

@@ -15,13 +15,30 @@ import numpy as np
 import pytest
 import torch
 
-from pipeline.learn.evaluation import residual_errors, summarise
 from pipeline.core.geometry import euler_xyz_to_matrix, invert_transform, make_transform, sample_perturbation
+from pipeline.learn.evaluation import residual_errors, summarise
 from pipeline.learn.training import color_jitter
 
-SMALL = ["--config", "tiny", "--set", "synth.sequences=1", "--set", "synth.frames=10", "--set", "synth.drives=0",
-         "--set", "synth.width=96", "--set", "synth.height=60", "--set", "precompute.input_height=32",
-         "--set", "precompute.input_width=48", "--set", "stages=[{name: s1, max_translation_m: 0.2, max_rotation_deg: 2.0, epochs: 4, lr_milestones: [2], lr_gamma: 0.5}]"]
+SMALL = [
+    "--config",
+    "tiny",
+    "--set",
+    "synth.sequences=1",
+    "--set",
+    "synth.frames=10",
+    "--set",
+    "synth.drives=0",
+    "--set",
+    "synth.width=96",
+    "--set",
+    "synth.height=60",
+    "--set",
+    "precompute.input_height=32",
+    "--set",
+    "precompute.input_width=48",
+    "--set",
+    "stages=[{name: s1, max_translation_m: 0.2, max_rotation_deg: 2.0, epochs: 4, lr_milestones: [2], lr_gamma: 0.5}]",
+]
 
 
 def test_errors_are_per_axis_over_frames_not_over_the_first_frames() -> None:
@@ -38,7 +55,9 @@ def test_errors_are_per_axis_over_frames_not_over_the_first_frames() -> None:
     assert summary["rotation_deg"]["roll"]["mean"] == pytest.approx(0.375)
     assert summary["rotation_deg"]["pitch"]["mean"] == pytest.approx(0.625)
     assert summary["rotation_deg"]["yaw"]["mean"] == pytest.approx(0.75)
-    assert summary["mean_translation_cm"] == pytest.approx(0.75) and summary["mean_rotation_deg"] == pytest.approx(1.75 / 3)
+    assert summary["mean_translation_cm"] == pytest.approx(0.75) and summary["mean_rotation_deg"] == pytest.approx(
+        1.75 / 3
+    )
     assert summary["rotation_deg"]["yaw"]["rmse"] == pytest.approx(np.sqrt(9 / 4))
     assert summary["success_2.5cm_1deg"] == pytest.approx(0.25)  # only the identity
     assert summary["success_5cm_2deg"] == pytest.approx(0.5)  # the identity and the 1 cm / 1.5 deg frame
@@ -98,7 +117,9 @@ def test_killed_training_resumes_from_its_last_checkpoint(tmp_path: Path) -> Non
     assert validation["error"] == {"x": lines[-1]["val_x_cm"], "y": lines[-1]["val_y_cm"], "z": lines[-1]["val_z_cm"],
                                    "roll": lines[-1]["val_roll_deg"], "pitch": lines[-1]["val_pitch_deg"],
                                    "yaw": lines[-1]["val_yaw_deg"]}
-    assert set(validation["baseline"]) == set(validation["error"]) and all(v > 0 for v in validation["baseline"].values())
+    assert set(validation["baseline"]) == set(validation["error"]) and all(
+        v > 0 for v in validation["baseline"].values()
+    )
     import cv2
 
     curves = cv2.imread(str(entry / "curves.png"))
@@ -133,9 +154,7 @@ def test_killed_training_resumes_from_its_last_checkpoint(tmp_path: Path) -> Non
 def test_init_weights_must_fit_the_configured_network(tmp_path: Path) -> None:
     from pipeline.config import config_from_dict
     from pipeline.learn.model.lccnet import LCCNet
-    from pipeline.learn.model_file import ModelFileError
-    from pipeline.learn.model_file import model_contents
-    from pipeline.learn.model_file import check_fits
+    from pipeline.learn.model_file import ModelFileError, check_fits, model_contents
 
     def write(config, name: str) -> Path:
         torch.manual_seed(0)
@@ -149,10 +168,15 @@ def test_init_weights_must_fit_the_configured_network(tmp_path: Path) -> None:
     first = check_fits(path, config_from_dict({**small, "train": {"init_weights": str(path)}}))
     assert first["init_weights"] == str(path.resolve()) and len(first["sha256"]) == 64
     torch.save({**torch.load(path, weights_only=False), "stage": "other"}, path)  # same weights, new file content
-    assert check_fits(path, config_from_dict({**small, "train": {"init_weights": str(path)}}))["sha256"] != first["sha256"]
+    assert (
+        check_fits(path, config_from_dict({**small, "train": {"init_weights": str(path)}}))["sha256"] != first["sha256"]
+    )
     wide = write(config_from_dict({**small, "model": {"width_multiplier": 0.5}}), "wide.pt")
-    with pytest.raises(ModelFileError, match=r"train.init_weights: .*wide.pt does not fit this config's network "
-                                             r"\(rgb_encoder.conv1.weight: \(32, 3, 7, 7\) in the file, \(16, 3, 7, 7\) here"):
+    with pytest.raises(
+        ModelFileError,
+        match=r"train.init_weights: .*wide.pt does not fit this config's network "
+        r"\(rgb_encoder.conv1.weight: \(32, 3, 7, 7\) in the file, \(16, 3, 7, 7\) here",
+    ):
         check_fits(wide, config_from_dict({**small, "train": {"init_weights": str(wide)}}))
 
 
@@ -164,7 +188,10 @@ def test_training_order_puts_the_offsets_pretraining_first_and_outside_the_chain
                                                                                   "max_rotation_deg": 2.0}]
     plain = config_from_dict({"stages": stages})
     assert [(s.name, p) for s, p in training_order(plain)] == [("a", None), ("b", "train.a")]
-    phases = [{"name": "p_xz", "max_translation_m": 1.2, "epochs": 7, "translation_axes": ["x", "z"]}, {"name": "p_xyz"}]
+    phases = [
+        {"name": "p_xz", "max_translation_m": 1.2, "epochs": 7, "translation_axes": ["x", "z"]},
+        {"name": "p_xyz"},
+    ]
     config = config_from_dict({"stages": stages, "train": {"pretrain": phases}})
     assert [(s.name, p) for s, p in training_order(config)] == [
         ("p_xz", None), ("p_xyz", "train.p_xz"), ("a", "train.p_xyz"), ("b", "train.a")]
@@ -178,7 +205,9 @@ def test_training_order_puts_the_offsets_pretraining_first_and_outside_the_chain
         ("p_xz", None), ("p_xyz", "train.p_xz"), ("a", "train.p_xyz"), ("b", None)]
     for taken in ("a", "p_xz"):
         clash = config_from_dict({"stages": stages, "train": {"pretrain": [phases[0], {"name": taken}]}})
-        with pytest.raises(ConfigError, match=f"train.pretrain.1.name: '{taken}' is already the name of a range or phase"):
+        with pytest.raises(
+            ConfigError, match=f"train.pretrain.1.name: '{taken}' is already the name of a range or phase"
+        ):
             trained_ranges(clash)
 
 
@@ -211,7 +240,9 @@ def test_offsets_pretraining_initialises_the_first_range_and_stays_out_of_the_ch
     out, _ = train.communicate(timeout=300)
     assert train.returncode == 0, out
     assert "train.p_xz: running" in out and "train.p_xyz: running" in out
-    entries = {json.loads(p.read_text())["stage"]: p.parent for p in (tmp_path / "work" / "train").glob("*/manifest.json")}
+    entries = {
+        json.loads(p.read_text())["stage"]: p.parent for p in (tmp_path / "work" / "train").glob("*/manifest.json")
+    }
     assert set(entries) == {"train.p_xz", "train.p_xyz", "train.s1"}
     assert f"initialised from work/train/{entries['train.p_xz'].name}/model.pt" in out
     assert f"initialised from work/train/{entries['train.p_xyz'].name}/model.pt" in out
@@ -226,7 +257,9 @@ def test_offsets_pretraining_initialises_the_first_range_and_stays_out_of_the_ch
     evaluation = _calibpipe(tmp_path, *options, "evaluate")
     out, _ = evaluation.communicate(timeout=300)
     assert evaluation.returncode == 0, out
-    assert "| after s1 |" in out and not any(f"| {row}" in out for row in ("p_xz", "p_xyz", "after p_xz", "after p_xyz"))
+    assert "| after s1 |" in out and not any(
+        f"| {row}" in out for row in ("p_xz", "p_xyz", "after p_xz", "after p_xyz")
+    )
 
 
 def test_the_train_key_leaves_out_the_scl_settings_when_scl_is_off() -> None:
@@ -248,8 +281,8 @@ def test_the_train_key_leaves_out_the_scl_settings_when_scl_is_off() -> None:
 def test_an_scl_step_composes_b3_inputs_in_a_range_and_b2_in_a_phase() -> None:
     from pipeline.config import StageRange, load_config
     from pipeline.learn.model.lccnet import LCCNet
-    from pipeline.synth.rig import rellis_camera
     from pipeline.learn.training import FrameSet, StepNetwork, training_step
+    from pipeline.synth.rig import rellis_camera
 
     config = load_config(Path(__file__).resolve().parents[2] / "configs" / "tiny.yaml",
                          ["precompute.input_height=32", "precompute.input_width=48", "train.scl_batch_size=2"])

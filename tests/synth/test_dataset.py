@@ -14,10 +14,10 @@ import pytest
 from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
 
-from pipeline.io import rellis_files as rf
-from pipeline.core.camera import PinholeCamera
 from pipeline.config import SynthConfig
+from pipeline.core.camera import PinholeCamera
 from pipeline.core.geometry import invert_transform
+from pipeline.io import rellis_files as rf
 from pipeline.io.pointcloud2 import cloud_to_array
 from pipeline.io.ros2_schemas import ns_from_time_msg
 from pipeline.io.ros2_transforms import rigid_from_tf_message
@@ -42,13 +42,17 @@ def _camera(seq_dir: Path, width: int, height: int) -> PinholeCamera:
     return PinholeCamera.from_intrinsics(fx, fy, cx, cy, rf.RELLIS_DISTORTION, width, height)
 
 
-def _label_agreement(seq_dir: Path, lidar: str, scan: int, image_name: str, T_cam_lidar: np.ndarray) -> tuple[float, int]:
+def _label_agreement(
+    seq_dir: Path, lidar: str, scan: int, image_name: str, T_cam_lidar: np.ndarray
+) -> tuple[float, int]:
     """Share of in-view LiDAR points whose .label class equals the label image's class at their pixel (the
     measure used on the real RELLIS-3D example)."""
     points = rf.read_bin(seq_dir / f"{lidar}_cloud_node_kitti_bin" / rf.scan_file_name(scan))
     labels = rf.read_label(seq_dir / f"{lidar}_cloud_node_semantickitti_label_id" / rf.scan_file_name(scan, "label"))
     valid = np.linalg.norm(points[:, :3], axis=1) > 0
-    label_image = cv2.imread(str(seq_dir / "pylon_camera_node_label_id" / image_name.replace(".jpg", ".png")), cv2.IMREAD_UNCHANGED)
+    label_image = cv2.imread(
+        str(seq_dir / "pylon_camera_node_label_id" / image_name.replace(".jpg", ".png")), cv2.IMREAD_UNCHANGED
+    )
     camera = _camera(seq_dir, label_image.shape[1], label_image.shape[0])
     p_cam = points[valid, :3] @ T_cam_lidar[:3, :3].T + T_cam_lidar[:3, 3]
     uv, z = camera.project(p_cam)
@@ -82,9 +86,15 @@ def test_files_parse_with_the_real_dataset_parsers_and_hold_what_was_meant(world
     for seq in truth["sequences"]:
         seq_dir = out / "Rellis-3D" / seq["sequence"]
         K = np.array(seq["K"])
-        assert rf.read_camera_info_txt(seq_dir / "camera_info.txt") == pytest.approx((K[0, 0], K[1, 1], K[0, 2], K[1, 2]))
-        np.testing.assert_allclose(invert_transform(rf.read_transforms_yaml(seq_dir / "transforms.yaml")), seq["T_cam_os1"], atol=1e-12)
-        T_cam_vel = invert_transform(rf.read_transforms_yaml(seq_dir / "transforms.yaml")) @ rf.read_vel2os1_yaml(seq_dir / "vel2os1.yaml")
+        assert rf.read_camera_info_txt(seq_dir / "camera_info.txt") == pytest.approx(
+            (K[0, 0], K[1, 1], K[0, 2], K[1, 2])
+        )
+        np.testing.assert_allclose(
+            invert_transform(rf.read_transforms_yaml(seq_dir / "transforms.yaml")), seq["T_cam_os1"], atol=1e-12
+        )
+        T_cam_vel = invert_transform(rf.read_transforms_yaml(seq_dir / "transforms.yaml")) @ rf.read_vel2os1_yaml(
+            seq_dir / "vel2os1.yaml"
+        )
         np.testing.assert_allclose(T_cam_vel, seq["T_cam_vel"], atol=1e-12)
         assert all(np.allclose(m, np.eye(4)[:3]) for m in rf.read_calib_txt(seq_dir / "calib.txt").values())
         os1 = rf.read_bin(seq_dir / "os1_cloud_node_kitti_bin" / "000000.bin")
@@ -106,8 +116,14 @@ def test_image_and_scan_counters_differ_and_pair_by_time(world: tuple[Path, dict
     out, _ = world
     for seq in _truth(out)["sequences"]:
         seq_dir = out / "Rellis-3D" / seq["sequence"]
-        images = {rf.parse_stamped_name(p.name)[0]: rf.parse_stamped_name(p.name)[1] for p in (seq_dir / "pylon_camera_node").glob("*.jpg")}
-        scans = {rf.parse_stamped_name(p.name)[0]: rf.parse_stamped_name(p.name)[1] for p in (seq_dir / "os1_cloud_node_color_ply").glob("*.ply")}
+        images = {
+            rf.parse_stamped_name(p.name)[0]: rf.parse_stamped_name(p.name)[1]
+            for p in (seq_dir / "pylon_camera_node").glob("*.jpg")
+        }
+        scans = {
+            rf.parse_stamped_name(p.name)[0]: rf.parse_stamped_name(p.name)[1]
+            for p in (seq_dir / "os1_cloud_node_color_ply").glob("*.ply")
+        }
         pairs = seq["pairs"]
         assert any(image != scan for image, scan in pairs)
         for image, scan in pairs:
@@ -183,14 +199,26 @@ def test_drive_opens_in_mcap_and_every_message_decodes(world: tuple[Path, dict])
             stamps.setdefault(channel.topic, []).append(ns_from_time_msg(decoded.header.stamp))
             assert message.log_time > ns_from_time_msg(decoded.header.stamp)
             if schema.name == "sensor_msgs/msg/PointCloud2":
-                assert decoded.point_step == 22 and [f.name for f in decoded.fields] == ["x", "y", "z", "intensity", "ring", "time"]
+                assert decoded.point_step == 22 and [f.name for f in decoded.fields] == [
+                    "x",
+                    "y",
+                    "z",
+                    "intensity",
+                    "ring",
+                    "time",
+                ]
                 assert len(cloud_to_array(decoded)) > 1000
             if schema.name == "sensor_msgs/msg/CompressedImage":
                 image = cv2.imdecode(np.frombuffer(decoded.data, np.uint8), cv2.IMREAD_COLOR)
                 assert image.shape == (TINY.height, TINY.width, 3)
             if schema.name == "sensor_msgs/msg/CameraInfo":
                 assert decoded.distortion_model == "plumb_bob" and len(decoded.d) == 5
-    assert counts == {"/tf_static": 1, truth["lidar_topic"]: 3, truth["image_topic"]: 3, "/pylon_camera_node/camera_info": 3}
+    assert counts == {
+        "/tf_static": 1,
+        truth["lidar_topic"]: 3,
+        truth["image_topic"]: 3,
+        "/pylon_camera_node/camera_info": 3,
+    }
     offsets = np.array(stamps[truth["image_topic"]]) - np.array(stamps[truth["lidar_topic"]])
     assert np.all(np.abs(offsets / 1e6 - TINY.time_offset_ms) < 5 * TINY.time_jitter_ms)
     # the initial guess on /tf_static is the truth with the recorded miscalibration applied
@@ -203,7 +231,9 @@ def test_drive_opens_in_mcap_and_every_message_decodes(world: tuple[Path, dict])
 
 
 def _calibpipe(*args: str, cwd: Path) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "pipeline", *args], cwd=cwd, capture_output=True, text=True, timeout=300)
+    return subprocess.run(
+        [sys.executable, "-m", "pipeline", *args], cwd=cwd, capture_output=True, text=True, timeout=300
+    )
 
 
 @pytest.mark.parametrize(
@@ -212,7 +242,11 @@ def _calibpipe(*args: str, cwd: Path) -> subprocess.CompletedProcess:
         (["synth", "--frames", "0"], 2, "error: Invalid value for '--frames'"),
         (["synth", "--lidar", "hdl64"], 2, "error: Invalid value for '--lidar'"),
         (["--set", "synth.frames=0", "synth"], 2, "error: synth.frames: expected a positive integer, got 0"),
-        (["synth", "--out", "/proc/calibpipe-cannot-write-here"], 1, "error: --out /proc/calibpipe-cannot-write-here: cannot write there"),
+        (
+            ["synth", "--out", "/proc/calibpipe-cannot-write-here"],
+            1,
+            "error: --out /proc/calibpipe-cannot-write-here: cannot write there",
+        ),
     ],
 )
 def test_bad_arguments_give_one_line_errors(tmp_path: Path, args: list[str], code: int, message: str) -> None:

@@ -12,10 +12,9 @@ from pathlib import Path
 
 import pytest
 
-from pipeline.workflow.cache import KEY_DIGITS, MANIFEST
 from pipeline.config import Config, config_from_dict, load_config
+from pipeline.workflow.cache import KEY_DIGITS, MANIFEST
 from pipeline.workflow.runner import Pipeline, canonical_json
-
 from tests.workflow.stage_fixtures import toy_specs
 
 FIXTURE_SCRIPT = Path(__file__).parent / "stage_fixtures.py"
@@ -192,8 +191,12 @@ def test_regression_check_passes_fails_and_names_missing_metrics(tmp_path: Path)
     (pipeline.entry_dir("a") / "metrics.json").write_text('{"chain": {"mean": {"rotation_deg": 0.8}}, "axes": [1, 2]}')
     check = {"stage": "a", "file": "metrics.json", "metric": "chain.mean.rotation_deg"}
     assert check_thresholds(pipeline, [{**check, "max": 1.0}]) == []
-    assert check_thresholds(pipeline, [{**check, "max": 0.5}]) == ["a/metrics.json:chain.mean.rotation_deg = 0.8 > max 0.5"]
-    assert check_thresholds(pipeline, [{**check, "metric": "axes.1", "min": 3}]) == ["a/metrics.json:axes.1 = 2 < min 3"]
+    assert check_thresholds(pipeline, [{**check, "max": 0.5}]) == [
+        "a/metrics.json:chain.mean.rotation_deg = 0.8 > max 0.5"
+    ]
+    assert check_thresholds(pipeline, [{**check, "metric": "axes.1", "min": 3}]) == [
+        "a/metrics.json:axes.1 = 2 < min 3"
+    ]
     with pytest.raises(InputError, match="no metric chain.median"):
         check_thresholds(pipeline, [{**check, "metric": "chain.median.x", "max": 1}])
     with pytest.raises(InputError, match="stage b has no cached output"):

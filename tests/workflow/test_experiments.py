@@ -6,8 +6,8 @@ import pytest
 
 from pipeline.cli import main
 from pipeline.config import load_config
-from pipeline.workflow.experiments import EXPERIMENTS, equal_sample_overrides, rows_of
 from pipeline.workflow.experiment_runs import experiment_table
+from pipeline.workflow.experiments import EXPERIMENTS, equal_sample_overrides, rows_of
 
 CONFIGS = Path(__file__).resolve().parents[2] / "configs"
 
@@ -81,7 +81,10 @@ def test_dry_run_with_equal_samples_scales_only_the_scl_variant(tmp_path, capsys
 def test_equal_samples_needs_a_variant_with_scl(tmp_path, capsys):
     with pytest.raises(SystemExit) as info:
         main(["--config", "tiny", "--workdir", str(tmp_path), "experiment", "interpolation", "--equal-samples"])
-    assert info.value.code == 2 and "--equal-samples: no variant of 'interpolation' trains with SCL" in capsys.readouterr().err
+    assert (
+        info.value.code == 2
+        and "--equal-samples: no variant of 'interpolation' trains with SCL" in capsys.readouterr().err
+    )
 
 
 def test_unknown_experiment_is_a_usage_error(capsys):

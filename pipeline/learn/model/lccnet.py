@@ -13,7 +13,8 @@ Data flow for an input of ``H x W`` (LCCNet: 256 x 512) at width 1.0 and feature
         rotation:    fc 512->256 + LeakyReLU(0.1) (= rotation_feature)    -> fc 256->4 -> unit quaternion [x,y,z,w]
 
 Every channel / feature count except the 3 and 1 input channels, the ``(2d+1)^2`` correlation channels and the
-3 / 4 outputs is :func:`~pipeline.learn.model.resnet.scaled_channels` ``(base, width_multiplier)``. ``feature_stride=16``
+3 / 4 outputs is :func:`~pipeline.learn.model.resnet.scaled_channels` ``(base, width_multiplier)``.
+``feature_stride=16``
 takes the features after ``layer3`` instead (``layer4`` is then not built in either encoder; the fc1 input grows
 4x at the same input size).
 
@@ -178,7 +179,7 @@ class LCCNet(nn.Module):
             self.rgb_weights_loaded = str(Path(config.rgb_weights))
 
     @classmethod
-    def from_config(cls, config: Config, *, load_rgb_weights: bool = True) -> "LCCNet":
+    def from_config(cls, config: Config, *, load_rgb_weights: bool = True) -> LCCNet:
         """Build from a full :class:`~pipeline.config.Config` (``model`` + ``precompute.input_height/width``;
         ``model.feature_stride`` when that field exists, else 32)."""
         return cls(
@@ -243,5 +244,6 @@ class LCCNet(nn.Module):
 
     def forward(self, rgb: torch.Tensor, depth: torch.Tensor) -> dict[str, torch.Tensor]:
         """``rgb (B, 3, H, W)`` in [0, 1], ``depth (B, 1, H, W)`` -> dict of ``translation (B, 3)``,
-        ``quaternion_xyzw (B, 4)``, ``rotation_feature (B, 256w)``, ``translation_feature (B, 256w)``, ``fc1 (B, 512w)``."""
+        ``quaternion_xyzw (B, 4)``, ``rotation_feature (B, 256w)``, ``translation_feature (B, 256w)``, ``fc1 (B,
+        512w)``."""
         return self.forward_from_rgb_features(self.encode_rgb(rgb), depth)

@@ -202,7 +202,9 @@ def load_torchvision_weights(encoder: ResNetEncoder, path: str | Path) -> tuple[
             f"width_multiplier={encoder.width_multiplier:g}; set model.width_multiplier=1.0 or model.rgb_weights=null"
         )
     if encoder.in_channels != 3:
-        raise WeightsError(f"{path}: torchvision resnet18 weights need 3 input channels, encoder has {encoder.in_channels}")
+        raise WeightsError(
+            f"{path}: torchvision resnet18 weights need 3 input channels, encoder has {encoder.in_channels}"
+        )
     if not path.is_file():
         raise WeightsError(
             f"{path}: weights file not found (calibpipe never downloads weights; save torchvision's resnet18 "
@@ -213,7 +215,9 @@ def load_torchvision_weights(encoder: ResNetEncoder, path: str | Path) -> tuple[
     except Exception as exc:  # noqa: BLE001 - any unpickling failure is the same user error
         raise WeightsError(f"{path}: cannot read as a PyTorch state dict ({type(exc).__name__}: {exc})") from None
     if not isinstance(loaded, Mapping) or not all(isinstance(k, str) for k in loaded):
-        raise WeightsError(f"{path}: expected a state dict (a mapping of names to tensors), got {type(loaded).__name__}")
+        raise WeightsError(
+            f"{path}: expected a state dict (a mapping of names to tensors), got {type(loaded).__name__}"
+        )
 
     own = encoder.state_dict()
     new_state: dict[str, torch.Tensor] = {}
@@ -239,7 +243,9 @@ def load_torchvision_weights(encoder: ResNetEncoder, path: str | Path) -> tuple[
     if missing:
         problems.append(f"missing key {missing[0]!r}" + (f" and {len(missing) - 1} more" if len(missing) > 1 else ""))
     if mismatched:
-        problems.append(f"mismatched {mismatched[0]}" + (f" and {len(mismatched) - 1} more" if len(mismatched) > 1 else ""))
+        problems.append(
+            f"mismatched {mismatched[0]}" + (f" and {len(mismatched) - 1} more" if len(mismatched) > 1 else "")
+        )
     if unexpected:
         problems.append(
             f"unexpected key {unexpected[0]!r}" + (f" and {len(unexpected) - 1} more" if len(unexpected) > 1 else "")
