@@ -3,7 +3,7 @@
 # 50 cm / 5 deg -> 20 cm / 2 deg on a synthetic world five times the tiny one, at the tiny network size.
 # `calibpipe --config cpu-bench experiment scl` adds the SCL-off variants (about 15 minutes each: without the b^3
 # composition an epoch holds 4x fewer samples).
-# Keys not given here keep the defaults of configs/default.yaml. Measured figures: README, "Status".
+# Keys not given here keep the defaults of configs/default.yaml. Measured figures: docs/results.md.
 
 synth:
   sequences: 10  # 600 frames: 420 train, 90 val, 90 test

@@ -1,14 +1,14 @@
 # The offsets learned on a CPU: `calibpipe --config cpu-offsets train --all-stages` on the cpu-bench world
 # (36 minutes on 2 cores, shared with another run for part of it); every range beats its no-correction error on all
 # six axes.
-# Two departures from cpu-bench, both from what was measured (README, "Status"): the first network is pretrained on
+# Two departures from cpu-bench, both from what was measured (docs/results.md): the first network is pretrained on
 # offsets alone (no rotation), because with rotations in the perturbations the network explains every sideways image
 # shift by the rotation about the vertical axis; that pretraining starts without the height y, because y, learned
 # first from the ground plane, keeps the forward offset z from learning at all. And the decoder sees the LiDAR
 # features beside the correlation (model.decoder_context: lidar), which is what let the first range keep the offsets
 # once rotations came in.
 # SCL is off to fit the budget (without b^3 an epoch is 420 samples instead of 1680).
-# Keys not given here keep the defaults of configs/default.yaml. Measured figures: README, "Status".
+# Keys not given here keep the defaults of configs/default.yaml. Measured figures: docs/results.md.
 
 synth:
   sequences: 10  # 600 frames: 420 train, 90 val, 90 test (the cpu-bench world)
@@ -29,7 +29,7 @@ precompute:
 stages:
   - {name: 100cm_10deg, max_translation_m: 1.0, max_rotation_deg: 10.0, epochs: 60}
   # The two narrower ranges fine-tune with a decaying LR; at a constant 1e-3 their validation errors swing by
-  # several cm between epochs (README, "Status").
+  # several cm between epochs (docs/results.md).
   - {name: 50cm_5deg, max_translation_m: 0.5, max_rotation_deg: 5.0, epochs: 40, lr_milestones: [20, 30], lr_gamma: 0.3}
   - {name: 20cm_2deg, max_translation_m: 0.2, max_rotation_deg: 2.0, epochs: 40, lr_milestones: [20, 30], lr_gamma: 0.3}
 

@@ -1,5 +1,12 @@
-"""calibpipe's library: geometry, camera models, datasets and the Zarr store, drives, the model, the stage cache,
-configuration and the CLI. See README.md for the conventions (frames, units, quaternion order)."""
+"""calibpipe's library, one subpackage per layer; a module imports only from its own layer or lower ones.
+
+Lowest first: :mod:`pipeline.errors` < :mod:`pipeline.core` (geometry, cameras, depth, SE(3) statistics) <
+:mod:`pipeline.io` (MCAP, ROS 2 messages, RELLIS-3D files) < :mod:`pipeline.config` < :mod:`pipeline.data` (datasets,
+the store, ingest, precompute) < :mod:`pipeline.synth` < :mod:`pipeline.learn` (the model, training, evaluation) <
+:mod:`pipeline.calibrate` (a drive's calibration) < :mod:`pipeline.workflow` (cache, runner, experiments) <
+:mod:`stages` < :mod:`pipeline.cli`. Conventions (frames, units, quaternion order): :mod:`pipeline.core.geometry`
+and the README.
+"""
 
 from importlib import metadata as _metadata
 

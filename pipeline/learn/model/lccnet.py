@@ -52,7 +52,7 @@ Deviations from LCCNet's released code (``models/LCCNet.py``), all deliberate:
   beside its cost volume. The correlation alone says how far each cell moved but not how deep it is, and a sideways
   offset moves near cells more than far ones while the rotation about the vertical axis moves all alike; with the
   depth features beside it, a network trained first on offsets alone kept the sideways offset when rotations were
-  added (README, "Status"), where LCCNet's decoder traded it for that rotation.
+  added (docs/results.md), where LCCNet's decoder traded it for that rotation.
 - The fc1 input size is computed from the input size (``C * ceil(H/s) * ceil(W/s)``), which equals LCCNet's
   hard-coded value at 256 x 512; other sizes are checked at ``forward``.
 """
