@@ -3,38 +3,19 @@
 # 50 cm / 5 deg -> 20 cm / 2 deg on a synthetic world five times the tiny one, at the tiny network size.
 # `calibpipe --config cpu-bench experiment scl` adds the SCL-off variants (about 15 minutes each: without the b^3
 # composition an epoch holds 4x fewer samples).
-# Keys not given here keep the defaults of configs/default.yaml. Measured figures: docs/results.md.
+# Keys not given here are tiny's (its images, network input and network size). Measured figures: docs/results.md.
+base: tiny
 
 synth:
   sequences: 10  # 600 frames: 420 train, 90 val, 90 test
   frames: 60
-  drives: 2
-  drive_frames: 12
-  lidar: both
-  width: 384
-  height: 240
-
-dataset:
-  lidar: vel
-
-precompute:
-  input_height: 96
-  input_width: 160
 
 stages:
   - {name: 100cm_10deg, max_translation_m: 1.0, max_rotation_deg: 10.0, epochs: 30}
   - {name: 50cm_5deg, max_translation_m: 0.5, max_rotation_deg: 5.0, epochs: 30}
   - {name: 20cm_2deg, max_translation_m: 0.2, max_rotation_deg: 2.0, epochs: 30}
 
-model:
-  width_multiplier: 0.25
-  feature_stride: 16
-
 train:
-  batch_size: 16
-  scl_batch_size: 2
   lr: 1.0e-3
   lr_milestones: [20]
   lr_gamma: 0.3
-  threads: 1
-  device: cpu

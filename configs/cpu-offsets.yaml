@@ -8,23 +8,9 @@
 # features beside the correlation (model.decoder_context: lidar), which is what let the first range keep the offsets
 # once rotations came in.
 # SCL is off to fit the budget (without b^3 an epoch is 420 samples instead of 1680).
-# Keys not given here keep the defaults of configs/default.yaml. Measured figures: docs/results.md.
-
-synth:
-  sequences: 10  # 600 frames: 420 train, 90 val, 90 test (the cpu-bench world)
-  frames: 60
-  drives: 2
-  drive_frames: 12
-  lidar: both
-  width: 384
-  height: 240
-
-dataset:
-  lidar: vel
-
-precompute:
-  input_height: 96
-  input_width: 160
+# Keys not given here are cpu-bench's (its world of 600 frames and tiny's network). Measured figures:
+# docs/results.md.
+base: cpu-bench
 
 stages:
   - {name: 100cm_10deg, max_translation_m: 1.0, max_rotation_deg: 10.0, epochs: 60}
@@ -34,20 +20,16 @@ stages:
   - {name: 20cm_2deg, max_translation_m: 0.2, max_rotation_deg: 2.0, epochs: 40, lr_milestones: [20, 30], lr_gamma: 0.3}
 
 model:
-  width_multiplier: 0.25
-  feature_stride: 16
   decoder_context: lidar
 
 scl:
   enabled: false
 
 train:
-  batch_size: 16
-  lr: 1.0e-3
-  lr_milestones: []
+  scl_batch_size: 4  # the default, not cpu-bench's 2: what `experiment scl` gives its SCL variants here
+  lr_milestones: []  # a constant lr for the first range; the narrower ranges set their own
+  lr_gamma: 0.5  # the default, not cpu-bench's 0.3 (no milestones here use it; kept so the cache keys stay)
   pretrain:  # offsets alone, up to 1.5 m per axis, no rotation; the first range starts from the second phase
     - {name: pretrain_xz, max_translation_m: 1.5, epochs: 60, translation_axes: [x, z]}
     # ^ without the height y, which learns first from the ground plane and keeps z from learning at all
     - {name: pretrain_xyz, max_translation_m: 1.5, epochs: 40}
-  threads: 1
-  device: cpu

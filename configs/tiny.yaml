@@ -11,9 +11,6 @@ synth:
   width: 384
   height: 240
 
-dataset:
-  lidar: vel
-
 precompute:
   input_height: 96
   input_width: 160

@@ -46,7 +46,7 @@ jobs:
         run: make demo WORKDIR="$WORKDIR"
 
       - name: Metric regression check
-        run: .venv/bin/calibpipe --config configs/tiny.yaml --workdir "$WORKDIR" check-regression configs/regression.yaml
+        run: .venv/bin/calibpipe --config configs/tiny.yaml --workdir "$WORKDIR" check-regression workflows/regression.yaml
 
       - name: Collect artifacts
         if: always()

@@ -17,13 +17,12 @@ from typing import TYPE_CHECKING
 import click
 
 from pipeline.core.progress import set_quiet
-from pipeline.errors import CalibpipeError, ConfigError
+from pipeline.errors import CalibpipeError
 
 if TYPE_CHECKING:
-    from pipeline.config import Config
+    from pipeline.config import Config, ConfigSources
     from pipeline.workflow.runner import Pipeline
 
-REPO_CONFIGS = Path(__file__).resolve().parents[2] / "configs"
 DEFAULT_WORKDIR = "calibpipe-work"
 _verbose = False
 
@@ -32,18 +31,24 @@ class Session:
     """What the group options resolve to; built lazily so ``--help`` never loads anything."""
 
     def __init__(self, config_path: str | None, overrides: tuple[str, ...], workdir: str) -> None:
-        self.config_path = resolve_config_path(config_path) if config_path else None
+        from pipeline.config import find_config
+
+        self.config_path = find_config(config_path) if config_path else None
         self.overrides = overrides
         self.workdir = Path(workdir)
-        self._config: Config | None = None
+        self._resolved: tuple[Config, ConfigSources] | None = None
+
+    def resolved(self) -> tuple[Config, ConfigSources]:
+        """The config and what it was built from (files, bases, ``--set``)."""
+        if self._resolved is None:
+            from pipeline.config import resolve_config
+
+            self._resolved = resolve_config(self.config_path, self.overrides)
+        return self._resolved
 
     @property
     def config(self) -> Config:
-        if self._config is None:
-            from pipeline.config import load_config
-
-            self._config = load_config(self.config_path, self.overrides)
-        return self._config
+        return self.resolved()[0]
 
     def pipeline(self) -> Pipeline:
         from pipeline.workflow.runner import Pipeline
@@ -53,18 +58,6 @@ class Session:
 
     def run(self, targets: list[str], force: bool, dry_run: bool) -> dict[str, Path]:
         return self.pipeline().run(targets, force=targets if force else (), dry_run=dry_run)
-
-
-def resolve_config_path(name: str) -> Path:
-    """A config file path, or the name of one in ``configs/`` (``tiny`` -> ``configs/tiny.yaml``)."""
-    path = Path(name)
-    if path.is_file():
-        return path
-    for candidate in (Path("configs") / f"{name}.yaml", REPO_CONFIGS / f"{name}.yaml", REPO_CONFIGS / name):
-        if candidate.is_file():
-            return candidate
-    known = sorted(p.stem for p in REPO_CONFIGS.glob("*.yaml")) if REPO_CONFIGS.is_dir() else []
-    raise ConfigError(f"--config {name}: no such file (built-in configs: {', '.join(known) or 'none found'})")
 
 
 def stage_options(func):

@@ -32,7 +32,7 @@ def status(session: Session, keys: bool) -> None:
 @click.argument("thresholds", type=click.Path(dir_okay=False))
 @click.pass_obj
 def check_regression(session: Session, thresholds: str) -> None:
-    """Fail (exit 1) when cached metrics cross the limits in THRESHOLDS (see configs/regression.yaml)."""
+    """Fail (exit 1) when cached metrics cross the limits in THRESHOLDS (see workflows/regression.yaml)."""
     from pipeline.workflow.regression import check_thresholds, load_checks
 
     checks = load_checks(Path(thresholds))
@@ -50,9 +50,11 @@ def config_group() -> None:
 
 
 @config_group.command("show")
+@click.option("--doc", is_flag=True,
+              help="Each value with its help and where it came from (default, base, file, --set).")
 @click.pass_obj
-def config_show(session: Session) -> None:
-    """Print the resolved config (file + --set overrides + defaults) as YAML."""
-    from pipeline.config import dump_yaml
+def config_show(session: Session, doc: bool) -> None:
+    """Print the resolved config (file, its bases, --set overrides, defaults) as YAML."""
+    from pipeline.config import dump_yaml, render_doc
 
-    click.echo(dump_yaml(session.config), nl=False)
+    click.echo(render_doc(*session.resolved()) if doc else dump_yaml(session.config), nl=False)

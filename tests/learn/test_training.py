@@ -181,7 +181,8 @@ def test_init_weights_must_fit_the_configured_network(tmp_path: Path) -> None:
 
 
 def test_training_order_puts_the_offsets_pretraining_first_and_outside_the_chain() -> None:
-    from pipeline.config import ConfigError, config_from_dict, trained_ranges
+    from pipeline.config import config_from_dict, trained_ranges
+    from pipeline.errors import ConfigError
     from stages.train import training_order
 
     stages = [{"name": "a", "max_translation_m": 0.5, "max_rotation_deg": 5.0}, {"name": "b", "max_translation_m": 0.2,

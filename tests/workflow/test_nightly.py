@@ -15,7 +15,7 @@ def test_nightly_workflow_runs_the_pipeline_through_the_stage_cache() -> None:
     assert "schedule" in triggers and "workflow_dispatch" in triggers
     steps = workflow["jobs"]["pipeline"]["steps"]
     runs = "\n".join(step.get("run", "") for step in steps)
-    for command in ("status --keys", "make test", "make demo", "check-regression configs/regression.yaml"):
+    for command in ("status --keys", "make test", "make demo", "check-regression workflows/regression.yaml"):
         assert command in runs
     cache = next(step for step in steps if step.get("uses", "").startswith("actions/cache"))
     assert "hashFiles('stage-keys.txt')" in cache["with"]["key"]

@@ -1,4 +1,4 @@
-# Limits the nightly workflow checks with `calibpipe --config configs/tiny.yaml check-regression configs/regression.yaml`.
+# Limits the nightly workflow checks with `calibpipe --config configs/tiny.yaml check-regression workflows/regression.yaml`.
 # Each check reads a JSON file of a cached stage; see pipeline/workflow/regression.py for the format.
 # These are blow-up guards for the tiny config (its no-correction baseline is about 23 cm / 2.5 deg), not accuracy
 # targets: the tiny training does not yet beat the baseline (see docs/results.md). Tighten them when it does.

@@ -1,4 +1,4 @@
-"""Configuration: the shipped YAML files, strict validation with key paths, --set overrides."""
+"""Configuration: the shipped YAML files, strict validation with key paths, --set overrides, field help."""
 
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ import pytest
 from pipeline.config import Config, config_from_dict, dump_yaml, load_config, parse_yaml
 from pipeline.errors import ConfigError
 
-CONFIGS = Path(__file__).resolve().parents[1] / "configs"
+CONFIGS = Path(__file__).resolve().parents[2] / "configs"
 
 
 def test_default_yaml_is_the_built_in_default() -> None:
@@ -26,9 +26,7 @@ def test_paper_setup_is_the_default() -> None:
     assert (config.train.lr, config.train.weight_decay, config.train.batch_size) == (3e-4, 5e-6, 120)
 
 
-PIPELINE_CONFIGS = sorted(
-    p.name for p in CONFIGS.glob("*.yaml") if p.name != "regression.yaml"
-)  # that one holds limits
+PIPELINE_CONFIGS = sorted(p.name for p in CONFIGS.glob("*.yaml"))
 
 
 @pytest.mark.parametrize("name", PIPELINE_CONFIGS)
@@ -148,3 +146,15 @@ def test_set_reaches_items_of_an_optional_list_the_config_gives() -> None:
                                           r"\(--set 'stages\.1\.lr_milestones=VALUE'\)"):
         load_config(CONFIGS / "tiny.yaml", ["stages.1.lr_milestones.0=5"])
     assert load_config(CONFIGS / "tiny.yaml", ["stages.1.lr_milestones=[5]"]).stages[1].lr_milestones == (5,)
+
+
+def test_every_field_has_one_line_of_help() -> None:
+    import dataclasses
+
+    from pipeline.config import schema
+
+    sections = [getattr(schema, name) for name in dir(schema) if name.endswith("Config") or name in ("StageRange",
+                                                                                                   "PretrainPhase")]
+    missing = [f"{cls.__name__}.{f.name}" for cls in sections if dataclasses.is_dataclass(cls)
+               for f in dataclasses.fields(cls) if not f.metadata.get("help")]
+    assert len(sections) == 12 and missing == []

@@ -1,0 +1,255 @@
+"""Config files: YAML with calibpipe's scalar rules, presets and their ``base:``, ``--set`` overrides, and where each
+value came from.
+
+A config file is a mapping of sections; it gives only what differs from the defaults, or from the preset it names
+as ``base: NAME`` (a built-in preset, or a file path relative to the file that names it). A file's keys override its
+base's, section by section and field by field; a list (``stages``, ``train.pretrain``) is replaced whole. A base
+that does not exist, or a chain of bases that comes back to itself, is a one-line :class:`ConfigError`.
+
+Built-in presets are the YAML files of ``configs/`` (in a source checkout) or of the installed package's
+``pipeline/presets/`` (the same files, shipped as package data): ``--config tiny`` finds ``tiny.yaml``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import re
+import typing
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from pipeline.config.schema import Config, config_from_dict, to_plain
+from pipeline.errors import ConfigError
+
+PACKAGE_DIR = Path(__file__).resolve().parents[1]  # pipeline/
+PRESET_DIRS = (PACKAGE_DIR / "presets", PACKAGE_DIR.parent / "configs")  # installed package data, source checkout
+
+
+def preset_dir() -> Path | None:
+    """The folder of the built-in presets: the installed package's, else the source checkout's ``configs/``."""
+    return next((d for d in PRESET_DIRS if d.is_dir()), None)
+
+
+def preset_names() -> list[str]:
+    """The built-in presets, by name."""
+    folder = preset_dir()
+    return sorted(p.stem for p in folder.glob("*.yaml")) if folder is not None else []
+
+
+def find_config(name: str, relative_to: Path | None = None) -> Path:
+    """A config file: ``name`` as a path (relative to ``relative_to``'s folder when given), ``configs/NAME.yaml`` of
+    the working directory, or the built-in preset ``NAME``; :class:`ConfigError` listing the presets otherwise."""
+    base = relative_to.parent if relative_to is not None else Path()
+    folder = preset_dir()
+    candidates = [base / name, base / f"{name}.yaml", Path("configs") / f"{name}.yaml"]
+    if folder is not None:
+        candidates += [folder / f"{name}.yaml", folder / name]
+    for candidate in candidates:
+        if candidate.is_file():
+            return candidate
+    where = f"{relative_to}: base: {name}" if relative_to is not None else f"--config {name}"
+    raise ConfigError(f"{where}: no such file (built-in configs: {', '.join(preset_names()) or 'none found'})")
+
+
+def apply_override(data: dict, assignment: str) -> None:
+    """Apply one ``key.path=value`` assignment (value parsed as YAML) to plain config data in place."""
+    if "=" not in assignment:
+        raise ConfigError(f"--set {assignment}: expected key.path=value")
+    key, raw = assignment.split("=", 1)
+    parts = key.strip().split(".")
+    if not all(parts):
+        raise ConfigError(f"--set {assignment}: expected key.path=value")
+    try:
+        value = parse_yaml(raw) if raw.strip() else ""
+    except yaml.YAMLError:
+        value = raw
+    node: Any = data
+    defaults: Any = to_plain(Config())
+    for i, part in enumerate(parts):
+        last = i == len(parts) - 1
+        where = ".".join(parts[: i + 1])
+        if node is None:  # an optional field that is null here (a range's lr_milestones): nothing to index into
+            parent = ".".join(parts[:i])
+            raise ConfigError(f"--set {key}: {parent} is null here, with no items or sub-keys; set it whole "
+                              f"(--set '{parent}=VALUE')")
+        if isinstance(defaults, list) or isinstance(node, list):  # a list by default, or one the config gives
+            if not part.isdigit():
+                raise ConfigError(f"--set {key}: {where} must be a list index")
+            index = int(part)
+            if index >= len(node):
+                raise ConfigError(f"--set {key}: index {index} out of range (the list has {len(node)} items)")
+            if last:
+                node[index] = value
+            else:
+                node, defaults = node[index], _item_defaults(parts[:i])  # items share one schema
+            continue
+        if not isinstance(defaults, dict) or part not in defaults:
+            expected = ", ".join(defaults) if isinstance(defaults, dict) else "no sub-keys"
+            raise ConfigError(f"--set {key}: unknown key {where} (expected one of: {expected})")
+        if last:
+            node[part] = value
+        else:
+            if node.get(part) is None:
+                node[part] = _copy(defaults[part])
+            node, defaults = node[part], defaults[part]
+
+
+def _item_defaults(path: list[str]) -> Any:
+    """Plain defaults of one item of the list field at ``path`` (field names and list indices from the root), taken
+    from the item type, so that a list whose default is empty (``train.pretrain``) still has a schema."""
+    kind: Any = Config
+    for part in path:
+        if part.isdigit():
+            continue
+        hint = typing.get_type_hints(kind)[part]
+        kind = typing.get_args(hint)[0] if typing.get_origin(hint) is tuple else hint
+    return to_plain(kind()) if dataclasses.is_dataclass(kind) else None
+
+
+class _YamlLoader(yaml.SafeLoader):
+    """YAML 1.2-style scalars: ``00001`` stays the string "00001" (a sequence name, not octal 1) and
+    ``3e-4`` is a float (YAML 1.1 wants a dot)."""
+
+
+_YamlLoader.yaml_implicit_resolvers = {
+    first: [
+        (tag, regexp) for tag, regexp in resolvers if tag not in ("tag:yaml.org,2002:int", "tag:yaml.org,2002:float")
+    ]
+    for first, resolvers in yaml.SafeLoader.yaml_implicit_resolvers.items()
+}
+_YamlLoader.add_implicit_resolver("tag:yaml.org,2002:int", re.compile(r"^[-+]?(0|[1-9][0-9_]*)$"), list("-+0123456789"))
+_YamlLoader.add_implicit_resolver(
+    "tag:yaml.org,2002:float",
+    re.compile(
+        r"^[-+]?([0-9][0-9_]*)?\.[0-9_]*([eE][-+]?[0-9]+)?$|^[-+]?[0-9][0-9_]*[eE][-+]?[0-9]+$"
+        r"|^[-+]?\.(inf|Inf|INF)$|^\.(nan|NaN|NAN)$"
+    ),
+    list("-+0123456789."),
+)
+
+
+def parse_yaml(text: str) -> Any:
+    """Parse YAML text with calibpipe's scalar rules (see :class:`_YamlLoader`)."""
+    return yaml.load(text, Loader=_YamlLoader)  # noqa: S506 - a SafeLoader subclass
+
+
+def _copy(value: Any) -> Any:
+    return json.loads(json.dumps(value))
+
+
+@dataclass
+class ConfigSources:
+    """What a config was built from: the plain data of each file, lowest first (the farthest base first, the named
+    file last), each with its label (``base NAME``, ``file PATH``), and the ``--set`` overrides applied on top."""
+
+    layers: list[tuple[str, dict]] = field(default_factory=list)
+    overrides: tuple[str, ...] = ()
+
+    def source_of(self, path: str) -> str:
+        """Where the value at the dotted ``path`` (``stages.1.epochs``) came from: ``--set``, the label of the last
+        layer that gives it, or ``default``."""
+        for assignment in self.overrides:
+            key = assignment.split("=", 1)[0].strip()
+            if key == path or key.startswith(path + ".") or path.startswith(key + "."):
+                return "--set"
+        for label, data in reversed(self.layers):
+            if _has_path(data, path.split(".")):
+                return label
+        return "default"
+
+
+def _has_path(data: Any, parts: list[str]) -> bool:
+    for part in parts:
+        if isinstance(data, dict) and part in data:
+            data = data[part]
+        elif isinstance(data, list) and part.isdigit() and int(part) < len(data):
+            data = data[int(part)]
+        else:
+            return False
+    return True
+
+
+def _read_mapping(path: Path) -> dict:
+    try:
+        text = path.read_text()
+    except OSError as exc:
+        raise ConfigError(f"{path}: cannot read config file ({exc.strerror})") from exc
+    try:
+        loaded = parse_yaml(text)
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        where = f" at line {mark.line + 1}" if mark else ""
+        raise ConfigError(f"{path}: not valid YAML{where}") from exc
+    if loaded is not None and not isinstance(loaded, dict):
+        raise ConfigError(f"{path}: expected a mapping of config sections, got {type(loaded).__name__}")
+    return loaded or {}
+
+
+def read_layers(path: Path, label: str | None = None, chain: tuple[Path, ...] = ()) -> list[tuple[str, dict]]:
+    """The layers of the file at ``path``: its bases' (the farthest first), then its own data (without ``base``)."""
+    data = _read_mapping(path)
+    chain = (*chain, path.resolve())
+    layers: list[tuple[str, dict]] = []
+    if "base" in data:
+        base = data.pop("base")
+        if not isinstance(base, str) or not base:
+            raise ConfigError(f"{path}: base: expected the name of a preset or a config file, got {json.dumps(base)}")
+        base_path = find_config(base, relative_to=path)
+        if base_path.resolve() in chain:
+            cycle = " -> ".join(p.name for p in (*chain, base_path.resolve()))
+            raise ConfigError(f"{path}: base: {base} makes a cycle of bases ({cycle})")
+        layers = read_layers(base_path, f"base {base}", chain)
+    return [*layers, (label or f"file {path}", data)]
+
+
+def merge(into: dict, data: dict) -> dict:
+    """``data`` over ``into`` (in place): mappings merged key by key, anything else (lists too) replaced whole."""
+    for key, value in data.items():
+        if isinstance(value, dict) and isinstance(into.get(key), dict):
+            merge(into[key], value)
+        else:
+            into[key] = _copy(value)
+    return into
+
+
+def resolve_config(path: str | Path | None = None,
+                   overrides: tuple[str, ...] | list[str] = ()) -> tuple[Config, ConfigSources]:
+    """The config of the file at ``path`` (with its bases; the built-in defaults when ``path`` is None) with the
+    ``--set`` overrides applied, and what it was built from."""
+    sources = ConfigSources(read_layers(Path(path)) if path is not None else [], tuple(overrides))
+    data: dict = {}
+    for _, layer in sources.layers:
+        merge(data, layer)
+    for assignment in overrides:
+        apply_override(data, assignment)
+    try:
+        return config_from_dict(data), sources
+    except ConfigError as exc:
+        prefix = f"{path}: " if path is not None else ""
+        raise ConfigError(prefix + str(exc)) from None
+
+
+def load_config(path: str | Path | None = None, overrides: tuple[str, ...] | list[str] = ()) -> Config:
+    """Load a config file (or the built-in defaults when ``path`` is None) with its bases and ``--set`` overrides."""
+    return resolve_config(path, overrides)[0]
+
+
+class _Dumper(yaml.SafeDumper):
+    """Block mappings, flow lists of scalars (``distortion: [-0.134313, ...]``)."""
+
+
+def _represent_list(dumper: yaml.SafeDumper, data: list) -> yaml.Node:
+    flow = all(not isinstance(v, (dict, list)) for v in data)
+    return dumper.represent_sequence("tag:yaml.org,2002:seq", data, flow_style=flow)
+
+
+_Dumper.add_representer(list, _represent_list)
+
+
+def dump_yaml(config: Config) -> str:
+    """The resolved config as YAML (sections and fields in declaration order)."""
+    return yaml.dump(to_plain(config), Dumper=_Dumper, sort_keys=False)

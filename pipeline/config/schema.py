@@ -1,0 +1,429 @@
+"""The typed, frozen configuration: its sections, fields and constraints, and plain data -> typed tree.
+
+A configuration is a tree of frozen dataclasses (one per YAML section). Every field has a type, a default
+(the defaults *are* the paper's RELLIS-3D 32-beam setup, mirrored in ``configs/default.yaml``) and one line of
+help in its metadata (``config show --doc`` prints it) saying what it means and in which unit. Conversion is strict:
+
+- unknown keys, wrong types and out-of-range values raise :class:`~pipeline.errors.ConfigError` with the
+  full key path and what was expected, e.g. ``train.lr: expected a positive float, got "fast"``;
+- a YAML file may give only some keys; the others keep their defaults;
+- ``--set key.path=value`` overrides any field (list items by index: ``stages.0.epochs=3``); the value is
+  parsed as YAML, so ``--set train.lr=1e-4`` and ``--set dataset.sequences=[00000,00001]`` work.
+
+Units follow the code's conventions (metres, radians inside the code); where a field is in another unit
+(degrees, milliseconds, centimetres) the unit is in its name.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import types
+import typing
+from dataclasses import dataclass, field
+from typing import Any, Literal, Union
+
+from pipeline.errors import ConfigError
+from pipeline.io.rellis_files import RELLIS_DISTORTION
+
+# --------------------------------------------------------------------------------------------------
+# Field constraints: each knows how to check a value and how to describe what it expects.
+
+
+@dataclass(frozen=True)
+class Range:
+    """Numeric bound: ``low <= value <= high`` (``low_open``/``high_open`` make the bound strict)."""
+
+    low: float | None = None
+    high: float | None = None
+    low_open: bool = False
+    high_open: bool = False
+
+    def ok(self, value: float) -> bool:
+        if self.low is not None and (value <= self.low if self.low_open else value < self.low):
+            return False
+        if self.high is not None and (value >= self.high if self.high_open else value > self.high):
+            return False
+        return True
+
+    def describe(self, kind: str) -> str:
+        if self.low == 0 and self.low_open and self.high is None:
+            return f"a positive {kind}"
+        if self.low == 0 and not self.low_open and self.high is None:
+            return f"a non-negative {kind}"
+        lo = "" if self.low is None else f"{self.low:g} {'<' if self.low_open else '<='} "
+        hi = "" if self.high is None else f" {'<' if self.high_open else '<='} {self.high:g}"
+        return f"a {kind} with {lo}value{hi}"
+
+
+@dataclass(frozen=True)
+class Distinct:
+    """A list with at least one item and no item twice."""
+
+    def ok(self, value: tuple) -> bool:
+        return len(value) > 0 and len(set(value)) == len(value)
+
+    def describe(self, kind: str) -> str:
+        return f"a non-empty list, no item twice, each {kind}"
+
+
+POSITIVE = Range(low=0, low_open=True)
+NON_NEGATIVE = Range(low=0)
+FRACTION = Range(low=0, high=1)
+
+
+def _field(default: Any, check: Range | Distinct | None = None, *, help: str) -> Any:
+    """A config field: its default, an optional constraint, and the one line of help ``config show --doc`` prints."""
+    if isinstance(default, (list, dict)):
+        raise TypeError("use tuples for sequence defaults (configs are frozen)")
+    return field(default=default, metadata={"check": check, "help": help})
+
+
+def _section(cls: type, help: str) -> Any:
+    """A config section (a nested dataclass, defaults and all) with its help."""
+    return field(default_factory=cls, metadata={"help": help})
+
+
+# --------------------------------------------------------------------------------------------------
+# Sections
+
+
+@dataclass(frozen=True)
+class SynthConfig:
+    seed: int = _field(0, NON_NEGATIVE, help="RNG seed of the synthetic world; the same seed writes the same bytes")
+    sequences: int = _field(3, Range(1, 99999), help="sequences written as Rellis-3D/00000, 00001, ...")
+    frames: int = _field(200, POSITIVE, help="camera frames per sequence")
+    drives: int = _field(2, NON_NEGATIVE, help="MCAP drives written to drives/drive_NN.mcap")
+    drive_frames: int = _field(40, POSITIVE, help="LiDAR scans per drive")
+    lidar: Literal["os1", "vel", "both"] = _field("both", help="which LiDAR(s) the dataset holds")
+    width: int = _field(1920, POSITIVE, help="rendered image width, pixels (intrinsics scale from RELLIS-3D's 1920)")
+    height: int = _field(1200, POSITIVE, help="rendered image height, pixels (from RELLIS-3D's 1200)")
+    drive_lidar_layout: Literal["velodyne", "ouster"] = _field("velodyne", help="PointCloud2 field layout in drives")
+    drive_image: Literal["jpeg", "bgr8"] = _field("jpeg", help="CompressedImage (jpeg) or raw Image (bgr8) in drives")
+    drive_miscalibration_deg: float = _field(3.0, NON_NEGATIVE, help="per-axis max angle of the initial-guess error")
+    drive_miscalibration_m: float = _field(0.15, NON_NEGATIVE, help="per-axis max offset of the initial-guess error")
+    time_offset_ms: float = _field(12.0, help="mean camera-minus-LiDAR header stamp offset in drives, ms")
+    time_jitter_ms: float = _field(3.0, NON_NEGATIVE, help="std of the stamp offset's jitter, ms")
+    recorder_delay_ms: float = _field(25.0, NON_NEGATIVE, help="mean log_time minus header.stamp, ms")
+
+
+@dataclass(frozen=True)
+class DatasetConfig:
+    kind: Literal["rellis3d", "kitti_odometry"] = _field("rellis3d", help="on-disk layout of the source dataset")
+    root: str | None = _field(None, help="dataset root folder; null = the synthetic world of this config")
+    lidar: Literal["vel", "os1"] = _field("vel",
+        help="RELLIS-3D LiDAR: vel (Ultra Puck, 32 beams, the paper's) or os1 (64)")
+    sequences: tuple[str, ...] = _field((), help="sequences to ingest; empty = all found")
+    distortion: tuple[float, float, float, float, float] = _field(RELLIS_DISTORTION,
+        help="plumb_bob k1 k2 p1 p2 k3; RELLIS-3D does not ship it, this is its published value")
+    pair_tolerance_ms: float = _field(50.0, POSITIVE, help="max |image stamp - scan stamp| for a pair, ms")
+
+
+@dataclass(frozen=True)
+class IngestConfig:
+    jobs: int = _field(2, POSITIVE, help="joblib worker processes writing frames")
+    on_error: Literal["fail", "skip"] = _field("fail", help="a bad frame stops the ingest, or is skipped and listed")
+    split_seed: int = _field(0, NON_NEGATIVE, help="seed of the by-sequence split used when split lists are missing")
+
+
+@dataclass(frozen=True)
+class PrecomputeConfig:
+    input_height: int = _field(256, POSITIVE, help="network input height, pixels (LCCNet: 256)")
+    input_width: int = _field(512, POSITIVE, help="network input width, pixels (LCCNet: 512)")
+    interpolation: Literal["none", "maxpool", "avgpool", "linear", "nearest"] = _field("maxpool",
+        help="native-resolution depth -> input size; none: projected at the input size, linear: LCCNet's bilinear "
+             "resize")
+    subsample_rate: Literal[1, 2, 4, 8] = _field(1, help="keep every k-th point (or beam) of each scan")
+    subsample_mode: Literal["point", "ring"] = _field("point", help="uniform point subsampling or every k-th beam")
+    max_depth_m: float = _field(80.0, POSITIVE, help="depth normalisation: value = z / max_depth_m (LCCNet: 80)")
+    cull_margin_deg: float = _field(5.0, NON_NEGATIVE,
+        help="extra cone angle kept around the view (see pipeline/data/precompute.py)")
+    eval_seed: int = _field(1, NON_NEGATIVE, help="seed of the fixed validation/test perturbations")
+
+
+@dataclass(frozen=True)
+class StageRange:
+    name: str = _field("150cm_20deg", help="stage name, used in cache folders, model files and tables")
+    max_translation_m: float = _field(1.5, POSITIVE, help="per-axis offset range: U(-max, max), metres")
+    max_rotation_deg: float = _field(20.0, POSITIVE, help="per-axis angle range: U(-max, max), degrees")
+    epochs: int = _field(120, POSITIVE, help="training epochs of this stage")
+    translation_axes: tuple[Literal["x", "y", "z"], ...] = _field(("x", "y", "z"), Distinct(),
+        help="camera axes whose offsets are sampled (training and the fixed perturbations); the others stay 0")
+    lr_milestones: tuple[int, ...] | None = _field(None,
+        help="this range's epochs at which the LR decays; null = train's")
+    lr_gamma: float | None = _field(None, Range(0, 1, low_open=True), help="this range's decay factor; null = train's")
+
+
+@dataclass(frozen=True)
+class PretrainPhase:
+    name: str = _field("offsets_pretrain", help="stage name (train.<name>); must differ from every range's")
+    max_translation_m: float = _field(1.5, POSITIVE, help="per-axis offset range: U(-max, max), metres; no rotation")
+    epochs: int = _field(60, POSITIVE, help="training epochs of this phase")
+    translation_axes: tuple[Literal["x", "y", "z"], ...] = _field(("x", "y", "z"), Distinct(),
+        help="camera axes offset in this phase; the others stay 0 (['x', 'z']: the height, which else blocks z, left "
+             "out)")
+
+
+PAPER_STAGES = (
+    StageRange("150cm_20deg", 1.5, 20.0, 120),
+    StageRange("100cm_10deg", 1.0, 10.0, 50),
+    StageRange("50cm_5deg", 0.5, 5.0, 50),
+    StageRange("20cm_2deg", 0.2, 2.0, 50),
+    StageRange("10cm_1deg", 0.1, 1.0, 50),
+)
+
+
+@dataclass(frozen=True)
+class ModelConfig:
+    width_multiplier: float = _field(1.0, POSITIVE, help="scales every encoder/decoder channel count (1.0 = LCCNet)")
+    max_displacement: int = _field(4, Range(1, 8), help="correlation search radius; (2d+1)^2 channels (LCCNet: 4)")
+    feature_stride: Literal[16, 32] = _field(32,
+        help="correlate layer4 (stride 32, LCCNet) or layer3 (16, for small inputs)")
+    decoder_context: Literal["none", "lidar", "both"] = _field("none",
+        help="encoder feature maps concatenated to the correlation at the decoder input (PWC-Net style); none = LCCNet")
+    rgb_weights: str | None = _field(None,
+        help="local file with torchvision resnet18 ImageNet weights; null = random init")
+    dropout: float = _field(0.0, FRACTION, help="dropout before the fully connected head (LCCNet: 0.0)")
+
+
+@dataclass(frozen=True)
+class SclConfig:
+    enabled: bool = _field(True, help="add the supervised contrastive losses with the b^3 batch composition")
+    temperature: float = _field(0.07, POSITIVE, help="SupCon temperature (Khosla et al.: 0.07)")
+    weight_rotation: float = _field(0.1, NON_NEGATIVE, help="lambda_rot on the rotation-feature SCL term")
+    weight_translation: float = _field(0.1, NON_NEGATIVE, help="lambda_trans on the translation-feature SCL term")
+    feature_layer: Literal["branch", "fc1"] = _field("branch",
+        help="features: rotation/translation branch embeddings or fc1")
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    batch_size: int = _field(120, POSITIVE, help="samples per step before b^3 composition (paper: 120)")
+    scl_batch_size: int = _field(4, POSITIVE,
+        help="b of the b^3 composition (b^3 samples per SCL step; b^2 in a phase)")
+    lr: float = _field(3e-4, POSITIVE, help="Adam learning rate (LCCNet: 3e-4)")
+    weight_decay: float = _field(5e-6, NON_NEGATIVE, help="Adam weight decay (LCCNet: 5e-6)")
+    lr_milestones: tuple[int, ...] = _field((20, 50, 70), help="epochs at which the LR is multiplied by lr_gamma")
+    lr_gamma: float = _field(0.5, Range(0, 1, low_open=True), help="LR decay factor at each milestone")
+    weight_translation: float = _field(2.0, NON_NEGATIVE, help="lambda_t of the pose loss (LCCNet: 2.0)")
+    weight_rotation: float = _field(1.0, NON_NEGATIVE, help="lambda_r of the pose loss (LCCNet: 1.0)")
+    weight_point_cloud: float = _field(0.5, FRACTION, help="w_pc: total = (1-w)*pose + w*cloud distance (LCCNet: 0.5)")
+    color_jitter: float = _field(0.1, NON_NEGATIVE, help="brightness/contrast/saturation jitter (LCCNet: 0.1)")
+    init_from_previous: bool = _field(True, help="initialise each stage from the previous (wider) stage's weights")
+    init_weights: str | None = _field(None,
+        help="a calibpipe model.pt the first range starts from (fine-tuning); null = fresh")
+    pretrain: tuple[PretrainPhase, ...] = _field((),
+        help="offsets-only networks trained in order before the first range, each from the one before; () = none")
+    seed: int = _field(0, NON_NEGATIVE, help="seed of weights, sampling and perturbations")
+    threads: int = _field(0, NON_NEGATIVE,
+        help="torch CPU threads (0 = torch's default); 1 is robust on a shared machine")
+    device: Literal["auto", "cpu", "cuda"] = _field("auto", help="auto = CUDA when available")
+    mixed_precision: bool = _field(False, help="autocast to bfloat16/float16 on CUDA")
+
+
+@dataclass(frozen=True)
+class EvaluateConfig:
+    batch_size: int = _field(16, POSITIVE, help="frames per forward pass")
+    min_points: int = _field(10, NON_NEGATIVE, help="skip frames with fewer projected points (LCCNet: 10)")
+
+
+@dataclass(frozen=True)
+class CalibrateConfig:
+    pair_tolerance_ms: float = _field(25.0, POSITIVE, help="max |image stamp - scan stamp| of a scan-image pair, ms")
+    max_frames: int = _field(100, POSITIVE, help="pairs used per drive at most, taken evenly over the drive")
+    min_frames: int = _field(5, POSITIVE, help="a drive with fewer usable pairs is an error")
+    min_points_in_view: int = _field(200, NON_NEGATIVE,
+        help="skip pairs with fewer LiDAR points in the image (initial guess)")
+    batch_size: int = _field(16, POSITIVE, help="frames per forward pass of the chain")
+    outlier_sigmas: float = _field(3.0, POSITIVE,
+        help="per-frame estimates farther than this many robust sigmas are outliers")
+    min_score_gain: float = _field(0.0, NON_NEGATIVE,
+        help="a refinement must raise the mean edge score by more than this")
+    min_score_t: float = _field(3.0, NON_NEGATIVE,
+        help="... with a paired t-statistic over the frames of at least this")
+    min_axis_gain: float = _field(0.1, FRACTION,
+        help="a model moves an axis only if its validation error there is this fraction below no correction")
+    start_stage: str | None = _field(None,
+        help="range whose model starts the chain (wider ones left out); null = the widest")
+    jobs: int = _field(1, POSITIVE, help="drives calibrated in parallel (--jobs)")
+    backend: str = _field("loky",
+        help="joblib backend of the batch (loky, multiprocessing, threading, or a registered dask/ray one)")
+    threads: int = _field(0, NON_NEGATIVE, help="torch CPU threads per drive (0 = torch's default)")
+    device: Literal["auto", "cpu", "cuda"] = _field("auto", help="where the chain runs; auto = CUDA when available")
+
+
+@dataclass(frozen=True)
+class Config:
+    synth: SynthConfig = _section(SynthConfig, "the synthetic RELLIS-3D world")
+    dataset: DatasetConfig = _section(DatasetConfig, "which dataset, where, which LiDAR")
+    ingest: IngestConfig = _section(IngestConfig, "writing the Zarr store")
+    precompute: PrecomputeConfig = _section(PrecomputeConfig, "network inputs and subsamples")
+    stages: tuple[StageRange, ...] = _field(PAPER_STAGES, help="miscalibration ranges, widest first (chained in order)")
+    model: ModelConfig = _section(ModelConfig, "LCCNet backbone")
+    scl: SclConfig = _section(SclConfig, "supervised contrastive learning")
+    train: TrainConfig = _section(TrainConfig, "optimisation")
+    evaluate: EvaluateConfig = _section(EvaluateConfig, "metrics and tables")
+    calibrate: CalibrateConfig = _section(CalibrateConfig, "batch calibration of logged drives")
+
+
+# --------------------------------------------------------------------------------------------------
+# Conversion of plain data (parsed YAML) into the typed tree, with key paths in every error.
+
+
+def _got(value: Any) -> str:
+    try:
+        return json.dumps(value)
+    except TypeError:
+        return repr(value)
+
+
+def _fail(path: str, expected: str, value: Any) -> ConfigError:
+    return ConfigError(f"{path}: expected {expected}, got {_got(value)}")
+
+
+def _describe(tp: Any, check: Range | Distinct | None = None) -> str:
+    origin = typing.get_origin(tp)
+    if tp is bool:
+        return "true or false"
+    if tp is int:
+        return check.describe("integer") if check else "an integer"
+    if tp is float:
+        return check.describe("float") if check else "a number"
+    if tp is str:
+        return "a string"
+    if origin is Literal:
+        return "one of " + ", ".join(_got(c) for c in typing.get_args(tp))
+    if origin in (Union, types.UnionType):
+        args = [a for a in typing.get_args(tp) if a is not type(None)]
+        return " or ".join(_describe(a, check) for a in args) + " or null"
+    if origin is tuple:
+        args = typing.get_args(tp)
+        if len(args) == 2 and args[1] is Ellipsis:
+            return check.describe(_describe(args[0])) if check else f"a list of {_describe(args[0])}"
+        return f"a list of {len(args)} numbers" if all(a is float for a in args) else f"a list of {len(args)} items"
+    if dataclasses.is_dataclass(tp):
+        return "a mapping"
+    return str(tp)
+
+
+def _convert(tp: Any, value: Any, path: str, check: Range | Distinct | None = None) -> Any:
+    origin = typing.get_origin(tp)
+    if origin in (Union, types.UnionType):
+        args = [a for a in typing.get_args(tp) if a is not type(None)]
+        if value is None:
+            return None
+        if dataclasses.is_dataclass(args[0]) or typing.get_origin(args[0]) is tuple:
+            return _convert(args[0], value, path, check)  # errors inside name their own key
+        try:
+            return _convert(args[0], value, path, check)
+        except ConfigError:
+            raise _fail(path, _describe(tp, check), value) from None
+    if dataclasses.is_dataclass(tp):
+        return _from_mapping(tp, value, path)
+    if origin is Literal:
+        choices = typing.get_args(tp)
+        for choice in choices:
+            if value == choice and type(value) is type(choice):
+                return choice
+            if isinstance(choice, str) and not isinstance(value, str) and str(value) == choice:
+                return choice  # YAML reads 00000 as an int; accept it for string choices
+        raise _fail(path, _describe(tp), value)
+    if origin is tuple:
+        if not isinstance(value, (list, tuple)):
+            raise _fail(path, _describe(tp), value)
+        args = typing.get_args(tp)
+        if len(args) == 2 and args[1] is Ellipsis:
+            items = tuple(_convert(args[0], v, f"{path}.{i}") for i, v in enumerate(value))
+            if check is not None and not check.ok(items):
+                raise _fail(path, _describe(tp, check), value)
+            return items
+        if len(value) != len(args):
+            raise _fail(path, _describe(tp), value)
+        return tuple(_convert(a, v, f"{path}.{i}") for i, (a, v) in enumerate(zip(args, value)))
+    if tp is bool:
+        if not isinstance(value, bool):
+            raise _fail(path, _describe(tp), value)
+        return value
+    if tp in (int, float):
+        number = _as_number(tp, value)
+        if number is None or (check is not None and not check.ok(number)):
+            raise _fail(path, _describe(tp, check), value)
+        return number
+    if tp is str:
+        if isinstance(value, bool) or value is None or isinstance(value, (dict, list)):
+            raise _fail(path, _describe(tp), value)
+        return str(value)  # YAML reads a sequence name like 00001 as the int 1 unless quoted; keep digits
+    raise TypeError(f"unsupported config type {tp!r} at {path}")
+
+
+def _as_number(tp: type, value: Any) -> int | float | None:
+    if isinstance(value, bool):
+        return None
+    if isinstance(value, str):  # YAML 1.1 reads 3e-4 (no dot) as a string; --set values arrive as strings
+        try:
+            value = float(value) if tp is float else int(value)
+        except ValueError:
+            return None
+    if tp is int:
+        return value if isinstance(value, int) else None
+    if isinstance(value, (int, float)) and math.isfinite(value):
+        return float(value)
+    return None
+
+
+def _from_mapping(cls: type, data: Any, path: str) -> Any:
+    if data is None:
+        data = {}
+    if not isinstance(data, dict):
+        raise _fail(path or "config", "a mapping", data)
+    hints = typing.get_type_hints(cls)
+    fields = {f.name: f for f in dataclasses.fields(cls)}
+    unknown = sorted(set(map(str, data)) - set(fields))
+    if unknown:
+        where = f"{path}.{unknown[0]}" if path else unknown[0]
+        raise ConfigError(f"{where}: unknown key (expected one of: {', '.join(fields)})")
+    kwargs = {}
+    for name, f in fields.items():
+        if name in data:
+            sub = f"{path}.{name}" if path else name
+            kwargs[name] = _convert(hints[name], data[name], sub, f.metadata.get("check"))
+    return cls(**kwargs)
+
+
+# --------------------------------------------------------------------------------------------------
+# Public API
+
+
+def pretraining_ranges(config: Config) -> tuple[StageRange, ...]:
+    """The phases of ``train.pretrain`` as ranges without rotation (``max_rotation_deg == 0``, which no chain range
+    can have: that is how a pretraining network is told apart). :class:`ConfigError` when a name is taken twice."""
+    taken = {s.name for s in config.stages}
+    ranges = []
+    for i, phase in enumerate(config.train.pretrain):
+        if phase.name in taken:
+            raise ConfigError(f"train.pretrain.{i}.name: {phase.name!r} is already the name of a range or phase")
+        taken.add(phase.name)
+        ranges.append(StageRange(phase.name, phase.max_translation_m, 0.0, phase.epochs, phase.translation_axes))
+    return tuple(ranges)
+
+
+def trained_ranges(config: Config) -> tuple[StageRange, ...]:
+    """Every range a network is trained on: the chain's ``stages``, then the :func:`pretraining_ranges` (last, so the
+    fixed perturbations of the chain's ranges keep their seeds). A pretraining network only initialises what follows
+    it; it is not part of the chain."""
+    return config.stages + pretraining_ranges(config)
+
+
+def config_from_dict(data: dict | None) -> Config:
+    """Build a validated :class:`Config` from plain data (missing keys keep their defaults)."""
+    return _from_mapping(Config, data, "")
+
+
+def to_plain(value: Any) -> Any:
+    """The config (or any part of it) as plain JSON-able data: dicts, lists, numbers, strings, None."""
+    if dataclasses.is_dataclass(value):
+        return {f.name: to_plain(getattr(value, f.name)) for f in dataclasses.fields(value)}
+    if isinstance(value, (tuple, list)):
+        return [to_plain(v) for v in value]
+    return value
