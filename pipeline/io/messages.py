@@ -254,8 +254,9 @@ def intrinsics(msg: Any, family: str) -> tuple[str, int, int, str, np.ndarray, n
 
 
 def _foxglove_transform(msg: Any) -> tuple[str, str, np.ndarray, int]:
-    T = transform_msg_to_rigid(msg)  # FrameTransform has translation {x, y, z} and rotation {x, y, z, w}
-    return str(msg.parent_frame_id), str(msg.child_frame_id), T, _time_ns(msg.timestamp, FOXGLOVE)
+    parent, child = str(msg.parent_frame_id), str(msg.child_frame_id)
+    T = transform_msg_to_rigid(msg, f"{parent} -> {child}")  # translation {x, y, z} and rotation {x, y, z, w}
+    return parent, child, T, _time_ns(msg.timestamp, FOXGLOVE)
 
 
 def transforms(msg: Any, type_name: str, family: str) -> list[tuple[str, str, np.ndarray, int]]:
@@ -267,12 +268,9 @@ def transforms(msg: Any, type_name: str, family: str) -> list[tuple[str, str, np
         return [_foxglove_transform(transform) for transform in msg.transforms]
     if family == ROS2:
         return rigid_from_tf_message(msg)
-    return [
-        (
-            str(stamped.header.frame_id),
-            str(stamped.child_frame_id),
-            transform_msg_to_rigid(stamped.transform),
-            _time_ns(stamped.header.stamp, family),
-        )
-        for stamped in msg.transforms
-    ]
+    out = []
+    for stamped in msg.transforms:
+        parent, child = str(stamped.header.frame_id), str(stamped.child_frame_id)
+        out.append((parent, child, transform_msg_to_rigid(stamped.transform, f"{parent} -> {child}"),
+                    _time_ns(stamped.header.stamp, family)))
+    return out

@@ -52,13 +52,20 @@ def rigid_to_transform_msg(T: np.ndarray) -> dict[str, dict[str, float]]:
     }
 
 
-def transform_msg_to_rigid(msg: Any) -> np.ndarray:
+def transform_msg_to_rigid(msg: Any, name: str = "transform") -> np.ndarray:
     """4x4 float64 transform of a ``geometry_msgs/Transform`` (decoded or dict); the quaternion is
-    normalised first."""
+    normalised first. ``ValueError`` starting with ``name`` (e.g. ``base_link -> velodyne``) when the translation is
+    not finite or the quaternion is zero or not finite."""
     t, q = msg_field(msg, "translation"), msg_field(msg, "rotation")
     translation = [float(msg_field(t, axis)) for axis in ("x", "y", "z")]
     quaternion_xyzw = [float(msg_field(q, axis)) for axis in ("x", "y", "z", "w")]
-    return make_transform(quaternion_xyzw_to_matrix(quaternion_xyzw), translation)
+    if not np.isfinite(translation).all():
+        raise ValueError(f"{name}: the translation {translation} is not finite")
+    try:
+        rotation = quaternion_xyzw_to_matrix(quaternion_xyzw)
+    except ValueError as exc:
+        raise ValueError(f"{name}: {exc}") from None
+    return make_transform(rotation, translation)
 
 
 def tf_message_from_rigid(
@@ -86,12 +93,7 @@ def rigid_from_tf_message(msg: Any) -> list[tuple[str, str, np.ndarray, int]]:
     out = []
     for stamped in msg_field(msg, "transforms"):
         header = msg_field(stamped, "header")
-        out.append(
-            (
-                str(msg_field(header, "frame_id")),
-                str(msg_field(stamped, "child_frame_id")),
-                transform_msg_to_rigid(msg_field(stamped, "transform")),
-                ns_from_time_msg(msg_field(header, "stamp")),
-            )
-        )
+        parent, child = str(msg_field(header, "frame_id")), str(msg_field(stamped, "child_frame_id"))
+        T = transform_msg_to_rigid(msg_field(stamped, "transform"), f"{parent} -> {child}")
+        out.append((parent, child, T, ns_from_time_msg(msg_field(header, "stamp"))))
     return out

@@ -194,6 +194,34 @@ def test_tf_static_without_a_path_between_the_frames(drive, models, tmp_path):
         calibrate_drive(broken, tmp_path / "r.json", chain_of(models), SETTINGS, DriveOptions(), CPU)
 
 
+@pytest.mark.parametrize("field, value, message", [
+    ("translation", {"x": float("nan"), "y": 0.0, "z": 0.0}, r"the translation \[nan, 0.0, 0.0\] is not finite"),
+    ("rotation", {"x": 0.0, "y": 0.0, "z": 0.0, "w": 0.0}, r"quaternion_xyzw must be a non-zero finite 4-vector"),
+])
+def test_a_tf_static_transform_that_is_not_rigid_is_named(drive, models, tmp_path, field, value, message):
+    path, truth = drive
+    from mcap_ros2.writer import Writer as Ros2Writer
+
+    from pipeline.io.ros2_schemas import SCHEMAS
+    from pipeline.io.ros2_transforms import tf_message_from_rigid
+
+    message_dict = tf_message_from_rigid([("base_link", "velodyne", np.eye(4)),
+                                          ("base_link", truth["camera_frame"], np.eye(4))], 1)
+    message_dict["transforms"][0]["transform"][field] = value
+    with open(tmp_path / "tf.mcap", "wb") as f:
+        writer = Ros2Writer(f)
+        schema = writer.register_msgdef("tf2_msgs/msg/TFMessage", SCHEMAS["tf2_msgs/msg/TFMessage"])
+        writer.write_message("/tf_static", schema, message_dict, log_time=1, publish_time=1)
+        writer.finish()
+    with open(tmp_path / "tf.mcap", "rb") as f:
+        tf_payload = next(m.data for _, c, m in make_reader(f).iter_messages() if c.topic == "/tf_static")
+    broken = rewrite_drive(path, tmp_path / "nan_tf.mcap",
+                           edit=lambda topic, data: tf_payload if topic == "/tf_static" else data)
+    with pytest.raises(DriveError, match=rf"message 0 of topic /tf_static: base_link -> velodyne: {message}"):
+        calibrate_drive(broken, tmp_path / "r.json", chain_of(models), SETTINGS, DriveOptions(), CPU)
+    assert not (tmp_path / "r.json").exists()
+
+
 def test_images_that_do_not_decode_are_rejected_with_warnings(drive, models, tmp_path):
     path, _ = drive
     count = {"n": 0}
