@@ -17,12 +17,19 @@ from pipeline.workflow.runner import StageRun, StageSpec
 
 VERSION = 1
 DATASET_DIR = "Rellis-3D"  # the synthetic RELLIS-3D root inside the stage output
+KEYED_WHEN_SET = {"drive_frame_spacing_m": None, "drive_sensor_timing": "shared"}
+# ^ options that join the key only when they differ from these values, so worlds made before they existed stay cached
 
 
 def run(stage: StageRun) -> dict:
     return write_world(stage.out_dir, stage.config.synth, jobs=default_jobs())
 
 
+def synth_key(config: Config) -> dict:
+    """The ``synth`` section as the key reads it (see :data:`KEYED_WHEN_SET`)."""
+    return {k: v for k, v in to_plain(config.synth).items() if KEYED_WHEN_SET.get(k, object()) != v}
+
+
 def specs(config: Config) -> list[StageSpec]:
-    return [StageSpec(name="synth", folder="synth", version=VERSION, config={"synth": to_plain(config.synth)}, run=run,
+    return [StageSpec(name="synth", folder="synth", version=VERSION, config={"synth": synth_key(config)}, run=run,
                       description="render the synthetic world: a RELLIS-3D tree and MCAP drives")]

@@ -103,6 +103,12 @@ class SynthConfig:
     drive_image: Literal["jpeg", "bgr8"] = _field("jpeg", help="CompressedImage (jpeg) or raw Image (bgr8) in drives")
     drive_miscalibration_deg: float = _field(3.0, NON_NEGATIVE, help="per-axis max angle of the initial-guess error")
     drive_miscalibration_m: float = _field(0.15, NON_NEGATIVE, help="per-axis max offset of the initial-guess error")
+    drive_frame_spacing_m: float | None = _field(None, POSITIVE,
+        help="metres the vehicle drives between recorded scans (a throttled recording of distinct views); null = "
+             "every scan of a 3 m/s drive, 0.3 m apart")
+    drive_sensor_timing: Literal["shared", "own"] = _field("shared",
+        help="shared: scan and image rendered at one pose; own: each at the vehicle pose of its own stamp, so the "
+             "camera-minus-LiDAR time offset moves the image as on a moving vehicle")
     time_offset_ms: float = _field(12.0, help="mean camera-minus-LiDAR header stamp offset in drives, ms")
     time_jitter_ms: float = _field(3.0, NON_NEGATIVE, help="std of the stamp offset's jitter, ms")
     recorder_delay_ms: float = _field(25.0, NON_NEGATIVE, help="mean log_time minus header.stamp, ms")

@@ -17,13 +17,18 @@ compressed``                                                                ``se
 =====================================  ===================================  =========================================
 
 Clocks: scans every 100 ms; each camera frame is stamped ``time_offset_ms`` (plus Gaussian jitter of
-``time_jitter_ms``) after its scan; log times add a recorder delay of about ``recorder_delay_ms``. Scan and image
-are rendered at the same vehicle pose, so the extrinsic is exact whatever the stamps say.
+``time_jitter_ms``) after its scan; log times add a recorder delay of about ``recorder_delay_ms``. By default scan and
+image are rendered at the same vehicle pose, so the extrinsic is exact whatever the stamps say; with
+``synth.drive_sensor_timing: own`` the image is rendered at the pose of its own stamp (the vehicle drives on at
+:data:`SPEED_M_S` in between; each scan is still rendered at one instant, not swept over its 100 ms).
+``synth.drive_frame_spacing_m`` records one scan every so many metres instead of every scan (consecutive scans then
+are that far apart, stamped ``spacing / SPEED_M_S`` apart), for drives of distinct views over tens of metres.
 
 The initial guess is ``T_cam_lidar_initial = H @ T_cam_lidar`` where ``H`` (the miscalibration, applied to points in
 the camera frame as in :mod:`pipeline.core.geometry`) has per-axis angles and offsets uniform in
 ``synth.drive_miscalibration_deg`` / ``synth.drive_miscalibration_m``. ``drive_NN.truth.json`` beside the drive holds
-``T_cam_lidar`` (true), ``T_cam_lidar_initial``, ``H`` and its per-axis values.
+``T_cam_lidar`` (true), ``T_cam_lidar_initial``, ``H`` and its per-axis values; with either option above also each
+scan's and each image's station along the path (``scan_stations_m``, ``image_stations_m``, metres).
 """
 
 from __future__ import annotations
@@ -72,11 +77,18 @@ def _cloud_points(scan: LidarScan, layout: str) -> np.ndarray:
 
 
 def _render_frame(scene: Scene, rig: Rig, T_lidar_in_os1: np.ndarray, camera_rays: np.ndarray, T_world_os1: np.ndarray,
-                  sensor: str, layout: str, seed: tuple[int, ...]) -> tuple[np.ndarray, np.ndarray]:
+                  T_world_os1_at_image: np.ndarray, sensor: str, layout: str,
+                  seed: tuple[int, ...]) -> tuple[np.ndarray, np.ndarray]:
     rng = np.random.default_rng(seed)
     scan = scan_lidar(scene, LIDAR_MODELS[sensor], T_world_os1 @ T_lidar_in_os1, rng)
-    image = render_camera(scene, camera_rays, T_world_os1 @ rig.T_os1_cam, rng).image_bgr
+    image = render_camera(scene, camera_rays, T_world_os1_at_image @ rig.T_os1_cam, rng).image_bgr
     return _cloud_points(scan, layout), image
+
+
+def _pose(scene: Scene, rng: np.random.Generator, station: float) -> np.ndarray:
+    """``T_world_os1`` of the vehicle on the road centre at ``station`` metres along the path."""
+    return (scene.sample_vehicle_pose(rng, station=station, lateral_sigma_m=0.0, yaw_sigma_rad=0.0, clearance_m=0.0)
+            @ T_base_os1(MOUNT_HEIGHT_M))
 
 
 def write_drive(drives_dir: Path, drive_index: int, synth: SynthConfig, jobs: int) -> dict:
@@ -85,7 +97,9 @@ def write_drive(drives_dir: Path, drive_index: int, synth: SynthConfig, jobs: in
     rng = np.random.default_rng([synth.seed, 1, drive_index])
     sensor, lidar_frame, lidar_topic = LIDARS[synth.drive_lidar_layout]
     frames = synth.drive_frames
-    travel = SPEED_M_S * frames * SCAN_PERIOD_NS / 1e9
+    spacing = synth.drive_frame_spacing_m
+    travel = SPEED_M_S * frames * SCAN_PERIOD_NS / 1e9 if spacing is None else spacing * frames
+    period_ns = SCAN_PERIOD_NS if spacing is None else int(round(spacing / SPEED_M_S * 1e9))
     scene = generate_scene(rng, SceneParams(path_length_m=travel + 40.0, n_on_road=0.0))  # the vehicle drives the road
     rig = sample_rig(rng)
     T_os1_lidar = rig.T_os1_vel if sensor == "vel" else np.eye(4)
@@ -98,21 +112,24 @@ def write_drive(drives_dir: Path, drive_index: int, synth: SynthConfig, jobs: in
     camera = rellis_camera(synth.width, synth.height)
     rays = camera.pixel_grid_rays()
     start = 15.0
-    poses = [
-        scene.sample_vehicle_pose(rng, station=start + SPEED_M_S * i * SCAN_PERIOD_NS / 1e9, lateral_sigma_m=0.0,
-                                  yaw_sigma_rad=0.0, clearance_m=0.0)
-        @ T_base_os1(MOUNT_HEIGHT_M)
-        for i in range(frames)
-    ]
+    stations = [start + (SPEED_M_S * i * SCAN_PERIOD_NS / 1e9 if spacing is None else spacing * i)
+                for i in range(frames)]
+    poses = [_pose(scene, rng, station) for station in stations]
+    offsets_ns = (synth.time_offset_ms + rng.normal(0.0, synth.time_jitter_ms, frames)) * 1e6
+    if synth.drive_sensor_timing == "own":  # the vehicle drives on between the scan's stamp and the image's
+        image_stations = [s + SPEED_M_S * offset / 1e9 for s, offset in zip(stations, offsets_ns)]
+        image_rng = np.random.default_rng([synth.seed, 1, drive_index, 1])  # keeps rng's draws as without it
+        image_poses = [_pose(scene, image_rng, station) for station in image_stations]
+    else:
+        image_stations, image_poses = stations, poses
     rendered = Parallel(n_jobs=jobs)(
-        delayed(_render_frame)(scene, rig, T_os1_lidar, rays, pose, sensor, synth.drive_lidar_layout,
+        delayed(_render_frame)(scene, rig, T_os1_lidar, rays, pose, image_pose, sensor, synth.drive_lidar_layout,
                                (synth.seed, 1, drive_index, i))
-        for i, pose in enumerate(poses)
+        for i, (pose, image_pose) in enumerate(zip(poses, image_poses))
     )
 
     t0 = FIRST_STAMP_S * 1_000_000_000 + drive_index * 3_600_000_000_000
     delay = synth.recorder_delay_ms * 1e6
-    offsets_ns = (synth.time_offset_ms + rng.normal(0.0, synth.time_jitter_ms, frames)) * 1e6
     path = drives_dir / f"drive_{drive_index:02d}.mcap"
     image_topic = f"{CAMERA_TOPIC}/image_raw" + ("/compressed" if synth.drive_image == "jpeg" else "")
     with DriveWriter(path) as writer:
@@ -121,7 +138,7 @@ def write_drive(drives_dir: Path, drive_index: int, synth: SynthConfig, jobs: in
             stamp_ns=t0, log_time_ns=t0 + int(delay),
         )
         for i, (cloud, image) in enumerate(rendered):
-            scan_stamp = t0 + i * SCAN_PERIOD_NS
+            scan_stamp = t0 + i * period_ns
             image_stamp = scan_stamp + int(offsets_ns[i])
             scan_log = scan_stamp + int(delay * rng.uniform(0.8, 1.2))
             image_log = image_stamp + int(delay * rng.uniform(0.8, 1.2))
@@ -153,6 +170,8 @@ def write_drive(drives_dir: Path, drive_index: int, synth: SynthConfig, jobs: in
         },
         "time_offset_ms": {"mean": synth.time_offset_ms, "jitter": synth.time_jitter_ms},
     }
+    if spacing is not None or synth.drive_sensor_timing != "shared":  # (left out by default: the old bytes)
+        truth.update(scan_stations_m=stations, image_stations_m=image_stations, sensor_timing=synth.drive_sensor_timing)
     with open(drives_dir / f"drive_{drive_index:02d}.truth.json", "w") as f:
         json.dump(truth, f, indent=1)
     return truth
