@@ -1,6 +1,6 @@
 # The paper's setup: RELLIS-3D, 32-beam LiDAR, five stages, max-pooling, SCL on.
-# These values are also the built-in defaults (tests/test_config.py keeps the two equal);
-# every field is documented in pipeline/config.py.
+# These values are also the built-in defaults (tests/config/test_schema.py keeps the two equal);
+# every field is documented in pipeline/config/schema.py (`calibpipe config show --doc` prints it).
 
 # The synthetic RELLIS-3D world written by `calibpipe synth` (used when dataset.root is null).
 synth:

@@ -3,8 +3,7 @@
 Each range is its own cache entry (``<workdir>/train/<key>/``) keyed by that range, ``model``, ``scl``, ``train``
 (except ``train.threads``; with SCL off, ``scl`` is only ``enabled`` and ``train.scl_batch_size`` is left out, since
 neither changes what is trained) and its upstream keys: ``precompute`` (and so everything before it), ``ingest`` (the
-native
-cameras), and, with ``train.init_from_previous``, the previous (wider) range, whose weights it starts from. With
+native cameras), and, with ``train.init_from_previous``, the previous (wider) range, whose weights it starts from. With
 ``train.init_weights`` the first range starts from that ``model.pt`` instead of fresh weights (fine-tuning, or a
 curriculum across configs); the file's SHA-256 joins that range's key, and a file whose weights do not fit the
 configured network is refused before anything runs. Each phase of ``train.pretrain`` is a stage ``train.<name>`` that
@@ -13,9 +12,8 @@ the first range starts from the last phase; no phase is part of the chain (docs/
 sideways offset learns, with the height left out the forward one, and with ``model.decoder_context: lidar`` the first
 range keeps them).
 Outputs: ``model.pt`` (weights, range, key, architecture, network input), ``metrics.jsonl`` (one line per epoch),
-``curves.png`` (the losses
-per epoch) and ``checkpoint.pt`` (written
-atomically every epoch; an interrupted training resumes from it, also when the range was initialised from another).
+``curves.png`` (the losses per epoch) and ``checkpoint.pt`` (written atomically every epoch; an interrupted training
+resumes from it, also when the range was initialised from another).
 """
 
 from __future__ import annotations
@@ -25,11 +23,11 @@ from pathlib import Path
 
 from pipeline.config import Config, StageRange, pretraining_ranges, to_plain
 from pipeline.core.device import device_for
+from pipeline.data.inputs import INPUTS
 from pipeline.learn.model_file import MODEL_FILE, check_fits
 from pipeline.learn.training import train_stage
 from pipeline.workflow.runner import StageRun, StageSpec
 from stages.ingest import STORE
-from stages.precompute import INPUTS
 
 VERSION = 3  # 2: model.pt carries its architecture and network input; 3: and its validation figures
 SCL_PHASE_VERSION = VERSION + 1  # a pretraining phase with SCL on composes b^2 inputs, not b^3 (b copies of each);

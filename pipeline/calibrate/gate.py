@@ -3,11 +3,10 @@
 Candidates (:func:`refinement_candidates`): the whole refinement ``T_refined``, shorter steps along it, its rotation
 alone and its translation alone. With the correction ``Delta = T_refined @ inv(T_initial)`` (a transform of the camera
 frame, see :mod:`pipeline.core.geometry`), the step of fraction ``s`` (:data:`STEP_FRACTIONS`; candidate ``step_<s>``)
-is
-``[exp(s log R_Delta) | s t_Delta] @ T_initial``, rotation alone is ``[R_Delta | 0] @ T_initial`` and translation
+is ``[exp(s log R_Delta) | s t_Delta] @ T_initial``, rotation alone is ``[R_Delta | 0] @ T_initial`` and translation
 alone ``[I | t_Delta] @ T_initial``. A refinement that gets the rotation right and the translation wrong can keep the
-good half; one that overshoots (an under-trained network often predicts the right direction with the wrong size)
-can keep part of the way.
+good half; one that overshoots (an under-trained network often predicts the right direction with the wrong size) can
+keep part of the way.
 
 Each candidate is scored on every used frame (:func:`pipeline.calibrate.edge_score.frame_scores`) and compared with the
 initial guess *frame by frame* on the frames where both scores are defined: the mean gain ``d = s_candidate -
@@ -58,9 +57,7 @@ class GateDecision:
     T: np.ndarray  # (4, 4) the result: the candidate's T_cam_lidar or the initial guess
     before: float  # mean score of the initial guess over the frames where it is defined (NaN if none)
     after: float  # mean score of the result (the initial guess's when it is kept)
-    candidates: dict[
-        str, dict
-    ]  # name -> {"score", "gain", "t", "improved_fraction", "frames"} (floats, NaN if undefined)
+    candidates: dict[str, dict]  # name -> {"score", "gain", "t", "improved_fraction", "frames"} (NaN if undefined)
 
 
 def _paired(candidate: np.ndarray, initial: np.ndarray) -> dict:

@@ -2,7 +2,7 @@
 
 Errors are ``E = T_estimate @ inv(T_true)`` read per axis: x, y, z of its translation in cm and its XYZ Euler angles
 (roll, pitch, yaw about the camera axes) in degrees, as :mod:`pipeline.core.geometry` defines them. A report's spread
-covers its error when every axis the chain moved is within 3 of its spreads (held axes claim no spread).
+covers its error when the error on every axis the chain moved is at most 3 times its spread (held axes claim no spread).
 """
 
 from __future__ import annotations

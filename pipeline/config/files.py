@@ -12,6 +12,7 @@ Built-in presets are the YAML files of ``configs/`` (in a source checkout) or of
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import json
 import re
@@ -41,13 +42,15 @@ def preset_names() -> list[str]:
 
 
 def find_config(name: str, relative_to: Path | None = None) -> Path:
-    """A config file: ``name`` as a path (relative to ``relative_to``'s folder when given), ``configs/NAME.yaml`` of
-    the working directory, or the built-in preset ``NAME``; :class:`ConfigError` listing the presets otherwise."""
-    base = relative_to.parent if relative_to is not None else Path()
+    """A config file. For ``--config`` (``relative_to`` None): ``name`` as a path, ``configs/NAME.yaml`` of the working
+    directory, or the built-in preset ``NAME``. For a ``base:`` of the file ``relative_to``: ``name`` (or
+    ``NAME.yaml``) beside that file, or the built-in preset. :class:`ConfigError` listing the presets otherwise."""
     folder = preset_dir()
-    candidates = [base / name, base / f"{name}.yaml", Path("configs") / f"{name}.yaml"]
-    if folder is not None:
-        candidates += [folder / f"{name}.yaml", folder / name]
+    presets = [folder / f"{name}.yaml", folder / name] if folder is not None else []
+    if relative_to is None:
+        candidates = [Path(name), Path("configs") / f"{name}.yaml", *presets]
+    else:
+        candidates = [relative_to.parent / name, relative_to.parent / f"{name}.yaml", *presets]
     for candidate in candidates:
         if candidate.is_file():
             return candidate
@@ -94,7 +97,7 @@ def apply_override(data: dict, assignment: str) -> None:
             node[part] = value
         else:
             if node.get(part) is None:
-                node[part] = _copy(defaults[part])
+                node[part] = copy.deepcopy(defaults[part])
             node, defaults = node[part], defaults[part]
 
 
@@ -137,40 +140,66 @@ def parse_yaml(text: str) -> Any:
     return yaml.load(text, Loader=_YamlLoader)  # noqa: S506 - a SafeLoader subclass
 
 
-def _copy(value: Any) -> Any:
-    return json.loads(json.dumps(value))
+@dataclass(frozen=True)
+class Layer:
+    """One config file's own keys (without ``base``), as merged over the layers below it."""
+
+    label: str  # "base NAME" or "file PATH", as config show --doc names it
+    path: Path  # the file
+    data: dict  # its keys
 
 
 @dataclass
 class ConfigSources:
-    """What a config was built from: the plain data of each file, lowest first (the farthest base first, the named
-    file last), each with its label (``base NAME``, ``file PATH``), and the ``--set`` overrides applied on top."""
+    """What a config was built from: the files' layers, lowest first (the farthest base first, the named file last),
+    and the ``--set`` overrides applied on top."""
 
-    layers: list[tuple[str, dict]] = field(default_factory=list)
+    layers: list[Layer] = field(default_factory=list)
     overrides: tuple[str, ...] = ()
 
     def source_of(self, path: str) -> str:
-        """Where the value at the dotted ``path`` (``stages.1.epochs``) came from: ``--set``, the label of the last
-        layer that gives it, or ``default``."""
-        for assignment in self.overrides:
-            key = assignment.split("=", 1)[0].strip()
-            if key == path or key.startswith(path + ".") or path.startswith(key + "."):
+        """Where the value at the dotted ``path`` (``stages.1.epochs``) came from: ``--set``, the label of the layer
+        that decides it, or ``default``. A layer decides a path when it gives it, or when it replaced what holds it
+        (a list replaces the lower layers' list whole, so a field its items leave out is the default)."""
+        parts = path.split(".")
+        for assignment in reversed(self.overrides):
+            key = assignment.split("=", 1)[0].strip().split(".")
+            if parts[: len(key)] == key:  # the override set the path, or replaced a part holding it whole
+                return "--set" if _decides(_parsed(assignment.split("=", 1)[1]), parts[len(key):])[1] else "default"
+            if key[: len(parts)] == parts:  # it set an item inside the value (lr_milestones.0)
                 return "--set"
-        for label, data in reversed(self.layers):
-            if _has_path(data, path.split(".")):
-                return label
+        for layer in reversed(self.layers):
+            decides, gives = _decides(layer.data, parts)
+            if decides:
+                return layer.label if gives else "default"
         return "default"
 
+    def file_of(self, path: str) -> Path | None:
+        """The file whose layer decides the value at ``path`` (None for a default or a ``--set``)."""
+        label = self.source_of(path)
+        return next((layer.path for layer in self.layers if layer.label == label), None)
 
-def _has_path(data: Any, parts: list[str]) -> bool:
+
+def _parsed(raw: str) -> Any:
+    try:
+        return parse_yaml(raw) if raw.strip() else ""
+    except yaml.YAMLError:
+        return raw
+
+
+def _decides(data: Any, parts: list[str]) -> tuple[bool, bool]:
+    """``(decides, gives)`` of plain config data for a key path: whether the data settles the value there, and whether
+    it gives it. A mapping merges with the layers below, so a key it leaves out is theirs; inside a list (which
+    replaced theirs whole) or below a scalar a key left out is the default."""
+    node, in_list = data, False
     for part in parts:
-        if isinstance(data, dict) and part in data:
-            data = data[part]
-        elif isinstance(data, list) and part.isdigit() and int(part) < len(data):
-            data = data[int(part)]
+        if isinstance(node, dict) and part in node:
+            node = node[part]
+        elif isinstance(node, list) and part.isdigit() and int(part) < len(node):
+            node, in_list = node[int(part)], True
         else:
-            return False
-    return True
+            return in_list or not (node is None or isinstance(node, dict)), False
+    return True, True
 
 
 def _read_mapping(path: Path) -> dict:
@@ -189,11 +218,11 @@ def _read_mapping(path: Path) -> dict:
     return loaded or {}
 
 
-def read_layers(path: Path, label: str | None = None, chain: tuple[Path, ...] = ()) -> list[tuple[str, dict]]:
+def read_layers(path: Path, label: str | None = None, chain: tuple[Path, ...] = ()) -> list[Layer]:
     """The layers of the file at ``path``: its bases' (the farthest first), then its own data (without ``base``)."""
     data = _read_mapping(path)
     chain = (*chain, path.resolve())
-    layers: list[tuple[str, dict]] = []
+    layers: list[Layer] = []
     if "base" in data:
         base = data.pop("base")
         if not isinstance(base, str) or not base:
@@ -203,16 +232,17 @@ def read_layers(path: Path, label: str | None = None, chain: tuple[Path, ...] = 
             cycle = " -> ".join(p.name for p in (*chain, base_path.resolve()))
             raise ConfigError(f"{path}: base: {base} makes a cycle of bases ({cycle})")
         layers = read_layers(base_path, f"base {base}", chain)
-    return [*layers, (label or f"file {path}", data)]
+    return [*layers, Layer(label or f"file {path}", path, data)]
 
 
 def merge(into: dict, data: dict) -> dict:
-    """``data`` over ``into`` (in place): mappings merged key by key, anything else (lists too) replaced whole."""
+    """``data`` over ``into`` (in place): mappings merged key by key, anything else (lists too) replaced whole. A
+    null where ``into`` holds a mapping (a section whose keys are all commented out) changes nothing."""
     for key, value in data.items():
-        if isinstance(value, dict) and isinstance(into.get(key), dict):
-            merge(into[key], value)
+        if isinstance(into.get(key), dict) and (value is None or isinstance(value, dict)):
+            merge(into[key], value or {})
         else:
-            into[key] = _copy(value)
+            into[key] = copy.deepcopy(value)
     return into
 
 
@@ -222,15 +252,15 @@ def resolve_config(path: str | Path | None = None,
     ``--set`` overrides applied, and what it was built from."""
     sources = ConfigSources(read_layers(Path(path)) if path is not None else [], tuple(overrides))
     data: dict = {}
-    for _, layer in sources.layers:
-        merge(data, layer)
+    for layer in sources.layers:
+        merge(data, layer.data)
     for assignment in overrides:
         apply_override(data, assignment)
     try:
         return config_from_dict(data), sources
-    except ConfigError as exc:
-        prefix = f"{path}: " if path is not None else ""
-        raise ConfigError(prefix + str(exc)) from None
+    except ConfigError as exc:  # "key.path: expected ...": name the file that gave the key
+        where = sources.file_of(str(exc).split(":", 1)[0]) or path
+        raise ConfigError(f"{where}: {exc}" if where is not None else str(exc)) from None
 
 
 def load_config(path: str | Path | None = None, overrides: tuple[str, ...] | list[str] = ()) -> Config:

@@ -96,8 +96,6 @@ __all__ = [
 INTERPOLATION_MODES = ("none", "maxpool", "avgpool", "linear", "nearest")
 DEFAULT_MAX_DEPTH_M = 80.0  #: LCCNet's depth normalisation
 
-_N_PARAMS = 10  # fx, fy, cx, cy, k1, k2, p1, p2, k3, max_r2
-
 
 def _max_r2_of(D: np.ndarray) -> float:
     """Fold-back radius^2 of plumb_bob coefficients ``D`` (the single definition lives in PinholeCamera)."""

@@ -4,8 +4,7 @@ Layout, for the ``M`` frames of every split (``<workdir>/precompute/<key>/inputs
 
     frames        (M,) int64            the store frame each row comes from
     rgb           (M, h, w, 3) uint8    RGB resized once to the network input size, one frame per chunk
-    points        (Q, 3) float32        ground-truth camera-frame clouds, subsampled and culled
-    (pipeline/data/precompute.py)
+    points        (Q, 3) float32        ground-truth camera-frame clouds, subsampled and culled (precompute.py)
     offsets       (M + 1,) int64        row i's points are points[offsets[i]:offsets[i + 1]]
     splits/{train,val,test}             rows of each split
     eval/<stage>/<split>/perturbation   (n, 6) float64 fixed [tx, ty, tz, rx, ry, rz] (m, rad), p_mis = H @ p_cam

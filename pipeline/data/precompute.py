@@ -1,11 +1,10 @@
 """Network inputs computed once from the frame store: subsampled, culled camera-frame clouds, resized RGB, and the
 fixed evaluation perturbations with their depth images.
 
-Conventions: clouds are ``(n, 3)`` float32 in the camera optical frame, ground-truth aligned
-(``p_cam = T_cam_lidar @ p_lidar``); perturbations follow :mod:`pipeline.core.geometry` (``p_mis = H @ p_cam``),
-stored as
-``[tx, ty, tz, rx, ry, rz]`` in metres and radians (``H = Trans(t) @ Rz(rz) Ry(ry) Rx(rx)``), the same six numbers
-and order as LCCNet's CSV files, whose rows are also the sampled ``H``.
+Conventions: clouds are ``(n, 3)`` float32 in the camera optical frame, ground-truth aligned (``p_cam = T_cam_lidar @
+p_lidar``); perturbations follow :mod:`pipeline.core.geometry` (``p_mis = H @ p_cam``), stored as ``[tx, ty, tz, rx, ry,
+rz]`` in metres and radians (``H = Trans(t) @ Rz(rz) Ry(ry) Rx(rx)``), the same six numbers and order as LCCNet's CSV
+files, whose rows are also the sampled ``H``.
 
 Culling keeps the points a perturbation of the widest stage could bring into the image: those whose angle from the
 optical axis is within the camera's half field of view (measured to the image corners) plus ``sqrt(3)`` times the

@@ -3,12 +3,11 @@
 - A finished file (footer, summary with statistics and chunk indexes): through mcap's ``SeekingReader``; a topic
   read decompresses only the chunks that hold that topic, and, once :meth:`DriveReader.stamps` has listed a
   topic, only the chunks of the log-time span of the requested ordinals (``starting_at``/``ending_at``: mcap 1.6).
-- A file without its footer (truncated, or a recording that was killed): ``SeekingReader`` cannot use it (it
-  reads the footer at the end first), so one linear pass at open walks the records from the start, keeps every
-  complete chunk and rebuilds the schemas, channels, chunk indexes and message counts from them, and stops at the
-  cut. Reads then go through the same ``SeekingReader`` over the rebuilt index (its ``get_summary`` overridden).
-  ``inventory.truncated`` and a
-  warning say what was cut and what was read. A finished file without a summary, statistics or chunk indexes is
+- A file without its footer (truncated, or a recording that was killed): ``SeekingReader`` cannot use it (it reads the
+  footer at the end first), so one linear pass at open walks the records from the start, keeps every complete chunk and
+  rebuilds the schemas, channels, chunk indexes and message counts from them, and stops at the cut. Reads then go
+  through the same ``SeekingReader`` over the rebuilt index (its ``get_summary`` overridden). ``inventory.truncated``
+  and a warning say what was cut and what was read. A finished file without a summary, statistics or chunk indexes is
   indexed the same way, silently. A truncated file without chunks cannot be read (:class:`DriveError`).
 
 The index (:class:`DriveIndex`) holds the schemas, channels, chunk indexes and per-channel message counts, the

@@ -48,7 +48,6 @@ import os
 import re
 from collections.abc import Iterable, Mapping
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 import yaml
@@ -155,13 +154,6 @@ def _parse_floats(path: PathLike, tokens: list[str], what: str) -> list[float]:
             raise FormatError(path, f"{what}: {token!r} is not a finite number")
         values.append(value)
     return values
-
-
-def _as_float_array(name: str, value: Any, shape_tail: tuple[int, ...]) -> np.ndarray:
-    arr = np.asarray(value, dtype=np.float64)
-    if arr.ndim != len(shape_tail) + 1 or arr.shape[1:] != shape_tail:
-        raise ValueError(f"{name} must have shape (N, {', '.join(map(str, shape_tail))}), got {arr.shape}")
-    return arr
 
 
 # ---------------------------------------------------------------------------------------------------- .bin / .label

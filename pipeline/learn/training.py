@@ -7,16 +7,15 @@ training device (:func:`pipeline.core.depth.network_depth`), as LCCNet does. The
 at ``train``'s where the stage gives none (:func:`lr_schedule`).
 
 A step with SCL on (``scl.enabled``) takes ``b = train.scl_batch_size`` (image, cloud) pairs and ``b`` rotations and
-``b`` translations and builds all ``b^3`` inputs of the paper's Table 1 (:mod:`pipeline.learn.composition`). Each of
-the ``b``
-images is encoded once and its features are reused for its ``b^2`` compositions (``b`` in a phase, below). The loss
-is LCCNet's ``(1 - w_pc) * calibration + w_pc * cloud distance`` over the ``b^3`` samples plus
+``b`` translations and builds all ``b^3`` inputs of the paper's Table 1 (:mod:`pipeline.learn.composition`). Each of the
+``b`` images is encoded once and its features are reused for its ``b^2`` compositions (``b`` in a phase, below). The
+loss is LCCNet's ``(1 - w_pc) * calibration + w_pc * cloud distance`` over the ``b^3`` samples plus
 ``scl.weight_rotation * scl(rotation features, rotation labels) + scl.weight_translation * scl(translation features,
-translation labels)`` on the L2-normalised branch embeddings (``scl.feature_layer: branch``) or on ``fc1`` for both.
-A pretraining phase (no rotation) composes ``b^2`` inputs, every pair with every translation
-(``compose(b, rotations=1)``): ``b`` identity rotations would only repeat each input ``b`` times. It has no rotation
-term: contrasting identical rotations under different labels would push apart what should not be told apart.
-With SCL off a step takes ``train.batch_size`` pairs, each with its own perturbation.
+translation labels)`` on the L2-normalised branch embeddings (``scl.feature_layer: branch``) or on ``fc1`` for both. A
+pretraining phase (no rotation) composes ``b^2`` inputs, every pair with every translation (``compose(b,
+rotations=1)``): ``b`` identity rotations would only repeat each input ``b`` times. It has no rotation term: contrasting
+identical rotations under different labels would push apart what should not be told apart. With SCL off a step takes
+``train.batch_size`` pairs, each with its own perturbation.
 
 After every epoch the model is scored on the stage's fixed validation perturbations (mean absolute error per axis,
 ``val_*`` in ``metrics.jsonl``; the training losses and these validation curves are drawn in ``curves.png``).
@@ -265,9 +264,8 @@ def train_stage(out_dir: Path, inputs_path: Path, store_path: Path, stage: Stage
                 init_weights: Path | None, stage_key: str, device: torch.device, log=print) -> dict:
     """Train (or resume training) one stage into ``out_dir``; returns the final validation figures.
 
-    Under ``torchrun`` every rank calls this with the same ``out_dir`` (:mod:`pipeline.learn.distributed`): the
-    network is
-    wrapped in DistributedDataParallel, each rank trains on its own block of every step's pairs, and rank 0 alone
+    Under ``torchrun`` every rank calls this with the same ``out_dir`` (:mod:`pipeline.learn.distributed`): the network
+    is wrapped in DistributedDataParallel, each rank trains on its own block of every step's pairs, and rank 0 alone
     validates and writes. With ``train.mixed_precision`` on CUDA the forward pass and the losses run under bfloat16
     autocast (no gradient scaling is needed for bfloat16)."""
     ctx = distributed.context(cuda=device.type == "cuda")

@@ -2,21 +2,19 @@
 
 Layout written under ``out_dir`` (``<seq>`` = 00000, 00001, ...)::
 
-    Rellis-3D/pt_train.lst, pt_val.lst, pt_test.lst     "<seq>/os1_cloud_node_kitti_bin/NNNNNN.bin
-    <seq>/os1_cloud_node_semantickitti_label_id/NNNNNN.label"
+    Rellis-3D/pt_train.lst, pt_val.lst, pt_test.lst     lines "<seq>/os1_cloud_node_kitti_bin/NNNNNN.bin
+                                                        <seq>/os1_cloud_node_semantickitti_label_id/NNNNNN.label"
     Rellis-3D/<seq>/pylon_camera_node/frameNNNNNN-<sec>_<msec>.jpg        camera images (image counter)
     Rellis-3D/<seq>/pylon_camera_node_label_id/frameNNNNNN-<sec>_<msec>.png   per-pixel RELLIS class ids
     Rellis-3D/<seq>/os1_cloud_node_kitti_bin/NNNNNN.bin                  Ouster, organised 64x2048 (scan counter)
     Rellis-3D/<seq>/os1_cloud_node_semantickitti_label_id/NNNNNN.label   per-point class ids
     Rellis-3D/<seq>/os1_cloud_node_color_ply/frameNNNNNN-<sec>_<msec>.ply  the same scan, named by its timestamp
-    Rellis-3D/<seq>/vel_cloud_node_kitti_bin/NNNNNN.bin                  Velodyne (same scan counter), no-returns
-    dropped
+    Rellis-3D/<seq>/vel_cloud_node_kitti_bin/NNNNNN.bin                  Velodyne (same scan counter), no returns
     Rellis-3D/<seq>/vel_cloud_node_semantickitti_label_id/NNNNNN.label
     Rellis-3D/<seq>/camera_info.txt, transforms.yaml, vel2os1.yaml, calib.txt (identity), poses.txt
     drives/drive_NN.mcap, drives/drive_NN.truth.json                    see pipeline/synth/drive.py
     truth.json                                                          what the generator meant to write
-    previews/<seq>.png                                                  first frame of each sequence, scans drawn over
-    it
+    previews/<seq>.png                                                  first frame of a sequence, scans drawn on it
 
 Timing, as in the real dataset: the LiDAR runs at 10 Hz and starts a few scans before the camera; the camera
 frame of a scan is stamped 5-30 ms later and is occasionally dropped, so the image counter and the scan counter

@@ -73,9 +73,7 @@ class StageSpec:
     upstream: tuple[str, ...] = ()  # stages whose outputs this one reads
     inputs: Callable[[], dict] | None = None  # fingerprint of external inputs (e.g. source file paths and sizes)
     resumable: bool = False  # keep a crashed run's partial folder so run() can continue it
-    distributed: bool = (
-        False  # under torchrun every rank runs it together; rank 0 alone writes (pipeline/learn/distributed.py)
-    )
+    distributed: bool = False  # under torchrun every rank runs it together; rank 0 alone writes (learn/distributed.py)
     description: str = ""  # one line for --help and status
 
 

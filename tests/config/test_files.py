@@ -72,10 +72,49 @@ def test_the_cli_prints_the_base_error_in_one_line(tmp_path: Path) -> None:
 def test_sources_name_default_base_file_and_set(tmp_path: Path) -> None:
     child = write(tmp_path / "child.yaml", "base: tiny\nsynth: {frames: 7}\n")
     _, sources = resolve_config(child, ["train.lr=0.01", "stages.1.epochs=9"])
-    assert [label for label, _ in sources.layers] == ["base tiny", f"file {child}"]
+    assert [layer.label for layer in sources.layers] == ["base tiny", f"file {child}"]
     assert sources.source_of("synth.frames") == f"file {child}"
     assert sources.source_of("synth.width") == "base tiny"
     assert sources.source_of("synth.seed") == "default"
     assert sources.source_of("train.lr") == "--set" and sources.source_of("stages.1.epochs") == "--set"
     assert sources.source_of("stages.0.epochs") == "base tiny"
     assert sources.source_of("stages.1.translation_axes") == "default"  # tiny's items leave it out
+
+
+def test_a_replaced_list_leaves_out_what_its_items_do_not_give(tmp_path: Path) -> None:
+    write(tmp_path / "b.yaml", "stages: [{name: a, epochs: 7}, {name: b, epochs: 8}]\n")
+    child = write(tmp_path / "c.yaml", "base: b.yaml\nstages: [{name: a}]\n")
+    config, sources = resolve_config(child)
+    assert [(s.name, s.epochs) for s in config.stages] == [("a", 120)]
+    assert sources.source_of("stages.0.name") == f"file {child}" and sources.source_of("stages.0.epochs") == "default"
+    _, sources = resolve_config(child, ["stages.0={name: z}"])
+    assert sources.source_of("stages.0.name") == "--set" and sources.source_of("stages.0.epochs") == "default"
+    _, sources = resolve_config(child, ["train.lr_gamma=0.2"])
+    assert sources.source_of("train.lr_gamma") == "--set" and sources.source_of("train.lr") == "default"
+
+
+def test_an_empty_section_keeps_the_base_and_odd_yaml_is_a_config_error(tmp_path: Path) -> None:
+    empty = write(tmp_path / "empty.yaml", "base: tiny\ntrain:\n  # lr: 1.0\n")
+    config, sources = resolve_config(empty)
+    assert config.train.batch_size == 16 and sources.source_of("train.batch_size") == "base tiny"
+    dated = write(tmp_path / "dated.yaml", "base: tiny\ntrain: {lr: 2024-01-01}\n")
+    with pytest.raises(ConfigError, match=r"dated.yaml: train.lr: expected a positive float, got "
+                                          r"datetime.date\(2024, 1, 1\)"):
+        load_config(dated)
+
+
+def test_an_error_in_a_base_names_the_base(tmp_path: Path) -> None:
+    write(tmp_path / "bad.yaml", "train: {lr: fast}\n")
+    child = write(tmp_path / "child.yaml", "base: bad.yaml\nsynth: {frames: 3}\n")
+    with pytest.raises(ConfigError, match=r"^\S*bad.yaml: train.lr: expected a positive float, got \"fast\"$"):
+        load_config(child)
+
+
+def test_config_lookup_prefers_a_path_then_the_working_directory_then_the_presets(tmp_path: Path,
+                                                                                   monkeypatch) -> None:
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "configs").mkdir()
+    write(tmp_path / "configs" / "tiny.yaml", "synth: {frames: 5}\n")
+    assert find_config("tiny") == Path("configs") / "tiny.yaml"  # the working directory's, as before
+    child = write(tmp_path / "child.yaml", "base: tiny\n")
+    assert load_config(child).synth.frames == 40  # a base is the preset, wherever one runs from
