@@ -14,6 +14,7 @@ import pytest
 from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
 
+from pipeline.calibrate.label_agreement import label_agreement
 from pipeline.config import SynthConfig
 from pipeline.core.camera import PinholeCamera
 from pipeline.core.geometry import invert_transform
@@ -45,8 +46,7 @@ def _camera(seq_dir: Path, width: int, height: int) -> PinholeCamera:
 def _label_agreement(
     seq_dir: Path, lidar: str, scan: int, image_name: str, T_cam_lidar: np.ndarray
 ) -> tuple[float, int]:
-    """Share of in-view LiDAR points whose .label class equals the label image's class at their pixel (the
-    measure used on the real RELLIS-3D example)."""
+    """:func:`label_agreement` of one written scan and the label image of its camera frame."""
     points = rf.read_bin(seq_dir / f"{lidar}_cloud_node_kitti_bin" / rf.scan_file_name(scan))
     labels = rf.read_label(seq_dir / f"{lidar}_cloud_node_semantickitti_label_id" / rf.scan_file_name(scan, "label"))
     valid = np.linalg.norm(points[:, :3], axis=1) > 0
@@ -54,11 +54,7 @@ def _label_agreement(
         str(seq_dir / "pylon_camera_node_label_id" / image_name.replace(".jpg", ".png")), cv2.IMREAD_UNCHANGED
     )
     camera = _camera(seq_dir, label_image.shape[1], label_image.shape[0])
-    p_cam = points[valid, :3] @ T_cam_lidar[:3, :3].T + T_cam_lidar[:3, 3]
-    uv, z = camera.project(p_cam)
-    inside = camera.in_view_mask(uv, z)
-    pixel_class = label_image[np.floor(uv[inside, 1]).astype(int), np.floor(uv[inside, 0]).astype(int)]
-    return float(np.mean(labels[valid][inside] == pixel_class)) if inside.any() else 0.0, int(inside.sum())
+    return label_agreement(points[valid, :3], labels[valid], label_image, camera, T_cam_lidar)
 
 
 def test_layout_counts_and_summary(world: tuple[Path, dict]) -> None:
