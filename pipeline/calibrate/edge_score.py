@@ -62,7 +62,7 @@ import numpy as np
 from pipeline.core.camera import PinholeCamera
 from pipeline.core.geometry import transform_points
 
-__all__ = ["edge_map", "depth_discontinuities", "alignment_score", "drive_score"]
+__all__ = ["edge_map", "image_edges", "depth_discontinuities", "alignment_score", "drive_score"]
 
 BLUR_SIGMA_PX = 1.0  #: Gaussian blur before Canny, pixels
 CANNY_HIGH_PERCENTILE = 90.0  #: Canny's high threshold: this percentile of the image's Sobel gradient magnitude
@@ -79,15 +79,21 @@ def edge_map(image_bgr: np.ndarray, *, sigma_px: float = 3.0) -> np.ndarray:
                          f"{image.shape}")
     if not sigma_px > 0:
         raise ValueError(f"edge_map: sigma_px must be positive, got {sigma_px}")
+    edges = image_edges(image)
+    if not edges.any():
+        return np.zeros(edges.shape, np.float32)
+    distance = cv2.distanceTransform((edges == 0).astype(np.uint8), cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
+    return np.exp(-distance / np.float32(sigma_px)).astype(np.float32)
+
+
+def image_edges(image: np.ndarray) -> np.ndarray:
+    """``(H, W)`` uint8 Canny edges (255 on an edge) of a uint8 BGR or grey image, with the thresholds of the module
+    docstring (the edges :func:`edge_map` measures distances to)."""
     grey = cv2.cvtColor(image, cv2.COLOR_BGR2GRAY) if image.ndim == 3 else image
     grey = cv2.GaussianBlur(grey, (0, 0), BLUR_SIGMA_PX)
     magnitude = np.hypot(cv2.Sobel(grey, cv2.CV_32F, 1, 0), cv2.Sobel(grey, cv2.CV_32F, 0, 1))
     high = max(float(np.percentile(magnitude, CANNY_HIGH_PERCENTILE)), CANNY_MIN_HIGH)
-    edges = cv2.Canny(grey, CANNY_LOW_RATIO * high, high, L2gradient=True)
-    if not edges.any():
-        return np.zeros(grey.shape, np.float32)
-    distance = cv2.distanceTransform((edges == 0).astype(np.uint8), cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
-    return np.exp(-distance / np.float32(sigma_px)).astype(np.float32)
+    return cv2.Canny(grey, CANNY_LOW_RATIO * high, high, L2gradient=True)
 
 
 def _pixels(angle_deg: float, focal_px: float) -> int:

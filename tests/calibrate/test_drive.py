@@ -68,10 +68,11 @@ def test_report_of_a_synthetic_drive(drive, models, tmp_path):
     # ROS snippets publish the camera under its parent in the tree (base_link), consistent with the result
     assert report["ros"]["parent_frame"] == "base_link" and report["ros"]["child_frame"] == truth["camera_frame"]
     assert report["ros"]["static_transform_publisher"].startswith("ros2 run tf2_ros static_transform_publisher")
+    assert report["overlays"] == [f"report_{kind}_{k}.png" for k in range(3) for kind in ("overlay", "edges")]
     for name in report["overlays"]:
         image = cv2.imread(str(report_path.parent / name))
-        assert image.shape == (SYNTH.height, 2 * SYNTH.width + 8, 3)
-    assert len(report["overlays"]) == 3
+        side_by_side = name.startswith("report_overlay")
+        assert image.shape == (SYNTH.height, 2 * SYNTH.width + 8 if side_by_side else SYNTH.width, 3)
     assert report["uncertainty"]["held_axes"] == [] and None not in report["uncertainty"]["spread_rotation_deg"]
     assert report["models"][0]["applied_axes"] == list(AXES) and report["models"][0]["validation"] == LEARNED
 
