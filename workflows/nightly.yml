@@ -53,7 +53,7 @@ jobs:
         run: |
           mkdir -p artifacts
           find "$WORKDIR" \( -name 'report.json' -o -name 'summary.json' -o -name 'metrics.json' -o -name 'table.md' \
-               -o -name 'manifest.json' -o -name '*overlay*.png' -o -name '*.png' -path '*train*' \) \
+               -o -name 'manifest.json' -o -name '*overlay*.png' -o -name '*edges*.png' -o -name '*.png' -path '*train*' \) \
                -exec cp --parents {} artifacts/ \; || true
 
       - uses: actions/upload-artifact@v4
