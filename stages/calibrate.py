@@ -24,7 +24,7 @@ from pipeline.learn.model_file import MODEL_FILE
 from pipeline.workflow.runner import Pipeline, StageRun, StageSpec
 from stages.train import stage_name
 
-VERSION = 3  # 2: truth.json rows name the held axes, the spread check skips them; 3: thin overlays, edge views
+VERSION = 4  # 2: held axes named, spread check skips them; 3: thin overlays, edge views; 4: cross-validated gate
 UNHASHED = ("jobs", "backend", "threads")
 
 

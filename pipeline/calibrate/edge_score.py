@@ -172,27 +172,34 @@ def _sample(edges: np.ndarray, uv: np.ndarray) -> np.ndarray:
     return cv2.remap(edges, map_u, map_v, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)[0]
 
 
-def alignment_score(edges: np.ndarray, points_cam: np.ndarray, camera: PinholeCamera) -> float:
+def alignment_score(edges: np.ndarray, points_cam: np.ndarray, camera: PinholeCamera,
+                    columns: tuple[float, float] | None = None) -> float:
     """Weighted mean of the edge map ``edges`` (``(H, W)``, from :func:`edge_map`) at the depth-edge points of
-    ``points_cam`` (``(N, 3)``, camera frame); NaN when no point is in view or none is on a depth edge."""
+    ``points_cam`` (``(N, 3)``, camera frame); NaN when no point is in view or none is on a depth edge. With
+    ``columns`` ``(u_min, u_max)`` only the depth-edge points with ``u_min <= u < u_max`` count (a region of the
+    image, as the score gate's held-out halves use)."""
     edges = np.ascontiguousarray(edges, dtype=np.float32)
     if edges.shape != (camera.height, camera.width):
         raise ValueError(f"alignment_score: edges have shape {edges.shape}, the camera's image is "
                          f"{(camera.height, camera.width)} (H, W)")
     uv, weight = depth_discontinuities(points_cam, camera)
+    if columns is not None:
+        inside = (uv[:, 0] >= columns[0]) & (uv[:, 0] < columns[1])
+        uv, weight = uv[inside], weight[inside]
     if weight.size == 0:
         return float("nan")
     return float(np.sum(weight * _sample(edges, uv)) / np.sum(weight))
 
 
 def frame_scores(
-    frames: Sequence[tuple[np.ndarray, np.ndarray]], camera: PinholeCamera, T_cam_lidar: np.ndarray
+    frames: Sequence[tuple[np.ndarray, np.ndarray]], camera: PinholeCamera, T_cam_lidar: np.ndarray,
+    columns: tuple[float, float] | None = None,
 ) -> np.ndarray:
     """``(n,)`` :func:`alignment_score` of each of ``frames`` (``(edge_map, xyz_lidar (n, 3))`` pairs, one camera)
-    under ``T_cam_lidar``; NaN where it is undefined."""
+    under ``T_cam_lidar`` (in the image ``columns`` only, when given); NaN where it is undefined."""
     T = np.asarray(T_cam_lidar, dtype=np.float64)
     return np.array([
-        alignment_score(edges, transform_points(T, np.asarray(xyz, dtype=np.float64)), camera)
+        alignment_score(edges, transform_points(T, np.asarray(xyz, dtype=np.float64)), camera, columns)
         for edges, xyz in frames
     ], dtype=np.float64).reshape(-1)
 

@@ -9,17 +9,26 @@ good half; one that overshoots (an under-trained network often predicts the righ
 keep part of the way.
 
 Each candidate is scored on every used frame (:func:`pipeline.calibrate.edge_score.frame_scores`) and compared with the
-initial guess *frame by frame* on the frames where both scores are defined: the mean gain ``d = s_candidate -
-s_initial`` and its paired t-statistic ``mean(d) / (std(d) / sqrt(n))``. A candidate passes when its mean gain
-exceeds ``min_gain`` and its t-statistic reaches ``min_t`` (one noisy frame cannot carry it, and a tiny but
-consistent gain on a score that barely sees the change, such as a forward offset, needs many frames); the passing
-candidate with the largest mean gain is the result, and with none the initial guess is kept.
+initial guess *frame by frame*: the mean gain ``d = s_candidate - s_initial`` and its paired t-statistic ``mean(d) /
+(std(d) / sqrt(n))`` (``candidates`` in the report; in-sample figures).
+
+The decision is cross-validated, so that choosing among the candidates cannot pass for a gain: the frames are split
+into folds (at most :data:`MAX_FOLDS`); for each fold the candidate with the largest mean gain above ``min_gain`` on
+the *other* folds is chosen (none: the initial guess, gain 0), and its gain is measured on the held-out fold. The
+result is accepted when the held-out gains, one per held-out unit, have a mean above ``min_gain`` and a paired
+t-statistic of at least ``min_t``; it is then the candidate chosen on all the frames. Near-identical frames (a parked
+vehicle, a drive of copies: thumbnails within :data:`SAME_VIEW_GREY` grey levels, :func:`view_groups`) count once: a
+unit is a group of them, scored by its mean. A drive of one distinct view is split into image halves instead (left
+and right, :func:`alignment_score`'s ``columns``): the choice made on one half is tested on the other. With fewer
+than two held-out units no t-statistic exists and the initial guess is kept. A consistent gain on a score that
+barely sees the change, such as a forward offset, needs many distinct frames.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
+import cv2
 import numpy as np
 
 from pipeline.calibrate.edge_score import edge_map, frame_scores
@@ -27,11 +36,14 @@ from pipeline.core.camera import PinholeCamera
 from pipeline.core.geometry import invert_transform
 from pipeline.core.se3_stats import so3_exp, so3_log
 
-__all__ = ["CANDIDATES", "STEP_FRACTIONS", "GateDecision", "refinement_candidates", "decide", "gate_drive"]
+__all__ = ["CANDIDATES", "STEP_FRACTIONS", "GateDecision", "refinement_candidates", "view_groups", "decide",
+           "gate_drive"]
 
 STEP_FRACTIONS = (0.75, 0.5, 0.25)  # shorter steps along the refinement that are scored too
 CANDIDATES = ("full", *(f"step_{s:g}" for s in STEP_FRACTIONS), "rotation_only", "translation_only")
 EDGE_SIGMA_DIVISOR = 160.0  # image-edge fall-off: width / 160 px (12 px at 1920), at least 3 px
+MAX_FOLDS = 5  # cross-validation folds at most (fewer with fewer distinct frames)
+SAME_VIEW_GREY = 2.0  # frames whose 32x20 grey thumbnails differ by less than this (mean, of 255) are one view
 
 
 def refinement_candidates(T_initial: np.ndarray, T_refined: np.ndarray) -> dict[str, np.ndarray]:
@@ -58,6 +70,7 @@ class GateDecision:
     before: float  # mean score of the initial guess over the frames where it is defined (NaN if none)
     after: float  # mean score of the result (the initial guess's when it is kept)
     candidates: dict[str, dict]  # name -> {"score", "gain", "t", "improved_fraction", "frames"} (NaN if undefined)
+    validation: dict = field(default_factory=dict)  # the cross-validation: units, folds, their choices, held-out gain
 
 
 def _paired(candidate: np.ndarray, initial: np.ndarray) -> dict:
@@ -75,18 +88,75 @@ def _paired(candidate: np.ndarray, initial: np.ndarray) -> dict:
             "improved_fraction": float((d > 0).mean()) if n else float("nan"), "frames": n}
 
 
+def view_groups(images: list[np.ndarray]) -> np.ndarray:
+    """``(n,)`` int: the group of each image; near-identical images (:data:`SAME_VIEW_GREY`) share one, numbered in
+    order of first appearance."""
+    thumbnails = [cv2.resize(cv2.cvtColor(image, cv2.COLOR_BGR2GRAY) if image.ndim == 3 else image, (32, 20),
+                             interpolation=cv2.INTER_AREA).astype(np.float32) for image in images]
+    groups, representatives = [], []
+    for thumbnail in thumbnails:
+        same = [g for g, r in enumerate(representatives) if np.mean(np.abs(thumbnail - r)) < SAME_VIEW_GREY]
+        if not same:
+            representatives.append(thumbnail)
+        groups.append(same[0] if same else len(representatives) - 1)
+    return np.array(groups, dtype=np.int64)
+
+
+def _best(units: dict[str, np.ndarray], rows: np.ndarray, min_gain: float) -> str | None:
+    """The candidate with the largest mean gain above ``min_gain`` over the unit ``rows``, or None."""
+    gains = {name: _paired(units[name][rows], units["initial"][rows])["gain"] for name in CANDIDATES}
+    passing = [name for name in CANDIDATES if np.isfinite(gains[name]) and gains[name] > min_gain]
+    return max(passing, key=lambda name: gains[name]) if passing else None
+
+
+def _units(frames, camera: PinholeCamera, transforms: dict[str, np.ndarray], groups: np.ndarray,
+           scores: dict[str, np.ndarray]) -> tuple[str, dict[str, np.ndarray]]:
+    """The held-out units and each candidate's score on them: one per group of near-identical frames (the mean of its
+    frames), or, with one group, the left and right image halves of its frames."""
+    if groups.max() >= 1:
+        return "frames", {name: np.array([np.nanmean(s[groups == g]) if np.isfinite(s[groups == g]).any()
+                                          else np.nan for g in range(groups.max() + 1)]) for name, s in scores.items()}
+    halves = ((-np.inf, camera.width / 2.0), (camera.width / 2.0, np.inf))
+    return "image halves", {name: np.array([_nanmean(frame_scores(frames, camera, T, columns)) for columns in halves])
+                            for name, T in transforms.items()}
+
+
+def _nanmean(values: np.ndarray) -> float:
+    return float(np.nanmean(values)) if np.isfinite(values).any() else float("nan")
+
+
 def decide(frames: list[tuple[np.ndarray, np.ndarray]], camera: PinholeCamera, T_initial: np.ndarray,
-           T_refined: np.ndarray, min_gain: float, min_t: float) -> GateDecision:
-    """Score the candidates on ``frames`` (``(edge_map, xyz_lidar)``) and choose (see the module docstring)."""
+           T_refined: np.ndarray, min_gain: float, min_t: float, groups: np.ndarray | None = None) -> GateDecision:
+    """Score the candidates on ``frames`` (``(edge_map, xyz_lidar)``) and choose by cross-validation (see the module
+    docstring); ``groups`` (:func:`view_groups`) marks near-identical frames, None: every frame distinct."""
     transforms = refinement_candidates(T_initial, T_refined)
-    initial = frame_scores(frames, camera, T_initial)
-    stats = {name: _paired(frame_scores(frames, camera, transforms[name]), initial) for name in CANDIDATES}
-    passing = [name for name in CANDIDATES if stats[name]["gain"] > min_gain and stats[name]["t"] >= min_t]
-    choice = max(passing, key=lambda name: stats[name]["gain"]) if passing else None
-    defined = initial[np.isfinite(initial)]
+    groups = np.arange(len(frames)) if groups is None else np.asarray(groups, dtype=np.int64)
+    scores = {name: frame_scores(frames, camera, T) for name, T in transforms.items()}
+    stats = {name: _paired(scores[name], scores["initial"]) for name in CANDIDATES}
+    unit, units = _units(frames, camera, transforms, groups, scores)
+    n_units = len(units["initial"])
+    n_folds = min(n_units, MAX_FOLDS)
+    fold_of = np.arange(n_units) % max(n_folds, 1)
+    held_out = np.full(n_units, np.nan)
+    fold_choices = []
+    for fold in range(n_folds):
+        train, test = np.flatnonzero(fold_of != fold), np.flatnonzero(fold_of == fold)
+        chosen = _best(units, train, min_gain) if len(train) else None
+        fold_choices.append(chosen)
+        kept = units[chosen][test] if chosen else np.where(np.isfinite(units["initial"][test]), units["initial"][test],
+                                                           np.nan)  # no choice: the initial guess, gain 0
+        held_out[test] = kept - units["initial"][test]
+    test = _paired(held_out, np.zeros(n_units))
+    choice = _best(units, np.arange(n_units), min_gain)
+    accepted = choice is not None and test["gain"] > min_gain and test["t"] >= min_t
+    choice = choice if accepted else None
+    validation = {"units": unit, "frames": len(frames), "effective_frames": int(groups.max() + 1) if len(groups) else 0,
+                  "folds": n_folds, "fold_choices": fold_choices, "held_out_gain": test["gain"],
+                  "held_out_t": test["t"], "held_out_units": test["frames"]}
+    defined = scores["initial"][np.isfinite(scores["initial"])]
     before = float(defined.mean()) if defined.size else float("nan")
     after = stats[choice]["score"] if choice else before
-    return GateDecision(choice, transforms[choice] if choice else T_initial, before, after, stats)
+    return GateDecision(choice, transforms[choice] if choice else T_initial, before, after, stats, validation)
 
 
 def _shown(score: float) -> str:
@@ -96,18 +166,29 @@ def _shown(score: float) -> str:
 def gate_drive(images: list[np.ndarray], clouds_xyz: list[np.ndarray], camera: PinholeCamera, T_initial: np.ndarray,
                T_refined: np.ndarray, min_gain: float, min_t: float) -> tuple[GateDecision, list[str]]:
     """:func:`decide` on a drive's frames (BGR images, LiDAR-frame clouds), with the edge maps at the image's scale
-    (:data:`EDGE_SIGMA_DIVISOR`), and the warnings the decision deserves."""
+    (:data:`EDGE_SIGMA_DIVISOR`) and near-identical frames grouped (:func:`view_groups`), and the warnings the
+    decision deserves."""
     sigma_px = max(3.0, camera.width / EDGE_SIGMA_DIVISOR)
     frames = [(edge_map(image, sigma_px=sigma_px), xyz) for image, xyz in zip(images, clouds_xyz)]
-    gate = decide(frames, camera, T_initial, T_refined, min_gain, min_t)
-    full = gate.candidates["full"]
+    groups = view_groups(images)
+    gate = decide(frames, camera, T_initial, T_refined, min_gain, min_t, groups)
+    v, warnings = gate.validation, []
+    if v["effective_frames"] < v["frames"]:
+        warnings.append(f"{v['frames']} frames show {v['effective_frames']} distinct "
+                        f"view{'s' if v['effective_frames'] > 1 else ''}; near-identical frames count once"
+                        + (", and the score gate tests on image halves" if v["units"] == "image halves" else ""))
     if gate.choice is None:
-        return gate, [f"the refinement does not improve the edge alignment score clearly enough (initial "
-                      f"{_shown(gate.before)}, refined {_shown(full['score'])}, paired t {full['t']:.1f}; "
-                      f"calibrate.min_score_t is {min_t:g}); keeping the initial guess"]
+        full = gate.candidates["full"]
+        return gate, warnings + [
+            f"the refinement does not improve the edge alignment clearly enough on held-out {v['units']} (held-out "
+            f"gain {v['held_out_gain']:+.4f}, t {v['held_out_t']:.1f} over {v['held_out_units']}; "
+            f"calibrate.min_score_t is {min_t:g}; in-sample: initial {_shown(gate.before)}, refined "
+            f"{_shown(full['score'])}); keeping the initial guess"]
     if gate.choice != "full":
+        full = gate.candidates["full"]
         part = (f"a {gate.choice[5:]} step along the refinement" if gate.choice.startswith("step_")
                 else f"the {gate.choice.replace('_', ' ')} of the refinement")
-        return gate, [f"{part} improves the edge alignment score most (gain "
-                      f"{gate.candidates[gate.choice]['gain']:+.4f}, whole refinement {full['gain']:+.4f}); kept that"]
-    return gate, []
+        warnings.append(f"{part} improves the edge alignment score most (gain "
+                        f"{gate.candidates[gate.choice]['gain']:+.4f}, whole refinement {full['gain']:+.4f}); "
+                        "kept that")
+    return gate, warnings

@@ -152,6 +152,7 @@ def build_report(drive: Path, s: DriveSelection, chain: ModelChain, chain_estima
             "after": _finite(gate.after),
             "accepted": gate.choice is not None,
             "candidates": {name: {k: _finite(v) for k, v in c.items()} for name, c in gate.candidates.items()},
+            "validation": {k: _finite(v) if isinstance(v, float) else v for k, v in gate.validation.items()},
             "proposed_correction": correction_section(s.T_initial, estimate.T),
         },
         "models": chain.describe(),

@@ -51,13 +51,16 @@ def test_report_of_a_synthetic_drive(drive, models, tmp_path):
     assert report["camera"]["width"] == SYNTH.width and report["camera"]["source"].endswith("camera_info")
     assert [m["stage"] for m in report["models"]] == ["50cm_5deg", "20cm_2deg"]
     assert 0 < report["uncertainty"]["inlier_fraction"] <= 1
-    # the gate: the result is the refined estimate only when it scores higher; otherwise exactly the initial guess
-    q = report["quality"]
+    # the gate: the result is the refined estimate only when it scores higher on held-out frames; otherwise exactly
+    # the initial guess
+    q, v = report["quality"], report["quality"]["validation"]
     assert set(q["candidates"]) == set(CANDIDATES)
-    passing = {name: c["gain"] for name, c in q["candidates"].items()
-               if c["gain"] is not None and c["gain"] > 0 and c["t"] is not None and c["t"] >= SETTINGS.min_score_t}
-    assert report["result"]["refined"] == (max(passing, key=passing.get) if passing else None)
-    assert q["accepted"] == bool(passing)
+    assert v["units"] == "frames" and v["effective_frames"] == v["frames"] == frames["used"] == 6
+    assert v["folds"] == 5 and len(v["fold_choices"]) == 5 and v["held_out_units"] == 6
+    gains = {name: c["gain"] for name, c in q["candidates"].items() if c["gain"] is not None and c["gain"] > 0}
+    held_out_passes = v["held_out_gain"] > 0 and v["held_out_t"] is not None and v["held_out_t"] >= SETTINGS.min_score_t
+    assert q["accepted"] == (bool(gains) and held_out_passes)
+    assert report["result"]["refined"] == (max(gains, key=gains.get) if q["accepted"] else None)
     if not q["accepted"]:
         np.testing.assert_array_equal(report["result"]["T_cam_lidar"], report["initial"]["T_cam_lidar"])
         assert report["correction"]["translation_norm_cm"] < 1e-9 and any(

@@ -3,7 +3,7 @@
 import numpy as np
 
 from pipeline.calibrate.edge_score import edge_map
-from pipeline.calibrate.gate import CANDIDATES, _paired, decide, refinement_candidates
+from pipeline.calibrate.gate import CANDIDATES, _paired, decide, refinement_candidates, view_groups
 from pipeline.core.geometry import euler_xyz_to_matrix, invert_transform, make_transform
 from tests.calibrate.test_edge_score import CAMERA, rectangle_image, rectangle_points
 
@@ -87,3 +87,72 @@ def test_an_overshooting_refinement_keeps_the_part_of_the_way_that_scores_best()
     decision = decide(_frames(np.eye(4)), CAMERA, T_initial, T_refined, min_gain=0.0, min_t=3.0)
     assert decision.choice == "step_0.5"
     np.testing.assert_allclose(decision.T, np.eye(4), atol=1e-12)
+
+
+def test_view_groups_put_near_identical_images_together():
+    image = rectangle_image()
+    shifted = np.roll(image, 40, axis=1)
+    noisy = np.clip(image.astype(int) + np.random.default_rng(1).integers(-1, 2, image.shape), 0, 255).astype(np.uint8)
+    assert view_groups([image, noisy, shifted, image, shifted]).tolist() == [0, 0, 1, 0, 1]
+
+
+def _copies(T_true: np.ndarray, n: int = 8) -> list:
+    """The same frame ``n`` times, bit for bit (a drive built from one real frame, or a parked vehicle)."""
+    return _frames(T_true, 1) * n
+
+
+def test_copies_of_one_view_are_one_frame_and_the_gate_tests_on_image_halves():
+    off = make_transform(euler_xyz_to_matrix(0.0, np.deg2rad(2.0), 0.0), [0.04, 0.0, 0.0])
+    copies = _copies(np.eye(4))
+    in_sample = decide(copies, CAMERA, off, np.eye(4), min_gain=0.0, min_t=3.0)  # every copy counted: t is infinite
+    assert in_sample.candidates["full"]["t"] == float("inf")
+    grouped = decide(copies, CAMERA, off, np.eye(4), min_gain=0.0, min_t=3.0, groups=np.zeros(8, int))
+    v = grouped.validation
+    assert (v["units"], v["frames"], v["effective_frames"], v["folds"], v["held_out_units"]) == ("image halves", 8, 1,
+                                                                                                  2, 2)
+    # each half's choice is tested on the other half: the truth aligns both, so it passes on what it was not chosen on
+    assert grouped.choice is not None and v["held_out_gain"] > 0
+    wrong = decide(copies, CAMERA, off, off @ off, min_gain=0.0, min_t=3.0, groups=np.zeros(8, int))
+    assert wrong.choice is None and wrong.validation["held_out_gain"] <= 0
+    np.testing.assert_array_equal(wrong.T, off)
+
+
+def test_a_gain_on_the_frames_it_was_chosen_on_alone_is_not_accepted():
+    """One frame favours the refinement strongly, the others are left as they were: chosen on the others, the
+    initial guess stays (gain 0 held out), and chosen with that frame, the gain is measured on frames that do not have
+    it; the held-out gains do not pass, though the in-sample mean gain is positive."""
+    T_true = np.eye(4)
+    off = make_transform(np.eye(3), [0.04, 0.0, 0.0])
+    good = _frames(T_true, 1)  # under `off` misaligned, under the truth aligned
+    neutral = [(edges, np.zeros((0, 3), np.float32)) for edges, _ in _frames(T_true, 5)]  # no points: undefined
+    frames = good + neutral
+    decision = decide(frames, CAMERA, off, T_true, min_gain=0.0, min_t=0.0)
+    assert decision.candidates["full"]["gain"] > 0  # in-sample, on the one frame where it is defined
+    assert decision.choice is None and decision.validation["held_out_units"] == 1  # one defined frame: no t
+
+
+def test_the_real_rellis_frame_copied_eight_times_no_longer_passes_a_worse_roll(realdata):
+    """The drive of the issue: RELLIS-3D's example frame 8 times, the 2020 extrinsic as the initial guess, and the
+    tiny chain's +0.88 deg roll as the refinement, which drops the label agreement from 0.597 to 0.499. Counted as 8
+    frames its in-sample t was infinite and it passed; as one view tested on image halves it does not."""
+    import cv2
+
+    from pipeline.calibrate.gate import gate_drive
+    from pipeline.core.camera import PinholeCamera
+    from pipeline.io import rellis_files as rf
+
+    ex = realdata / "rellis3d" / "utils" / "example"
+    image = cv2.imread(str(ex / "frame000104-1581624663_149.jpg"))
+    xyz = rf.read_bin(ex / "000104.bin")[:, :3]
+    camera = PinholeCamera.from_intrinsics(*rf.read_camera_info_txt(ex / "camera_info.txt"), rf.RELLIS_DISTORTION,
+                                           1920, 1200)
+    T_2020 = invert_transform(rf.read_transforms_yaml(realdata / "rellis3d_v1.0" / "utils" / "example" /
+                                                      "transforms.yaml"))
+    rolled = make_transform(euler_xyz_to_matrix(np.deg2rad(0.88), 0.0, 0.0), [0.0, 0.0, 0.0]) @ T_2020
+    gate, warnings = gate_drive([image] * 8, [xyz] * 8, camera, T_2020, rolled, 0.0, 3.0)
+    assert gate.candidates["full"]["gain"] > 0 and gate.candidates["full"]["t"] == float("inf")  # in-sample
+    assert gate.choice is None and gate.validation["effective_frames"] == 1
+    assert gate.validation["units"] == "image halves" and gate.validation["held_out_gain"] < 0
+    assert warnings[0] == ("8 frames show 1 distinct view; near-identical frames count once, and the score gate tests "
+                           "on image halves")
+    assert "keeping the initial guess" in warnings[1]
