@@ -113,12 +113,16 @@ def _units(frames, camera: PinholeCamera, transforms: dict[str, np.ndarray], gro
            scores: dict[str, np.ndarray]) -> tuple[str, dict[str, np.ndarray]]:
     """The held-out units and each candidate's score on them: one per group of near-identical frames (the mean of its
     frames), or, with one group, the left and right image halves of its frames."""
-    if groups.max() >= 1:
-        return "frames", {name: np.array([np.nanmean(s[groups == g]) if np.isfinite(s[groups == g]).any()
-                                          else np.nan for g in range(groups.max() + 1)]) for name, s in scores.items()}
+    if _groups(groups) >= 2:
+        return "frames", {name: np.array([_nanmean(s[groups == g]) for g in range(_groups(groups))])
+                          for name, s in scores.items()}
     halves = ((-np.inf, camera.width / 2.0), (camera.width / 2.0, np.inf))
     return "image halves", {name: np.array([_nanmean(frame_scores(frames, camera, T, columns)) for columns in halves])
                             for name, T in transforms.items()}
+
+
+def _groups(groups: np.ndarray) -> int:
+    return int(groups.max()) + 1 if len(groups) else 0
 
 
 def _nanmean(values: np.ndarray) -> float:
@@ -143,16 +147,13 @@ def decide(frames: list[tuple[np.ndarray, np.ndarray]], camera: PinholeCamera, T
         train, test = np.flatnonzero(fold_of != fold), np.flatnonzero(fold_of == fold)
         chosen = _best(units, train, min_gain) if len(train) else None
         fold_choices.append(chosen)
-        kept = units[chosen][test] if chosen else np.where(np.isfinite(units["initial"][test]), units["initial"][test],
-                                                           np.nan)  # no choice: the initial guess, gain 0
-        held_out[test] = kept - units["initial"][test]
-    test = _paired(held_out, np.zeros(n_units))
+        held_out[test] = units[chosen or "initial"][test] - units["initial"][test]  # no choice: gain 0
+    held = _paired(held_out, np.zeros(n_units))
     choice = _best(units, np.arange(n_units), min_gain)
-    accepted = choice is not None and test["gain"] > min_gain and test["t"] >= min_t
-    choice = choice if accepted else None
-    validation = {"units": unit, "frames": len(frames), "effective_frames": int(groups.max() + 1) if len(groups) else 0,
-                  "folds": n_folds, "fold_choices": fold_choices, "held_out_gain": test["gain"],
-                  "held_out_t": test["t"], "held_out_units": test["frames"]}
+    choice = choice if choice is not None and held["gain"] > min_gain and held["t"] >= min_t else None
+    validation = {"units": unit, "frames": len(frames), "effective_frames": _groups(groups), "folds": n_folds,
+                  "fold_choices": fold_choices, "held_out_gain": held["gain"], "held_out_t": held["t"],
+                  "held_out_units": held["frames"]}
     defined = scores["initial"][np.isfinite(scores["initial"])]
     before = float(defined.mean()) if defined.size else float("nan")
     after = stats[choice]["score"] if choice else before
