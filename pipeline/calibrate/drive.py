@@ -1,11 +1,14 @@
 """Calibrating one logged drive: select its frames, estimate with the trained chain, gate, write the report.
 
 The steps, each its own module: :mod:`~pipeline.calibrate.selection` reads the drive and picks the frames;
-:mod:`~pipeline.calibrate.estimate` runs the chain on them and combines the results; :mod:`~pipeline.calibrate.gate`
-scores the initial guess, the refinement and parts of it on the drive's own edges and **keeps the initial guess**
-(with a warning in the report) unless one of them scores clearly higher (``calibrate.min_score_gain``,
-``calibrate.min_score_t``): a refinement never silently ends worse than where it started;
-:mod:`~pipeline.calibrate.overlays` and :mod:`~pipeline.calibrate.report` write what a person checks.
+:mod:`~pipeline.calibrate.estimate` runs the chain on them and combines the results;
+:mod:`~pipeline.calibrate.observability` finds, at the initial guess (where the frames were chosen to have points in
+view), the axes the drive's edges do not constrain, which keep the initial guess whatever the chain proposed when
+``calibrate.hold_unobserved`` is on (off by default: then they are only reported);
+:mod:`~pipeline.calibrate.gate` scores the initial guess, the refinement and parts of it on the drive's own edges and
+**keeps the initial guess** (with a warning in the report) unless one of them scores clearly higher on held-out
+frames (``calibrate.min_score_gain``, ``calibrate.min_score_t``): a refinement never silently ends worse than where it
+started; :mod:`~pipeline.calibrate.overlays` and :mod:`~pipeline.calibrate.report` write what a person checks.
 
 Conventions (:mod:`pipeline.core.geometry`): the estimate is ``T_cam_lidar`` (LiDAR points into the camera optical
 frame), metres and radians inside, cm and degrees in the report. Files written for a report path ``.../NAME.json``:
@@ -17,19 +20,38 @@ from __future__ import annotations
 import time
 from pathlib import Path
 
+import numpy as np
 import torch
 
 from pipeline.calibrate.chain import ModelChain
 from pipeline.calibrate.estimate import beyond_widest_range, estimate
-from pipeline.calibrate.gate import gate_drive
+from pipeline.calibrate.gate import drive_frames, edge_sigma_px, gate_drive, view_groups, view_scores
+from pipeline.calibrate.observability import Observability, hold, observability
 from pipeline.calibrate.overlays import write_overlays
 from pipeline.calibrate.report import build_report, correction_section
 from pipeline.calibrate.selection import select_frames
 from pipeline.calibrate.user_inputs import DriveOptions
 from pipeline.config import CalibrateConfig
 from pipeline.core.atomic_files import write_json_atomic
+from pipeline.learn.model_file import AXES
 
 __all__ = ["calibrate_drive"]
+
+
+def unobserved_warnings(seen: Observability, observed: np.ndarray, proposed: dict,
+                        settings: CalibrateConfig) -> list[str]:
+    """A warning naming the axes the drive does not constrain, their standard deviations and what the chain
+    proposed on them (they keep the initial guess)."""
+    if observed.all():
+        return []
+    values = [*proposed["translation_cm"], *proposed["rotation_deg"]]
+    stds = [*(seen.std[:3] * 100.0), *np.rad2deg(seen.std[3:])]
+    axes = [f"{axis} ({'cm' if i < 3 else 'deg'}: std {stds[i]:.2f}, chain {values[i]:+.2f})"
+            for i, axis in enumerate(AXES) if not observed[i]]
+    kept = ("they keep" if len(axes) > 1 else "it keeps") + " the initial guess" if settings.hold_unobserved else (
+        "the result applies what was proposed there all the same (calibrate.hold_unobserved is off)")
+    return [f"the drive does not constrain {', '.join(axes)} within calibrate.max_axis_std_cm = "
+            f"{settings.max_axis_std_cm:g} / max_axis_std_deg = {settings.max_axis_std_deg:g}; {kept}"]
 
 
 def calibrate_drive(drive: Path, report_path: Path, chain: ModelChain, settings: CalibrateConfig,
@@ -39,15 +61,25 @@ def calibrate_drive(drive: Path, report_path: Path, chain: ModelChain, settings:
     selection = select_frames(drive, settings, options)
     chain_estimate = estimate(selection, chain, settings)
     scoring = time.perf_counter()
-    gate, gate_warnings = gate_drive(selection.images, selection.clouds_xyz, selection.camera, selection.T_initial,
-                                     chain_estimate.mean.T, settings.min_score_gain, settings.min_score_t)
-    proposed = correction_section(selection.T_initial, chain_estimate.mean.T)
-    warnings = selection.warnings + chain_estimate.warnings + gate_warnings + beyond_widest_range(chain, proposed)
+    camera, T_initial, T_chain = selection.camera, selection.T_initial, chain_estimate.mean.T
+    groups = view_groups(selection.images)
+    smooth = drive_frames(selection.images, selection.clouds_xyz, camera, profile="gaussian")
+    noise = view_scores(smooth, camera, T_initial, groups)
+    seen = observability(smooth, camera, T_initial, noise, edge_sigma_px(camera))
+    observed = seen.observable(settings.max_axis_std_cm / 100.0, np.deg2rad(settings.max_axis_std_deg))
+    T_proposed = hold(T_initial, T_chain, observed) if settings.hold_unobserved else T_chain
+    frames = drive_frames(selection.images, selection.clouds_xyz, camera)
+    gate, gate_warnings = gate_drive(frames, groups, camera, T_initial, T_proposed, settings.min_score_gain,
+                                     settings.min_score_t)
+    proposed = correction_section(T_initial, T_chain)
+    warnings = (selection.warnings + chain_estimate.warnings + unobserved_warnings(seen, observed, proposed, settings)
+                + gate_warnings + beyond_widest_range(chain, proposed))
     score_s = time.perf_counter() - scoring
     overlays = write_overlays(report_path, selection.images, selection.clouds_xyz, selection.camera,
                               selection.T_initial, gate.T, gate.choice is not None)
     runtime = {"read": round(selection.read_s, 3), "estimate": round(chain_estimate.seconds, 3),
                "score": round(score_s, 3), "total": round(time.perf_counter() - started, 3)}
-    report = build_report(drive, selection, chain, chain_estimate, gate, overlays, warnings, runtime, str(device))
+    report = build_report(drive, selection, chain, chain_estimate, gate, (seen, observed), overlays, warnings, runtime,
+                          str(device), settings.hold_unobserved)
     write_json_atomic(report_path, report)
     return report

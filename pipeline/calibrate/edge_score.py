@@ -70,9 +70,11 @@ CANNY_MIN_HIGH = 20.0  #: ... but at least this (a 5-grey-level step), so flat i
 CANNY_LOW_RATIO = 0.4  #: Canny's low threshold as a fraction of the high one
 
 
-def edge_map(image_bgr: np.ndarray, *, sigma_px: float = 3.0) -> np.ndarray:
+def edge_map(image_bgr: np.ndarray, *, sigma_px: float = 3.0, profile: str = "exponential") -> np.ndarray:
     """``(H, W)`` float32 edge map in [0, 1] of a ``(H, W, 3)`` uint8 BGR (or ``(H, W)`` grey) image:
-    ``exp(-d / sigma_px)`` with ``d`` the distance in pixels to the nearest Canny edge (all 0 without edges)."""
+    ``exp(-d / sigma_px)`` with ``d`` the distance in pixels to the nearest Canny edge (all 0 without edges); with
+    ``profile="gaussian"`` ``exp(-d^2 / (2 sigma_px^2))``, smooth on the edge (for curvatures, see
+    :mod:`pipeline.calibrate.observability`)."""
     image = np.asarray(image_bgr)
     if image.dtype != np.uint8 or not (image.ndim == 2 or (image.ndim == 3 and image.shape[2] == 3)):
         raise ValueError(f"edge_map: expected a (H, W, 3) BGR or (H, W) grey uint8 image, got {image.dtype} "
@@ -83,6 +85,10 @@ def edge_map(image_bgr: np.ndarray, *, sigma_px: float = 3.0) -> np.ndarray:
     if not edges.any():
         return np.zeros(edges.shape, np.float32)
     distance = cv2.distanceTransform((edges == 0).astype(np.uint8), cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
+    if profile == "gaussian":
+        return np.exp(-(distance**2) / np.float32(2 * sigma_px**2)).astype(np.float32)
+    if profile != "exponential":
+        raise ValueError(f"edge_map: profile must be 'exponential' or 'gaussian', got {profile!r}")
     return np.exp(-distance / np.float32(sigma_px)).astype(np.float32)
 
 

@@ -125,6 +125,12 @@ def _groups(groups: np.ndarray) -> int:
     return int(groups.max()) + 1 if len(groups) else 0
 
 
+def view_scores(frames, camera: PinholeCamera, T: np.ndarray, groups: np.ndarray) -> np.ndarray:
+    """The score of each distinct view of ``frames`` under ``T``: per group of near-identical frames, or the two
+    image halves of a single view (the gate's held-out units)."""
+    return _units(frames, camera, {"T": T}, groups, {"T": frame_scores(frames, camera, T)})[1]["T"]
+
+
 def _nanmean(values: np.ndarray) -> float:
     return float(np.nanmean(values)) if np.isfinite(values).any() else float("nan")
 
@@ -164,14 +170,23 @@ def _shown(score: float) -> str:
     return f"{score:.4f}" if np.isfinite(score) else "undefined: no LiDAR edge in view"
 
 
-def gate_drive(images: list[np.ndarray], clouds_xyz: list[np.ndarray], camera: PinholeCamera, T_initial: np.ndarray,
-               T_refined: np.ndarray, min_gain: float, min_t: float) -> tuple[GateDecision, list[str]]:
-    """:func:`decide` on a drive's frames (BGR images, LiDAR-frame clouds), with the edge maps at the image's scale
-    (:data:`EDGE_SIGMA_DIVISOR`) and near-identical frames grouped (:func:`view_groups`), and the warnings the
-    decision deserves."""
-    sigma_px = max(3.0, camera.width / EDGE_SIGMA_DIVISOR)
-    frames = [(edge_map(image, sigma_px=sigma_px), xyz) for image, xyz in zip(images, clouds_xyz)]
-    groups = view_groups(images)
+def drive_frames(images: list[np.ndarray], clouds_xyz: list[np.ndarray], camera: PinholeCamera,
+                 profile: str = "exponential") -> list[tuple[np.ndarray, np.ndarray]]:
+    """``(edge_map, xyz_lidar)`` of a drive's frames, the edge maps at the image's scale (:func:`edge_sigma_px`)."""
+    sigma_px = edge_sigma_px(camera)
+    return [(edge_map(image, sigma_px=sigma_px, profile=profile), xyz) for image, xyz in zip(images, clouds_xyz)]
+
+
+def edge_sigma_px(camera: PinholeCamera) -> float:
+    """The edge maps' fall-off for this camera: width / :data:`EDGE_SIGMA_DIVISOR`, at least 3 px."""
+    return max(3.0, camera.width / EDGE_SIGMA_DIVISOR)
+
+
+def gate_drive(frames: list[tuple[np.ndarray, np.ndarray]], groups: np.ndarray, camera: PinholeCamera,
+               T_initial: np.ndarray, T_refined: np.ndarray, min_gain: float,
+               min_t: float) -> tuple[GateDecision, list[str]]:
+    """:func:`decide` on a drive's frames (:func:`drive_frames`; ``groups`` from :func:`view_groups`), and the
+    warnings the decision deserves."""
     gate = decide(frames, camera, T_initial, T_refined, min_gain, min_t, groups)
     v, warnings = gate.validation, []
     if v["effective_frames"] < v["frames"]:

@@ -20,6 +20,7 @@ import numpy as np
 from pipeline.calibrate.chain import ModelChain
 from pipeline.calibrate.estimate import ChainEstimate
 from pipeline.calibrate.gate import GateDecision
+from pipeline.calibrate.observability import Observability
 from pipeline.calibrate.selection import DriveSelection
 from pipeline.core.geometry import (
     describe_transform,
@@ -80,9 +81,13 @@ def _finite(value: float) -> float | int | None:
 
 
 def build_report(drive: Path, s: DriveSelection, chain: ModelChain, chain_estimate: ChainEstimate, gate: GateDecision,
-                 overlays: list[str], warnings: list[str], runtime_s: dict, device: str) -> dict:
+                 seen: tuple[Observability, np.ndarray], overlays: list[str], warnings: list[str], runtime_s: dict,
+                 device: str, hold_unobserved: bool) -> dict:
     """``report.json`` of one drive (schema in docs/calibrate.md) from what each step of the calibration found."""
-    inventory, estimate, held = s.inventory, chain_estimate.mean, chain.held_axes
+    inventory, estimate = s.inventory, chain_estimate.mean
+    observability, observed = seen
+    unobserved = [axis for axis, on in zip(AXES, observed) if not on]
+    held = chain.held_axes + [axis for axis in unobserved if axis not in chain.held_axes and hold_unobserved]
     T_result, used = gate.T, s.used_pairs()
     offsets_ms = np.abs(s.pairs.offsets_ns[used]) / 1e6 if len(used) else np.zeros(0)
     return {
@@ -145,6 +150,13 @@ def build_report(drive: Path, s: DriveSelection, chain: ModelChain, chain_estima
             "held_axes": held,
             "inlier_fraction": estimate.inlier_fraction,
             "frames": len(s.used),
+            "observability": {
+                "std_translation_cm": [_finite(v * 100.0) for v in observability.std[:3]],
+                "std_rotation_deg": [_finite(float(np.rad2deg(v))) for v in observability.std[3:]],
+                "unobserved_axes": unobserved,
+                "score_noise": _finite(observability.sigma),
+                "evaluations": observability.evaluations,
+            },
         },
         "quality": {
             "metric": "edge alignment (LiDAR depth edges on image edges; higher is better)",

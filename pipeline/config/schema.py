@@ -250,6 +250,14 @@ class CalibrateConfig:
         help="... with a paired t-statistic over the frames of at least this")
     min_axis_gain: float = _field(0.1, FRACTION,
         help="a model moves an axis only if its validation error there is this fraction below no correction")
+    hold_unobserved: bool = _field(False,
+        help="keep the initial guess on the axes the drive does not constrain (max_axis_std_*); off: only report them")
+    max_axis_std_cm: float = _field(5.0, POSITIVE,
+        help="an offset whose standard deviation from the drive's score curvature exceeds this keeps the initial "
+             "guess, cm")
+    max_axis_std_deg: float = _field(0.5, POSITIVE,
+        help="an angle whose standard deviation from the drive's score curvature exceeds this keeps the initial "
+             "guess, degrees")
     start_stage: str | None = _field(None,
         help="range whose model starts the chain (wider ones left out); null = the widest")
     jobs: int = _field(1, POSITIVE, help="drives calibrated in parallel (--jobs)")

@@ -298,3 +298,24 @@ def test_the_same_drive_in_the_foxglove_profile_gives_the_same_report(drive, mod
     np.testing.assert_allclose(fox["result"]["T_cam_lidar"], ros2["result"]["T_cam_lidar"], atol=1e-6)
     assert fox["quality"]["accepted"] == ros2["quality"]["accepted"]
     np.testing.assert_allclose(fox["quality"]["before"], ros2["quality"]["before"], atol=1e-6)
+
+
+def test_observability_is_reported_and_with_hold_unobserved_those_axes_keep_the_initial_guess(drive, models, tmp_path):
+    path, _ = drive
+    reported = calibrate_drive(path, tmp_path / "a.json", chain_of(models), SETTINGS, DriveOptions(), CPU)
+    seen = reported["uncertainty"]["observability"]
+    assert seen["evaluations"] == 73 and seen["score_noise"] >= 1e-3
+    stds = seen["std_translation_cm"] + seen["std_rotation_deg"]
+    unobserved = [axis for axis, std, limit in zip(AXES, stds, [5.0] * 3 + [0.5] * 3) if std is None or std > limit]
+    assert seen["unobserved_axes"] == unobserved and unobserved  # the 192x120 drive leaves some axes unconstrained
+    assert reported["uncertainty"]["held_axes"] == []  # reported only: calibrate.hold_unobserved is off
+    assert any("does not constrain" in w and "hold_unobserved is off" in w for w in reported["warnings"])
+    held = calibrate_drive(path, tmp_path / "b.json", chain_of(models), replace(SETTINGS, hold_unobserved=True),
+                           DriveOptions(), CPU)
+    assert held["uncertainty"]["held_axes"] == unobserved
+    correction = held["correction"]["translation_cm"] + held["correction"]["rotation_deg"]
+    for axis, value in zip(AXES, correction):
+        if axis in unobserved:
+            assert abs(value) < 1e-9, (axis, value)  # kept at the initial guess, whatever the chain proposed
+    spreads = held["uncertainty"]["spread_translation_cm"] + held["uncertainty"]["spread_rotation_deg"]
+    assert [axis for axis, spread in zip(AXES, spreads) if spread is None] == unobserved

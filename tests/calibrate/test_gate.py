@@ -137,7 +137,7 @@ def test_the_real_rellis_frame_copied_eight_times_no_longer_passes_a_worse_roll(
     frames its in-sample t was infinite and it passed; as one view tested on image halves it does not."""
     import cv2
 
-    from pipeline.calibrate.gate import gate_drive
+    from pipeline.calibrate.gate import drive_frames, gate_drive, view_groups
     from pipeline.core.camera import PinholeCamera
     from pipeline.io import rellis_files as rf
 
@@ -149,7 +149,8 @@ def test_the_real_rellis_frame_copied_eight_times_no_longer_passes_a_worse_roll(
     T_2020 = invert_transform(rf.read_transforms_yaml(realdata / "rellis3d_v1.0" / "utils" / "example" /
                                                       "transforms.yaml"))
     rolled = make_transform(euler_xyz_to_matrix(np.deg2rad(0.88), 0.0, 0.0), [0.0, 0.0, 0.0]) @ T_2020
-    gate, warnings = gate_drive([image] * 8, [xyz] * 8, camera, T_2020, rolled, 0.0, 3.0)
+    frames = drive_frames([image] * 8, [xyz] * 8, camera)
+    gate, warnings = gate_drive(frames, view_groups([image] * 8), camera, T_2020, rolled, 0.0, 3.0)
     assert gate.candidates["full"]["gain"] > 0 and gate.candidates["full"]["t"] == float("inf")  # in-sample
     assert gate.choice is None and gate.validation["effective_frames"] == 1
     assert gate.validation["units"] == "image halves" and gate.validation["held_out_gain"] < 0

@@ -1,0 +1,117 @@
+"""Which axes a drive constrains: the curvature of its edge-alignment score around an extrinsic.
+
+A correction ``delta = [tx, ty, tz, rx, ry, rz]`` (metres, radians) moves the extrinsic in the camera frame:
+``T(delta) = [R | t] @ T`` with ``R`` the XYZ Euler rotation of :mod:`pipeline.core.geometry`, so the six are the
+report's x, y, z, roll, pitch, yaw. The mean drive score ``f`` (:func:`pipeline.calibrate.edge_score.frame_scores`)
+has, around a maximum, ``f(delta) ~ f0 + delta^T H delta / 2``. The curvature is measured on edge maps of the
+Gaussian profile (:func:`pipeline.calibrate.edge_score.edge_map`, ``profile="gaussian"``): the gate's exponential
+profile has a cusp on every edge, where finite differences depend on their step. ``H`` comes from central
+differences (``1 + 2 * 6 + 4 * 15 = 73`` evaluations of ``f``) with steps that move the image alike on every axis,
+:data:`STEP_OF_SIGMA` of the fall-off ``sigma_px``: an angle of ``step_px / f`` radians and an offset of ``step_px / f``
+times the median depth of the points in view.
+
+The noise of ``f`` is its standard error ``sigma`` over the drive's distinct views (one score per group of
+near-identical frames, :func:`pipeline.calibrate.gate.view_groups`; the two image halves for a single view), at least
+:data:`SIGMA_FLOOR`. The extrinsics that score within ``sigma`` of ``f0`` form the ellipsoid ``delta^T (-H) delta <=
+2*sigma``, taken as one standard deviation: ``Sigma = 2*sigma*(-H)^-1``. The curvature is taken by its size (the
+absolute eigenvalues of ``H``): away from the maximum, where the chain's estimate may be, a direction on which the score
+bends the other way is still one the drive sees. Eigenvalues below :data:`MIN_CURVATURE` of the largest are raised to it
+(a direction the score does not see is as uncertain as that makes it). Each axis's marginal standard deviation
+``sqrt(Sigma_ii)`` judges the axes together: an offset and a rotation that shift the image alike (a 1 deg turn about the
+vertical axis against 18 cm sideways at 10 m) are each uncertain when the drive cannot tell them apart, though each
+alone has curvature.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from itertools import combinations
+
+import numpy as np
+
+from pipeline.calibrate.edge_score import frame_scores
+from pipeline.core.camera import PinholeCamera
+from pipeline.core.geometry import euler_xyz_to_matrix, make_transform, matrix_to_euler_xyz, transform_points
+
+STEP_OF_SIGMA = 1.0 / 3.0  # finite-difference steps move the image by this fraction of the edge fall-off
+SIGMA_FLOOR = 1e-3  # the least noise assumed of a drive's mean score
+MIN_CURVATURE = 1e-6  # eigenvalues of -H below this fraction of the largest count as this fraction
+
+
+@dataclass(frozen=True)
+class Observability:
+    std: np.ndarray  # (6,) marginal standard deviation per axis: x, y, z in metres, roll, pitch, yaw in radians
+    hessian: np.ndarray  # (6, 6) of the mean score at the extrinsic
+    sigma: float  # the noise of the mean score
+    evaluations: int  # how many times the drive was scored
+
+    def observable(self, max_std_m: float, max_std_rad: float) -> np.ndarray:
+        """Six booleans: the axes whose standard deviation is within the limits."""
+        return self.std <= np.array([max_std_m] * 3 + [max_std_rad] * 3)
+
+
+def moved(T: np.ndarray, delta: np.ndarray) -> np.ndarray:
+    """``T(delta) = [R(rx, ry, rz) | t] @ T`` (the module docstring)."""
+    return make_transform(euler_xyz_to_matrix(*delta[3:]), delta[:3]) @ T
+
+
+def correction_of(T_initial: np.ndarray, T: np.ndarray) -> np.ndarray:
+    """The ``delta`` with ``moved(T_initial, delta) == T``."""
+    C = T @ np.linalg.inv(T_initial)
+    return np.concatenate([C[:3, 3], matrix_to_euler_xyz(C[:3, :3])])
+
+
+def hold(T_initial: np.ndarray, T: np.ndarray, keep: np.ndarray) -> np.ndarray:
+    """``T`` with the correction from ``T_initial`` zeroed on the axes where ``keep`` is False."""
+    return moved(T_initial, np.where(keep, correction_of(T_initial, T), 0.0))
+
+
+def finite_difference_steps(frames: list[tuple[np.ndarray, np.ndarray]], camera: PinholeCamera, T: np.ndarray,
+                            sigma_px: float) -> np.ndarray:
+    """``(6,)`` steps (metres, radians) that move the image by ``STEP_OF_SIGMA * sigma_px`` pixels (the module
+    docstring)."""
+    depths = []
+    for _, xyz in frames:
+        uv, z = camera.project(transform_points(T, np.asarray(xyz, dtype=np.float64)))
+        depths.append(z[camera.in_view_mask(uv + 0.5, z)])
+    depth = float(np.median(np.concatenate(depths))) if sum(len(d) for d in depths) else 10.0
+    angle = STEP_OF_SIGMA * sigma_px / max(camera.fx, camera.fy)
+    return np.array([angle * depth] * 3 + [angle] * 3)
+
+
+def observability(frames: list[tuple[np.ndarray, np.ndarray]], camera: PinholeCamera, T: np.ndarray,
+                  unit_scores: np.ndarray, sigma_px: float) -> Observability:
+    """The curvature of the mean score of ``frames`` (``(edge_map, xyz_lidar)``, Gaussian edge maps of ``sigma_px``)
+    at ``T`` and each axis's marginal standard deviation; ``unit_scores`` are the scores of the drive's distinct views
+    at ``T``, for the noise."""
+    steps = finite_difference_steps(frames, camera, T, sigma_px)
+    cache: dict[tuple, float] = {}
+
+    def f(signs: tuple[int, ...]) -> float:
+        if signs not in cache:
+            scores = frame_scores(frames, camera, moved(T, np.array(signs) * steps))
+            cache[signs] = float(np.nanmean(scores)) if np.isfinite(scores).any() else float("nan")
+        return cache[signs]
+
+    def at(**offsets: int) -> tuple[int, ...]:
+        return tuple(offsets.get(f"a{i}", 0) for i in range(6))
+
+    f0 = f(at())
+    H = np.zeros((6, 6))
+    for i in range(6):
+        H[i, i] = (f(at(**{f"a{i}": 1})) - 2 * f0 + f(at(**{f"a{i}": -1}))) / steps[i] ** 2
+    for i, j in combinations(range(6), 2):
+        pp, mm = f(at(**{f"a{i}": 1, f"a{j}": 1})), f(at(**{f"a{i}": -1, f"a{j}": -1}))
+        pm, mp = f(at(**{f"a{i}": 1, f"a{j}": -1})), f(at(**{f"a{i}": -1, f"a{j}": 1}))
+        H[i, j] = H[j, i] = (pp - pm - mp + mm) / (4 * steps[i] * steps[j])
+    units = np.asarray(unit_scores, dtype=np.float64)
+    units = units[np.isfinite(units)]
+    noise = float(np.std(units, ddof=1) / np.sqrt(len(units))) if len(units) >= 2 else 0.0
+    sigma = max(noise, SIGMA_FLOOR)
+    if not np.isfinite(H).all():
+        return Observability(np.full(6, np.inf), H, sigma, len(cache))
+    curvature, vectors = np.linalg.eigh(-H)
+    curvature = np.abs(curvature)
+    curvature = np.maximum(curvature, MIN_CURVATURE * float(curvature.max()) + 1e-300)
+    covariance = 2.0 * sigma * (vectors / curvature) @ vectors.T
+    return Observability(np.sqrt(np.diag(covariance)), H, sigma, len(cache))
