@@ -25,33 +25,16 @@ import torch
 
 from pipeline.calibrate.chain import ModelChain
 from pipeline.calibrate.estimate import beyond_widest_range, estimate
-from pipeline.calibrate.gate import drive_frames, edge_sigma_px, gate_drive, view_groups, view_scores
-from pipeline.calibrate.observability import Observability, hold, observability
+from pipeline.calibrate.gate import drive_frames, gate_drive, view_groups
+from pipeline.calibrate.observability import drive_observability, hold, unobserved_warnings
 from pipeline.calibrate.overlays import write_overlays
 from pipeline.calibrate.report import build_report, correction_section
 from pipeline.calibrate.selection import select_frames
 from pipeline.calibrate.user_inputs import DriveOptions
 from pipeline.config import CalibrateConfig
 from pipeline.core.atomic_files import write_json_atomic
-from pipeline.learn.model_file import AXES
 
 __all__ = ["calibrate_drive"]
-
-
-def unobserved_warnings(seen: Observability, observed: np.ndarray, proposed: dict,
-                        settings: CalibrateConfig) -> list[str]:
-    """A warning naming the axes the drive does not constrain, their standard deviations and what the chain
-    proposed on them (they keep the initial guess)."""
-    if observed.all():
-        return []
-    values = [*proposed["translation_cm"], *proposed["rotation_deg"]]
-    stds = [*(seen.std[:3] * 100.0), *np.rad2deg(seen.std[3:])]
-    axes = [f"{axis} ({'cm' if i < 3 else 'deg'}: std {stds[i]:.2f}, chain {values[i]:+.2f})"
-            for i, axis in enumerate(AXES) if not observed[i]]
-    kept = ("they keep" if len(axes) > 1 else "it keeps") + " the initial guess" if settings.hold_unobserved else (
-        "the result applies what was proposed there all the same (calibrate.hold_unobserved is off)")
-    return [f"the drive does not constrain {', '.join(axes)} within calibrate.max_axis_std_cm = "
-            f"{settings.max_axis_std_cm:g} / max_axis_std_deg = {settings.max_axis_std_deg:g}; {kept}"]
 
 
 def calibrate_drive(drive: Path, report_path: Path, chain: ModelChain, settings: CalibrateConfig,
@@ -63,9 +46,7 @@ def calibrate_drive(drive: Path, report_path: Path, chain: ModelChain, settings:
     scoring = time.perf_counter()
     camera, T_initial, T_chain = selection.camera, selection.T_initial, chain_estimate.mean.T
     groups = view_groups(selection.images)
-    smooth = drive_frames(selection.images, selection.clouds_xyz, camera, profile="gaussian")
-    noise = view_scores(smooth, camera, T_initial, groups)
-    seen = observability(smooth, camera, T_initial, noise, edge_sigma_px(camera))
+    seen = drive_observability(selection.images, selection.clouds_xyz, camera, T_initial, groups)
     observed = seen.observable(settings.max_axis_std_cm / 100.0, np.deg2rad(settings.max_axis_std_deg))
     T_proposed = hold(T_initial, T_chain, observed) if settings.hold_unobserved else T_chain
     frames = drive_frames(selection.images, selection.clouds_xyz, camera)

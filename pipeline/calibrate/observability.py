@@ -30,8 +30,11 @@ from itertools import combinations
 import numpy as np
 
 from pipeline.calibrate.edge_score import frame_scores
+from pipeline.calibrate.gate import drive_frames, edge_sigma_px, view_scores
+from pipeline.config import CalibrateConfig
 from pipeline.core.camera import PinholeCamera
 from pipeline.core.geometry import euler_xyz_to_matrix, make_transform, matrix_to_euler_xyz, transform_points
+from pipeline.learn.model_file import AXES
 
 STEP_OF_SIGMA = 1.0 / 3.0  # finite-difference steps move the image by this fraction of the edge fall-off
 SIGMA_FLOOR = 1e-3  # the least noise assumed of a drive's mean score
@@ -115,3 +118,27 @@ def observability(frames: list[tuple[np.ndarray, np.ndarray]], camera: PinholeCa
     curvature = np.maximum(curvature, MIN_CURVATURE * float(curvature.max()) + 1e-300)
     covariance = 2.0 * sigma * (vectors / curvature) @ vectors.T
     return Observability(np.sqrt(np.diag(covariance)), H, sigma, len(cache))
+
+
+def drive_observability(images: list[np.ndarray], clouds_xyz: list[np.ndarray], camera: PinholeCamera, T: np.ndarray,
+                        groups: np.ndarray) -> Observability:
+    """:func:`observability` of a drive's frames (BGR images, LiDAR-frame clouds; ``groups`` from
+    :func:`pipeline.calibrate.gate.view_groups`) at ``T``, on Gaussian edge maps at the gate's scale."""
+    smooth = drive_frames(images, clouds_xyz, camera, profile="gaussian")
+    return observability(smooth, camera, T, view_scores(smooth, camera, T, groups), edge_sigma_px(camera))
+
+
+def unobserved_warnings(seen: Observability, observed: np.ndarray, proposed: dict,
+                        settings: CalibrateConfig) -> list[str]:
+    """A warning naming the axes the drive does not constrain, their standard deviations and what the chain
+    proposed on them (they keep the initial guess)."""
+    if observed.all():
+        return []
+    values = [*proposed["translation_cm"], *proposed["rotation_deg"]]
+    stds = [*(seen.std[:3] * 100.0), *np.rad2deg(seen.std[3:])]
+    axes = [f"{axis} ({'cm' if i < 3 else 'deg'}: std {stds[i]:.2f}, chain {values[i]:+.2f})"
+            for i, axis in enumerate(AXES) if not observed[i]]
+    kept = ("they keep" if len(axes) > 1 else "it keeps") + " the initial guess" if settings.hold_unobserved else (
+        "the result applies what was proposed there all the same (calibrate.hold_unobserved is off)")
+    return [f"the drive does not constrain {', '.join(axes)} within calibrate.max_axis_std_cm = "
+            f"{settings.max_axis_std_cm:g} / max_axis_std_deg = {settings.max_axis_std_deg:g}; {kept}"]
