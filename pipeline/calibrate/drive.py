@@ -3,8 +3,8 @@
 The steps, each its own module: :mod:`~pipeline.calibrate.selection` reads the drive and picks the frames;
 :mod:`~pipeline.calibrate.estimate` runs the chain on them and combines the results;
 :mod:`~pipeline.calibrate.observability` finds, at the initial guess (where the frames were chosen to have points in
-view), the axes the drive's edges do not constrain, which keep the initial guess whatever the chain proposed when
-``calibrate.hold_unobserved`` is on (off by default: then they are only reported);
+view), the axes the drive's edges do not constrain, which keep the initial guess whatever the chain proposed (only
+with ``calibrate.hold_unobserved``, off by default);
 :mod:`~pipeline.calibrate.gate` scores the initial guess, the refinement and parts of it on the drive's own edges and
 **keeps the initial guess** (with a warning in the report) unless one of them scores clearly higher on held-out
 frames (``calibrate.min_score_gain``, ``calibrate.min_score_t``): a refinement never silently ends worse than where it
@@ -46,21 +46,23 @@ def calibrate_drive(drive: Path, report_path: Path, chain: ModelChain, settings:
     scoring = time.perf_counter()
     camera, T_initial, T_chain = selection.camera, selection.T_initial, chain_estimate.mean.T
     groups = view_groups(selection.images)
-    seen = drive_observability(selection.images, selection.clouds_xyz, camera, T_initial, groups)
-    observed = seen.observable(settings.max_axis_std_cm / 100.0, np.deg2rad(settings.max_axis_std_deg))
-    T_proposed = hold(T_initial, T_chain, observed) if settings.hold_unobserved else T_chain
+    seen, T_proposed = None, T_chain
+    if settings.hold_unobserved:  # 73 scorings of the drive: about 10x the gate's cost, so only when asked for
+        observability = drive_observability(selection.images, selection.clouds_xyz, camera, T_initial, groups)
+        seen = observability, observability.observable(settings.max_axis_std_cm / 100.0,
+                                                       np.deg2rad(settings.max_axis_std_deg))
+        T_proposed = hold(T_initial, T_chain, seen[1])
     frames = drive_frames(selection.images, selection.clouds_xyz, camera)
     gate, gate_warnings = gate_drive(frames, groups, camera, T_initial, T_proposed, settings.min_score_gain,
                                      settings.min_score_t)
     proposed = correction_section(T_initial, T_chain)
-    warnings = (selection.warnings + chain_estimate.warnings + unobserved_warnings(seen, observed, proposed, settings)
+    warnings = (selection.warnings + chain_estimate.warnings + unobserved_warnings(seen, proposed, settings)
                 + gate_warnings + beyond_widest_range(chain, proposed))
     score_s = time.perf_counter() - scoring
     overlays = write_overlays(report_path, selection.images, selection.clouds_xyz, selection.camera,
                               selection.T_initial, gate.T, gate.choice is not None)
     runtime = {"read": round(selection.read_s, 3), "estimate": round(chain_estimate.seconds, 3),
                "score": round(score_s, 3), "total": round(time.perf_counter() - started, 3)}
-    report = build_report(drive, selection, chain, chain_estimate, gate, (seen, observed), overlays, warnings, runtime,
-                          str(device), settings.hold_unobserved)
+    report = build_report(drive, selection, chain, chain_estimate, gate, seen, overlays, warnings, runtime, str(device))
     write_json_atomic(report_path, report)
     return report

@@ -128,17 +128,17 @@ def drive_observability(images: list[np.ndarray], clouds_xyz: list[np.ndarray], 
     return observability(smooth, camera, T, view_scores(smooth, camera, T, groups), edge_sigma_px(camera))
 
 
-def unobserved_warnings(seen: Observability, observed: np.ndarray, proposed: dict,
+def unobserved_warnings(seen: tuple[Observability, np.ndarray] | None, proposed: dict,
                         settings: CalibrateConfig) -> list[str]:
-    """A warning naming the axes the drive does not constrain, their standard deviations and what the chain
-    proposed on them (they keep the initial guess)."""
-    if observed.all():
+    """A warning naming the axes held because the drive does not constrain them (``seen``: the observability and its
+    six booleans, None when not measured), their standard deviations and what the chain proposed on them."""
+    if seen is None or seen[1].all():
         return []
+    result, observed = seen
     values = [*proposed["translation_cm"], *proposed["rotation_deg"]]
-    stds = [*(seen.std[:3] * 100.0), *np.rad2deg(seen.std[3:])]
+    stds = [*(result.std[:3] * 100.0), *np.rad2deg(result.std[3:])]
     axes = [f"{axis} ({'cm' if i < 3 else 'deg'}: std {stds[i]:.2f}, chain {values[i]:+.2f})"
             for i, axis in enumerate(AXES) if not observed[i]]
-    kept = ("they keep" if len(axes) > 1 else "it keeps") + " the initial guess" if settings.hold_unobserved else (
-        "the result applies what was proposed there all the same (calibrate.hold_unobserved is off)")
     return [f"the drive does not constrain {', '.join(axes)} within calibrate.max_axis_std_cm = "
-            f"{settings.max_axis_std_cm:g} / max_axis_std_deg = {settings.max_axis_std_deg:g}; {kept}"]
+            f"{settings.max_axis_std_cm:g} / max_axis_std_deg = {settings.max_axis_std_deg:g}; "
+            f"{'they keep' if len(axes) > 1 else 'it keeps'} the initial guess"]

@@ -81,13 +81,12 @@ def _finite(value: float) -> float | int | None:
 
 
 def build_report(drive: Path, s: DriveSelection, chain: ModelChain, chain_estimate: ChainEstimate, gate: GateDecision,
-                 seen: tuple[Observability, np.ndarray], overlays: list[str], warnings: list[str], runtime_s: dict,
-                 device: str, hold_unobserved: bool) -> dict:
+                 seen: tuple[Observability, np.ndarray] | None, overlays: list[str], warnings: list[str],
+                 runtime_s: dict, device: str) -> dict:
     """``report.json`` of one drive (schema in docs/calibrate.md) from what each step of the calibration found."""
     inventory, estimate = s.inventory, chain_estimate.mean
-    observability, observed = seen
-    unobserved = [axis for axis, on in zip(AXES, observed) if not on]
-    held = chain.held_axes + [axis for axis in unobserved if axis not in chain.held_axes and hold_unobserved]
+    unobserved = [axis for axis, on in zip(AXES, seen[1]) if not on] if seen is not None else []
+    held = chain.held_axes + [axis for axis in unobserved if axis not in chain.held_axes]
     T_result, used = gate.T, s.used_pairs()
     offsets_ms = np.abs(s.pairs.offsets_ns[used]) / 1e6 if len(used) else np.zeros(0)
     return {
@@ -150,12 +149,12 @@ def build_report(drive: Path, s: DriveSelection, chain: ModelChain, chain_estima
             "held_axes": held,
             "inlier_fraction": estimate.inlier_fraction,
             "frames": len(s.used),
-            "observability": {
-                "std_translation_cm": [_finite(v * 100.0) for v in observability.std[:3]],
-                "std_rotation_deg": [_finite(float(np.rad2deg(v))) for v in observability.std[3:]],
+            "observability": None if seen is None else {
+                "std_translation_cm": [_finite(v * 100.0) for v in seen[0].std[:3]],
+                "std_rotation_deg": [_finite(float(np.rad2deg(v))) for v in seen[0].std[3:]],
                 "unobserved_axes": unobserved,
-                "score_noise": _finite(observability.sigma),
-                "evaluations": observability.evaluations,
+                "score_noise": _finite(seen[0].sigma),
+                "evaluations": seen[0].evaluations,
             },
         },
         "quality": {

@@ -300,19 +300,19 @@ def test_the_same_drive_in_the_foxglove_profile_gives_the_same_report(drive, mod
     np.testing.assert_allclose(fox["quality"]["before"], ros2["quality"]["before"], atol=1e-6)
 
 
-def test_observability_is_reported_and_with_hold_unobserved_those_axes_keep_the_initial_guess(drive, models, tmp_path):
+def test_with_hold_unobserved_the_axes_the_drive_does_not_constrain_keep_the_initial_guess(drive, models, tmp_path):
     path, _ = drive
-    reported = calibrate_drive(path, tmp_path / "a.json", chain_of(models), SETTINGS, DriveOptions(), CPU)
-    seen = reported["uncertainty"]["observability"]
+    plain = calibrate_drive(path, tmp_path / "a.json", chain_of(models), SETTINGS, DriveOptions(), CPU)
+    assert plain["uncertainty"]["observability"] is None and plain["uncertainty"]["held_axes"] == []  # not measured
+    held = calibrate_drive(path, tmp_path / "b.json", chain_of(models), replace(SETTINGS, hold_unobserved=True),
+                           DriveOptions(), CPU)
+    seen = held["uncertainty"]["observability"]
     assert seen["evaluations"] == 73 and seen["score_noise"] >= 1e-3
     stds = seen["std_translation_cm"] + seen["std_rotation_deg"]
     unobserved = [axis for axis, std, limit in zip(AXES, stds, [5.0] * 3 + [0.5] * 3) if std is None or std > limit]
     assert seen["unobserved_axes"] == unobserved and unobserved  # the 192x120 drive leaves some axes unconstrained
-    assert reported["uncertainty"]["held_axes"] == []  # reported only: calibrate.hold_unobserved is off
-    assert any("does not constrain" in w and "hold_unobserved is off" in w for w in reported["warnings"])
-    held = calibrate_drive(path, tmp_path / "b.json", chain_of(models), replace(SETTINGS, hold_unobserved=True),
-                           DriveOptions(), CPU)
     assert held["uncertainty"]["held_axes"] == unobserved
+    assert any("does not constrain" in w and "the initial guess" in w for w in held["warnings"])
     correction = held["correction"]["translation_cm"] + held["correction"]["rotation_deg"]
     for axis, value in zip(AXES, correction):
         if axis in unobserved:
