@@ -24,7 +24,8 @@ from pipeline.learn.model_file import MODEL_FILE
 from pipeline.workflow.runner import Pipeline, StageRun, StageSpec
 from stages.train import stage_name
 
-VERSION = 4  # 2: held axes named, spread check skips them; 3: thin overlays, edge views; 4: cross-validated gate
+VERSION = 5  # 2: held axes named, spread check skips them; 3: thin overlays, edge views; 4: cross-validated gate;
+# 5: the refinement on the drive (calibrate.refine)
 UNHASHED = ("jobs", "backend", "threads")
 
 
@@ -35,7 +36,8 @@ def trained_model_files(pipeline: Pipeline, config: Config) -> list[Path]:
         name = stage_name(stage.name)
         if pipeline.hit(name) is None:
             raise StageError(f"{name} is not trained for this config under {pipeline.cache.workdir}: run "
-                             "`calibpipe train --all-stages` (same --config/--set/--workdir), or pass --models DIR")
+                             "`calibpipe train --all-stages` (same --config/--set/--workdir), pass --models DIR, or "
+                             "--no-chain to refine the initial guess on the drive alone")
         files.append(pipeline.entry_dir(name) / MODEL_FILE)
     return files
 

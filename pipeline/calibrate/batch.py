@@ -66,11 +66,13 @@ def report_paths(drives: list[Path], out_dir: Path) -> list[Path]:
 
 def calibrate_one(drive: Path, report_path: Path, model_files: list[Path], settings: CalibrateConfig,
                   options: DriveOptions) -> dict:
-    """Calibrate one drive (in a worker); the report, raising :class:`CalibpipeError` for a user error."""
+    """Calibrate one drive (in a worker); the report, raising :class:`CalibpipeError` for a user error. No
+    ``model_files``: the refinement alone (``--no-chain``)."""
     if settings.threads:
         torch.set_num_threads(settings.threads)
     device = device_for(settings.device, "calibrate.device")
-    chain = ModelChain([load_model(path, device) for path in model_files], settings.min_axis_gain, settings.start_stage)
+    chain = (ModelChain([load_model(path, device) for path in model_files], settings.min_axis_gain,
+                        settings.start_stage) if model_files else None)
     report_path.parent.mkdir(parents=True, exist_ok=True)
     return calibrate_drive(drive, report_path, chain, settings, options, device)
 

@@ -25,44 +25,73 @@ import torch
 
 from pipeline.calibrate.chain import ModelChain
 from pipeline.calibrate.estimate import beyond_widest_range, estimate
-from pipeline.calibrate.gate import drive_frames, gate_drive, view_groups
+from pipeline.calibrate.gate import (
+    decide_held_out,
+    drive_frames,
+    gate_drive,
+    held_out_units,
+    verdict_warnings,
+    view_groups,
+)
 from pipeline.calibrate.observability import drive_observability, hold, unobserved_warnings
 from pipeline.calibrate.overlays import write_overlays
+from pipeline.calibrate.refine import edge_frames, held_warnings, refine_drive
 from pipeline.calibrate.report import build_report, correction_section
 from pipeline.calibrate.selection import select_frames
-from pipeline.calibrate.user_inputs import DriveOptions
+from pipeline.calibrate.user_inputs import CalibrationError, DriveOptions
 from pipeline.config import CalibrateConfig
 from pipeline.core.atomic_files import write_json_atomic
 
 __all__ = ["calibrate_drive"]
 
 
-def calibrate_drive(drive: Path, report_path: Path, chain: ModelChain, settings: CalibrateConfig,
+def calibrate_drive(drive: Path, report_path: Path, chain: ModelChain | None, settings: CalibrateConfig,
                     options: DriveOptions, device: torch.device) -> dict:
-    """Calibrate one drive; writes the overlays and ``report_path``; returns the report."""
+    """Calibrate one drive (``chain`` None: the refinement alone, from the initial guess); writes the overlays and
+    ``report_path``; returns the report."""
     started = time.perf_counter()
     selection = select_frames(drive, settings, options)
-    chain_estimate = estimate(selection, chain, settings)
+    if chain is None and not settings.refine.enabled:
+        raise CalibrationError("nothing to calibrate with: no trained models (--no-chain) and calibrate.refine.enabled "
+                               "is false")
+    chain_estimate = estimate(selection, chain, settings) if chain is not None else None
     scoring = time.perf_counter()
-    camera, T_initial, T_chain = selection.camera, selection.T_initial, chain_estimate.mean.T
+    camera, T_initial = selection.camera, selection.T_initial
+    T_chain = chain_estimate.mean.T if chain_estimate is not None else None
     groups = view_groups(selection.images)
-    seen, T_proposed = None, T_chain
-    if settings.hold_unobserved:  # 73 scorings of the drive: about 10x the gate's cost, so only when asked for
-        observability = drive_observability(selection.images, selection.clouds_xyz, camera, T_initial, groups)
-        seen = observability, observability.observable(settings.max_axis_std_cm / 100.0,
-                                                       np.deg2rad(settings.max_axis_std_deg))
-        T_proposed = hold(T_initial, T_chain, seen[1])
     frames = drive_frames(selection.images, selection.clouds_xyz, camera)
-    gate, gate_warnings = gate_drive(frames, groups, camera, T_initial, T_proposed, settings.min_score_gain,
-                                     settings.min_score_t)
-    proposed = correction_section(T_initial, T_chain)
-    warnings = (selection.warnings + chain_estimate.warnings + unobserved_warnings(seen, proposed, settings)
-                + gate_warnings + beyond_widest_range(chain, proposed))
+    seen, refinement = None, None
+    if settings.refine.enabled:
+        units = held_out_units(groups, camera.width)[1]
+        refinement = refine_drive(edge_frames(selection.images, selection.clouds_xyz), camera, units, T_initial,
+                                  T_chain, settings)
+        seen = refinement.at_optimum, refinement.observed
+        gate = decide_held_out(frames, camera, groups, T_initial, refinement.T,
+                               [(fold.test, fold.T) for fold in refinement.folds], settings.min_score_gain,
+                               settings.min_score_t)
+        gate_warnings = (held_warnings(refinement, correction_section(T_initial, T_chain) if T_chain is not None
+                                       else None) + verdict_warnings(gate, "refined", settings.min_score_t))
+    else:
+        T_proposed = T_chain
+        if settings.hold_unobserved:  # 73 scorings of the drive: about 10x the gate's cost, so only when asked for
+            observability = drive_observability(selection.images, selection.clouds_xyz, camera, T_initial, groups)
+            seen = observability, observability.observable(settings.max_axis_std_cm / 100.0,
+                                                           np.deg2rad(settings.max_axis_std_deg))
+            T_proposed = hold(T_initial, T_chain, seen[1])
+        gate, gate_warnings = gate_drive(frames, groups, camera, T_initial, T_proposed, settings.min_score_gain,
+                                         settings.min_score_t)
+    proposed = correction_section(T_initial, T_chain if T_chain is not None else T_initial)
+    warnings = (selection.warnings + (chain_estimate.warnings if chain_estimate else [])
+                + (unobserved_warnings(seen, proposed, settings) if refinement is None else []) + gate_warnings
+                + (beyond_widest_range(chain, proposed) if chain is not None else []))
     score_s = time.perf_counter() - scoring
     overlays = write_overlays(report_path, selection.images, selection.clouds_xyz, selection.camera,
-                              selection.T_initial, gate.T, gate.choice is not None)
-    runtime = {"read": round(selection.read_s, 3), "estimate": round(chain_estimate.seconds, 3),
+                              selection.T_initial, gate.T, gate.choice is not None, T_chain)
+    runtime = {"read": round(selection.read_s, 3),
+               "estimate": round(chain_estimate.seconds, 3) if chain_estimate else 0.0,
+               "refine": round(refinement.seconds, 3) if refinement else 0.0,
                "score": round(score_s, 3), "total": round(time.perf_counter() - started, 3)}
-    report = build_report(drive, selection, chain, chain_estimate, gate, seen, overlays, warnings, runtime, str(device))
+    report = build_report(drive, selection, chain, chain_estimate, gate, seen, refinement, overlays, warnings, runtime,
+                          str(device))
     write_json_atomic(report_path, report)
     return report

@@ -62,7 +62,8 @@ import numpy as np
 from pipeline.core.camera import PinholeCamera
 from pipeline.core.geometry import transform_points
 
-__all__ = ["edge_map", "image_edges", "depth_discontinuities", "alignment_score", "drive_score"]
+__all__ = ["edge_map", "image_edges", "depth_edge_points", "depth_discontinuities", "scan_top_ring", "alignment_score",
+           "drive_score"]
 
 BLUR_SIGMA_PX = 1.0  #: Gaussian blur before Canny, pixels
 CANNY_HIGH_PERCENTILE = 90.0  #: Canny's high threshold: this percentile of the image's Sobel gradient magnitude
@@ -129,6 +130,72 @@ def _nearest_sideways(occupied: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return left, right
 
 
+def depth_edge_points(
+    points_cam: np.ndarray,
+    camera: PinholeCamera,
+    *,
+    kind: str = "sides",
+    band_deg: float = 0.15,
+    gap_deg: float = 0.6,
+    min_relative_jump: float = 0.3,
+    scan_top: np.ndarray | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Indices ``(m,)`` into ``points_cam`` (``(N, 3)``, camera frame) of the points on the near side of a depth edge,
+    and their weights ``(m,)`` in (0, 1] (test and weights in the module docstring).
+
+    ``kind="sides"`` compares a point with its neighbours to the left and right (vertical and slanted silhouettes);
+    ``gap_deg`` must exceed the LiDAR's horizontal angular spacing (0.1-0.2 deg for 16-64 beam spinning LiDARs at
+    10 Hz) by a few dropouts, and ``band_deg`` should stay below half its vertical ring spacing. ``kind="tops"``
+    compares it with its neighbours above and below (object tops and the skyline), the same test turned by 90 deg:
+    ``gap_deg`` must then exceed the ring spacing (about 2 deg covers 16-128 beam sensors) and ``band_deg`` the
+    horizontal spacing. A point with a neighbour below and none above is a top against the sky, unless it is on the
+    scan's top ring (``scan_top``, ``(N,)`` bool; the beams above it do not exist)."""
+    if kind not in ("sides", "tops"):
+        raise ValueError(f"depth_edge_points: kind must be 'sides' or 'tops', got {kind!r}")
+    points = np.asarray(points_cam, dtype=np.float64)
+    uv, z = camera.project(points)
+    in_view = np.flatnonzero(camera.in_view_mask(uv + 0.5, z))  # exactly the points depth_image puts in a pixel
+    if in_view.size == 0:
+        return np.zeros(0, np.int64), np.zeros(0)
+    uv, z = uv[in_view], z[in_view]
+    col = np.floor(uv[:, 0] + 0.5).astype(np.int64)
+    row = np.floor(uv[:, 1] + 0.5).astype(np.int64)
+    depth = _zbuffer(row, col, z, camera.height, camera.width)
+    sideways = kind == "sides"
+    if not sideways:  # the same test along the image columns: transpose, so that "left" is "above"
+        depth, row, col = depth.T, col, row
+    focal_along, focal_across = (camera.fx, camera.fy) if sideways else (camera.fy, camera.fx)
+    band = np.ones((2 * _pixels(band_deg, focal_across) + 1, 1), np.uint8)
+    if band_deg > 0 and sideways:  # farthest point within the band across the scan line: the line's depth there
+        depth = cv2.dilate(depth, band)
+    elif band_deg > 0:  # nearest point within the band across the column: a ring above or below that holds any of
+        # the point's object is not a jump (the farthest would be, beside every side silhouette)
+        empty = np.finfo(np.float32).max  # also what OpenCV's erosion pads the image border with
+        depth = cv2.erode(np.where(depth > 0, depth, empty).astype(np.float32), band)
+        depth[depth >= empty] = 0.0
+    length = depth.shape[1]
+    lines, line = np.unique(row, return_inverse=True)  # only the image rows (columns for tops) that hold points
+    before, after = _nearest_sideways(depth[lines] > 0)
+    before, after = before[line, col].astype(np.int64), after[line, col].astype(np.int64)
+    gap = _pixels(gap_deg, focal_along)
+    has_before, has_after = col - before <= gap, after - col <= gap
+
+    z_before = np.where(has_before, depth[row, np.maximum(before, 0)], 0.0)
+    z_after = np.where(has_after, depth[row, np.minimum(after, length - 1)], 0.0)
+    jump = (np.maximum(z_before, z_after) - z) / z
+    weight = np.where(jump > min_relative_jump, np.minimum(jump, 1.0), 0.0)
+    lost_before = ~has_before & (col >= gap) & has_after  # the scan line goes on inside the image, but without return
+    if sideways:
+        lost_after = ~has_after & (col < length - gap) & has_before
+        lost = lost_before | lost_after
+    else:  # nothing above: the sky (not below: the ground ends the scan there), except above the scan's top ring
+        lost = lost_before & (True if scan_top is None else ~np.asarray(scan_top, bool)[in_view])
+    weight = np.where(lost, 1.0, weight)
+
+    edge = weight > 0
+    return in_view[edge], weight[edge]
+
+
 def depth_discontinuities(
     points_cam: np.ndarray,
     camera: PinholeCamera,
@@ -137,38 +204,23 @@ def depth_discontinuities(
     gap_deg: float = 0.6,
     min_relative_jump: float = 0.3,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Pixel coordinates ``(m, 2)`` float64 and weights ``(m,)`` in (0, 1] of the points of ``points_cam``
-    (``(N, 3)``, camera frame) that are the near side of a depth edge (test and weights in the module docstring).
-
-    ``gap_deg`` must exceed the LiDAR's horizontal angular spacing (0.1-0.2 deg for 16-64 beam spinning LiDARs at
-    10 Hz) by a few dropouts; ``band_deg`` should stay below half its vertical ring spacing."""
+    """Pixel coordinates ``(m, 2)`` float64 and weights ``(m,)`` of the side silhouettes of ``points_cam``
+    (:func:`depth_edge_points` with ``kind="sides"``)."""
     points = np.asarray(points_cam, dtype=np.float64)
-    uv, z = camera.project(points)
-    in_view = camera.in_view_mask(uv + 0.5, z)  # exactly the points pipeline.core.depth.depth_image puts in a pixel
-    uv, z = uv[in_view], z[in_view]
-    if z.size == 0:
-        return np.zeros((0, 2)), np.zeros(0)
-    col = np.floor(uv[:, 0] + 0.5).astype(np.int64)
-    row = np.floor(uv[:, 1] + 0.5).astype(np.int64)
-    depth = _zbuffer(row, col, z, camera.height, camera.width)
-    if band_deg > 0:  # farthest point of each column within the band: the scan line's depth there
-        depth = cv2.dilate(depth, np.ones((2 * _pixels(band_deg, camera.fy) + 1, 1), np.uint8))
-    rows, line = np.unique(row, return_inverse=True)  # only the image rows that hold points
-    left, right = _nearest_sideways(depth[rows] > 0)
-    left, right = left[line, col].astype(np.int64), right[line, col].astype(np.int64)
-    gap = _pixels(gap_deg, camera.fx)
-    has_left, has_right = col - left <= gap, right - col <= gap
+    index, weight = depth_edge_points(points, camera, band_deg=band_deg, gap_deg=gap_deg,
+                                      min_relative_jump=min_relative_jump)
+    uv, _ = camera.project(points[index])
+    return uv, weight
 
-    z_left = np.where(has_left, depth[row, np.maximum(left, 0)], 0.0)
-    z_right = np.where(has_right, depth[row, np.minimum(right, camera.width - 1)], 0.0)
-    jump = (np.maximum(z_left, z_right) - z) / z
-    weight = np.where(jump > min_relative_jump, np.minimum(jump, 1.0), 0.0)
-    lost_left = ~has_left & (col >= gap) & has_right  # the scan line goes on inside the image, but without return
-    lost_right = ~has_right & (col < camera.width - gap) & has_left
-    weight = np.where(lost_left | lost_right, 1.0, weight)
 
-    edge = weight > 0
-    return uv[edge], weight[edge]
+def scan_top_ring(xyz_lidar: np.ndarray, ring_deg: float = 1.0) -> np.ndarray:
+    """``(N,)`` bool: the points of a spinning LiDAR's cloud (LiDAR frame, z up as in REP 103) within ``ring_deg`` of
+    its highest elevation, the top ring, above which no beam exists."""
+    xyz = np.asarray(xyz_lidar, dtype=np.float64)
+    if len(xyz) == 0:
+        return np.zeros(0, bool)
+    elevation = np.degrees(np.arctan2(xyz[:, 2], np.hypot(xyz[:, 0], xyz[:, 1])))
+    return elevation >= elevation.max() - ring_deg
 
 
 def _sample(edges: np.ndarray, uv: np.ndarray) -> np.ndarray:

@@ -36,8 +36,8 @@ from pipeline.core.camera import PinholeCamera
 from pipeline.core.geometry import invert_transform
 from pipeline.core.se3_stats import so3_exp, so3_log
 
-__all__ = ["CANDIDATES", "STEP_FRACTIONS", "GateDecision", "refinement_candidates", "view_groups", "decide",
-           "gate_drive"]
+__all__ = ["CANDIDATES", "STEP_FRACTIONS", "GateDecision", "Unit", "refinement_candidates", "view_groups",
+           "held_out_units", "unit_scores", "decide", "decide_held_out", "gate_drive", "verdict_warnings"]
 
 STEP_FRACTIONS = (0.75, 0.5, 0.25)  # shorter steps along the refinement that are scored too
 CANDIDATES = ("full", *(f"step_{s:g}" for s in STEP_FRACTIONS), "rotation_only", "translation_only")
@@ -109,16 +109,36 @@ def _best(units: dict[str, np.ndarray], rows: np.ndarray, min_gain: float) -> st
     return max(passing, key=lambda name: gains[name]) if passing else None
 
 
-def _units(frames, camera: PinholeCamera, transforms: dict[str, np.ndarray], groups: np.ndarray,
-           scores: dict[str, np.ndarray]) -> tuple[str, dict[str, np.ndarray]]:
-    """The held-out units and each candidate's score on them: one per group of near-identical frames (the mean of its
-    frames), or, with one group, the left and right image halves of its frames."""
+@dataclass(frozen=True)
+class Unit:
+    """A held-out unit: frames (indices) and the image columns ``[u_min, u_max)`` whose depth edges count."""
+
+    frames: tuple[int, ...]
+    columns: tuple[float, float] = (-np.inf, np.inf)
+
+
+def held_out_units(groups: np.ndarray, width: int) -> tuple[str, list[Unit]]:
+    """The kind and the held-out units of a drive: one per group of near-identical frames (:func:`view_groups`), or,
+    with one group, the left and right image halves of all its frames."""
+    groups = np.asarray(groups, dtype=np.int64)
     if _groups(groups) >= 2:
-        return "frames", {name: np.array([_nanmean(s[groups == g]) for g in range(_groups(groups))])
-                          for name, s in scores.items()}
-    halves = ((-np.inf, camera.width / 2.0), (camera.width / 2.0, np.inf))
-    return "image halves", {name: np.array([_nanmean(frame_scores(frames, camera, T, columns)) for columns in halves])
-                            for name, T in transforms.items()}
+        return "frames", [Unit(tuple(int(i) for i in np.flatnonzero(groups == g))) for g in range(_groups(groups))]
+    every = tuple(range(len(groups)))
+    return "image halves", [Unit(every, (-np.inf, width / 2.0)), Unit(every, (width / 2.0, np.inf))]
+
+
+def unit_scores(frames, camera: PinholeCamera, T: np.ndarray, units: list[Unit],
+                per_frame: np.ndarray | None = None) -> np.ndarray:
+    """``(len(units),)`` the score of each unit under ``T``: the mean :func:`frame_scores` of its frames within its
+    columns (``per_frame``: those scores over whole images, when already known)."""
+    whole = (-np.inf, np.inf)
+    known = {} if per_frame is None else {whole: np.asarray(per_frame)}
+    out = []
+    for unit in units:
+        if unit.columns not in known:
+            known[unit.columns] = frame_scores(frames, camera, T, None if unit.columns == whole else unit.columns)
+        out.append(_nanmean(known[unit.columns][list(unit.frames)]))
+    return np.array(out, dtype=np.float64)
 
 
 def _groups(groups: np.ndarray) -> int:
@@ -126,9 +146,8 @@ def _groups(groups: np.ndarray) -> int:
 
 
 def view_scores(frames, camera: PinholeCamera, T: np.ndarray, groups: np.ndarray) -> np.ndarray:
-    """The score of each distinct view of ``frames`` under ``T``: per group of near-identical frames, or the two
-    image halves of a single view (the gate's held-out units)."""
-    return _units(frames, camera, {"T": T}, groups, {"T": frame_scores(frames, camera, T)})[1]["T"]
+    """The score of each distinct view of ``frames`` under ``T`` (the gate's held-out units)."""
+    return unit_scores(frames, camera, T, held_out_units(groups, camera.width)[1])
 
 
 def _nanmean(values: np.ndarray) -> float:
@@ -143,8 +162,9 @@ def decide(frames: list[tuple[np.ndarray, np.ndarray]], camera: PinholeCamera, T
     groups = np.arange(len(frames)) if groups is None else np.asarray(groups, dtype=np.int64)
     scores = {name: frame_scores(frames, camera, T) for name, T in transforms.items()}
     stats = {name: _paired(scores[name], scores["initial"]) for name in CANDIDATES}
-    unit, units = _units(frames, camera, transforms, groups, scores)
-    n_units = len(units["initial"])
+    unit, held_units = held_out_units(groups, camera.width)
+    units = {name: unit_scores(frames, camera, T, held_units, scores[name]) for name, T in transforms.items()}
+    n_units = len(held_units)
     n_folds = min(n_units, MAX_FOLDS)
     fold_of = np.arange(n_units) % max(n_folds, 1)
     held_out = np.full(n_units, np.nan)
@@ -156,14 +176,47 @@ def decide(frames: list[tuple[np.ndarray, np.ndarray]], camera: PinholeCamera, T
         held_out[test] = units[chosen or "initial"][test] - units["initial"][test]  # no choice: gain 0
     held = _paired(held_out, np.zeros(n_units))
     choice = _best(units, np.arange(n_units), min_gain)
-    choice = choice if choice is not None and held["gain"] > min_gain and held["t"] >= min_t else None
+    choice = choice if choice is not None and _passes(held, min_gain, min_t) else None
     validation = {"units": unit, "frames": len(frames), "effective_frames": _groups(groups), "folds": n_folds,
                   "fold_choices": fold_choices, "held_out_gain": held["gain"], "held_out_t": held["t"],
                   "held_out_units": held["frames"]}
-    defined = scores["initial"][np.isfinite(scores["initial"])]
+    return _decision(choice, transforms, scores["initial"], stats, validation)
+
+
+def _passes(held: dict, min_gain: float, min_t: float) -> bool:
+    return bool(held["gain"] > min_gain and held["t"] >= min_t)
+
+
+def _decision(choice: str | None, transforms: dict[str, np.ndarray], initial_scores: np.ndarray,
+              stats: dict[str, dict], validation: dict) -> GateDecision:
+    defined = initial_scores[np.isfinite(initial_scores)]
     before = float(defined.mean()) if defined.size else float("nan")
     after = stats[choice]["score"] if choice else before
-    return GateDecision(choice, transforms[choice] if choice else T_initial, before, after, stats, validation)
+    return GateDecision(choice, transforms[choice] if choice else transforms["initial"], before, after, stats,
+                        validation)
+
+
+def decide_held_out(frames: list[tuple[np.ndarray, np.ndarray]], camera: PinholeCamera, groups: np.ndarray,
+                    T_initial: np.ndarray, T_refined: np.ndarray, folds: list[tuple[list[int], np.ndarray]],
+                    min_gain: float, min_t: float) -> GateDecision:
+    """The verdict on a refinement searched on the drive itself (:mod:`pipeline.calibrate.refine`): ``folds`` are
+    ``(held-out unit indices, T)`` pairs, ``T`` found without those units (:func:`held_out_units`). Each held-out unit's
+    gain is its score under its fold's ``T`` less its score under the initial guess; ``T_refined`` (the search on all
+    units, candidate ``refined``) is accepted when those gains pass as in :func:`decide`."""
+    groups = np.asarray(groups, dtype=np.int64)
+    unit, units = held_out_units(groups, camera.width)
+    initial_scores, refined_scores = frame_scores(frames, camera, T_initial), frame_scores(frames, camera, T_refined)
+    initial_units = unit_scores(frames, camera, T_initial, units, initial_scores)
+    held_out = np.full(len(units), np.nan)
+    for test, T in folds:
+        held_out[test] = unit_scores(frames, camera, T, [units[u] for u in test]) - initial_units[test]
+    held = _paired(held_out, np.zeros(len(units)))
+    stats = {"refined": _paired(refined_scores, initial_scores)}
+    validation = {"units": unit, "frames": len(frames), "effective_frames": _groups(groups), "folds": len(folds),
+                  "fold_choices": None, "held_out_gain": held["gain"], "held_out_t": held["t"],
+                  "held_out_units": held["frames"]}
+    choice = "refined" if _passes(held, min_gain, min_t) else None
+    return _decision(choice, {"initial": T_initial, "refined": T_refined}, initial_scores, stats, validation)
 
 
 def _shown(score: float) -> str:
@@ -188,19 +241,8 @@ def gate_drive(frames: list[tuple[np.ndarray, np.ndarray]], groups: np.ndarray, 
     """:func:`decide` on a drive's frames (:func:`drive_frames`; ``groups`` from :func:`view_groups`), and the
     warnings the decision deserves."""
     gate = decide(frames, camera, T_initial, T_refined, min_gain, min_t, groups)
-    v, warnings = gate.validation, []
-    if v["effective_frames"] < v["frames"]:
-        warnings.append(f"{v['frames']} frames show {v['effective_frames']} distinct "
-                        f"view{'s' if v['effective_frames'] > 1 else ''}; near-identical frames count once"
-                        + (", and the score gate tests on image halves" if v["units"] == "image halves" else ""))
-    if gate.choice is None:
-        full = gate.candidates["full"]
-        return gate, warnings + [
-            f"the refinement does not improve the edge alignment clearly enough on held-out {v['units']} (held-out "
-            f"gain {v['held_out_gain']:+.4f}, t {v['held_out_t']:.1f} over {v['held_out_units']}; "
-            f"calibrate.min_score_t is {min_t:g}; in-sample: initial {_shown(gate.before)}, refined "
-            f"{_shown(full['score'])}); keeping the initial guess"]
-    if gate.choice != "full":
+    warnings = verdict_warnings(gate, "full", min_t)
+    if gate.choice not in (None, "full"):
         full = gate.candidates["full"]
         part = (f"a {gate.choice[5:]} step along the refinement" if gate.choice.startswith("step_")
                 else f"the {gate.choice.replace('_', ' ')} of the refinement")
@@ -208,3 +250,19 @@ def gate_drive(frames: list[tuple[np.ndarray, np.ndarray]], groups: np.ndarray, 
                         f"{gate.candidates[gate.choice]['gain']:+.4f}, whole refinement {full['gain']:+.4f}); "
                         "kept that")
     return gate, warnings
+
+
+def verdict_warnings(gate: GateDecision, proposal: str, min_t: float) -> list[str]:
+    """The warnings a verdict deserves: near-identical frames, and a proposal (candidate ``proposal``) not kept."""
+    v, warnings = gate.validation, []
+    if v["effective_frames"] < v["frames"]:
+        warnings.append(f"{v['frames']} frames show {v['effective_frames']} distinct "
+                        f"view{'s' if v['effective_frames'] > 1 else ''}; near-identical frames count once"
+                        + (", and the score gate tests on image halves" if v["units"] == "image halves" else ""))
+    if gate.choice is None:
+        return warnings + [
+            f"the refinement does not improve the edge alignment clearly enough on held-out {v['units']} (held-out "
+            f"gain {v['held_out_gain']:+.4f}, t {v['held_out_t']:.1f} over {v['held_out_units']}; "
+            f"calibrate.min_score_t is {min_t:g}; in-sample: initial {_shown(gate.before)}, refined "
+            f"{_shown(gate.candidates[proposal]['score'])}); keeping the initial guess"]
+    return warnings

@@ -24,6 +24,7 @@ alone has curvature.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from itertools import combinations
 
@@ -87,13 +88,27 @@ def observability(frames: list[tuple[np.ndarray, np.ndarray]], camera: PinholeCa
     """The curvature of the mean score of ``frames`` (``(edge_map, xyz_lidar)``, Gaussian edge maps of ``sigma_px``)
     at ``T`` and each axis's marginal standard deviation; ``unit_scores`` are the scores of the drive's distinct views
     at ``T``, for the noise."""
-    steps = finite_difference_steps(frames, camera, T, sigma_px)
+
+    def mean_score(T_moved: np.ndarray) -> float:
+        scores = frame_scores(frames, camera, T_moved)
+        return float(np.nanmean(scores)) if np.isfinite(scores).any() else float("nan")
+
+    units = np.asarray(unit_scores, dtype=np.float64)
+    units = units[np.isfinite(units)]
+    noise = float(np.std(units, ddof=1) / np.sqrt(len(units))) if len(units) >= 2 else 0.0
+    return curvature_observability(mean_score, T, finite_difference_steps(frames, camera, T, sigma_px), noise)
+
+
+def curvature_observability(score: Callable[[np.ndarray], float], T: np.ndarray, steps: np.ndarray,
+                            noise: float) -> Observability:
+    """The curvature of ``score`` (a function of ``T_cam_lidar``, higher is better) at ``T`` by central differences of
+    ``steps`` (``(6,)``, metres and radians), and the marginal standard deviations it implies with the score's
+    ``noise`` (at least :data:`SIGMA_FLOOR`; the module docstring)."""
     cache: dict[tuple, float] = {}
 
     def f(signs: tuple[int, ...]) -> float:
         if signs not in cache:
-            scores = frame_scores(frames, camera, moved(T, np.array(signs) * steps))
-            cache[signs] = float(np.nanmean(scores)) if np.isfinite(scores).any() else float("nan")
+            cache[signs] = score(moved(T, np.array(signs) * steps))
         return cache[signs]
 
     def at(**offsets: int) -> tuple[int, ...]:
@@ -107,10 +122,7 @@ def observability(frames: list[tuple[np.ndarray, np.ndarray]], camera: PinholeCa
         pp, mm = f(at(**{f"a{i}": 1, f"a{j}": 1})), f(at(**{f"a{i}": -1, f"a{j}": -1}))
         pm, mp = f(at(**{f"a{i}": 1, f"a{j}": -1})), f(at(**{f"a{i}": -1, f"a{j}": 1}))
         H[i, j] = H[j, i] = (pp - pm - mp + mm) / (4 * steps[i] * steps[j])
-    units = np.asarray(unit_scores, dtype=np.float64)
-    units = units[np.isfinite(units)]
-    noise = float(np.std(units, ddof=1) / np.sqrt(len(units))) if len(units) >= 2 else 0.0
-    sigma = max(noise, SIGMA_FLOOR)
+    sigma = max(noise, SIGMA_FLOOR) if np.isfinite(noise) else SIGMA_FLOOR
     if not np.isfinite(H).all():
         return Observability(np.full(6, np.inf), H, sigma, len(cache))
     curvature, vectors = np.linalg.eigh(-H)

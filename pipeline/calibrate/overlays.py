@@ -1,8 +1,8 @@
 """The images beside a report, for up to :data:`OVERLAY_FRAMES` frames from the start, middle and end of the drive:
 
-- ``<report stem>_overlay_<k>.png``: the LiDAR points coloured by depth over the camera frame, initial guess left and
-  result right, each point one pixel (a 3-pixel square from :data:`LARGE_IMAGE_WIDTH` on), so the image shows
-  between the scan lines;
+- ``<report stem>_overlay_<k>.png``: the LiDAR points coloured by depth over the camera frame, initial guess left,
+  the chain's estimate in the middle (when a chain ran) and the result right, each point one pixel (a 3-pixel square
+  from :data:`LARGE_IMAGE_WIDTH` on), so the image shows between the scan lines;
 - ``<report stem>_edges_<k>.png``: what the score gate compares, the image's edges in grey with the LiDAR depth edges
   on top, red under the initial guess and green under the result (yellow where both fall).
 
@@ -27,18 +27,16 @@ LARGE_IMAGE_WIDTH = 1280  # from this width on, points are drawn 3 pixels wide
 
 
 def overlay_image(image: np.ndarray, xyz: np.ndarray, camera: PinholeCamera, T_initial: np.ndarray,
-                  T_result: np.ndarray, accepted: bool) -> np.ndarray:
-    """One overlay: the cloud projected with the initial guess beside the same cloud with the result."""
+                  T_result: np.ndarray, accepted: bool, T_chain: np.ndarray | None = None) -> np.ndarray:
+    """One overlay: the cloud projected with the initial guess, the chain's estimate (when given) and the result."""
     radius = 1 if camera.width >= LARGE_IMAGE_WIDTH else 0
+    shown = [("initial guess", T_initial)] + ([("chain", T_chain)] if T_chain is not None else [])
+    shown.append(("result" if accepted else "result = initial (rejected)", T_result))
     panels = []
-    for T in (T_initial, T_result):
+    for _, T in shown:
         uv, z = camera.project(transform_points(T, xyz.astype(np.float64)))
         panels.append(draw_depth_overlay(image, uv, z, radius_px=radius))
-    return side_by_side(*panels, labels=_labels(accepted))
-
-
-def _labels(accepted: bool) -> tuple[str, str]:
-    return "initial guess", "result" if accepted else "result = initial (rejected)"
+    return side_by_side(*panels, labels=tuple(label for label, _ in shown))
 
 
 def edge_view(image: np.ndarray, xyz: np.ndarray, camera: PinholeCamera, T_initial: np.ndarray,
@@ -57,13 +55,14 @@ def edge_view(image: np.ndarray, xyz: np.ndarray, camera: PinholeCamera, T_initi
 
 
 def write_overlays(report_path: Path, images: list[np.ndarray], clouds_xyz: list[np.ndarray], camera: PinholeCamera,
-                   T_initial: np.ndarray, T_result: np.ndarray, accepted: bool) -> list[str]:
+                   T_initial: np.ndarray, T_result: np.ndarray, accepted: bool,
+                   T_chain: np.ndarray | None = None) -> list[str]:
     """Write the overlays and edge views of a report; returns their file names."""
     names = []
     for k, i in enumerate(select_evenly(len(images), OVERLAY_FRAMES)):
         overlay, edges = f"{report_path.stem}_overlay_{k}.png", f"{report_path.stem}_edges_{k}.png"
         cv2.imwrite(str(report_path.parent / overlay), overlay_image(images[i], clouds_xyz[i], camera, T_initial,
-                                                                     T_result, accepted))
+                                                                     T_result, accepted, T_chain))
         cv2.imwrite(str(report_path.parent / edges), edge_view(images[i], clouds_xyz[i], camera, T_initial, T_result))
         names += [overlay, edges]
     return names

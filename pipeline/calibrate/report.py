@@ -21,6 +21,7 @@ from pipeline.calibrate.chain import ModelChain
 from pipeline.calibrate.estimate import ChainEstimate
 from pipeline.calibrate.gate import GateDecision
 from pipeline.calibrate.observability import Observability
+from pipeline.calibrate.refine import Refinement
 from pipeline.calibrate.selection import DriveSelection
 from pipeline.core.geometry import (
     describe_transform,
@@ -33,7 +34,7 @@ from pipeline.learn.model_file import AXES
 
 __all__ = ["SCHEMA_VERSION", "result_section", "correction_section", "ros_snippets", "build_report"]
 
-SCHEMA_VERSION = 2
+SCHEMA_VERSION = 3  # 3: the refinement section; no chain: per-frame corrections, spreads and models empty
 
 
 def result_section(T_cam_lidar: np.ndarray) -> dict:
@@ -80,14 +81,52 @@ def _finite(value: float) -> float | int | None:
     return float(value) if np.isfinite(value) else None
 
 
-def build_report(drive: Path, s: DriveSelection, chain: ModelChain, chain_estimate: ChainEstimate, gate: GateDecision,
-                 seen: tuple[Observability, np.ndarray] | None, overlays: list[str], warnings: list[str],
-                 runtime_s: dict, device: str) -> dict:
-    """``report.json`` of one drive (schema in docs/calibrate.md) from what each step of the calibration found."""
-    inventory, estimate = s.inventory, chain_estimate.mean
+def _stds(values: np.ndarray) -> dict:
+    """Per-axis standard deviations (metres, radians) in cm and degrees; null where unbounded."""
+    return {"translation_cm": [_finite(v * 100.0) for v in values[:3]],
+            "rotation_deg": [_finite(float(np.rad2deg(v))) for v in values[3:]]}
+
+
+def refinement_section(r: Refinement | None) -> dict | None:
+    """The report's ``refinement``: where it started, the axes searched, its levels, folds and evaluations, and the
+    uncertainty of its result (null when the refinement is off)."""
+    if r is None:
+        return None
+    return {
+        "start": r.start,
+        "searched_axes": [axis for axis, on in zip(AXES, r.observed) if on],
+        "held_axes": r.held,
+        "levels": [{"sigma_px": round(level.sigma_px, 3), "objective_before": _finite(level.before),
+                    "objective_after": _finite(level.after), "evaluations": level.evaluations}
+                   for level in r.full.levels],
+        "folds": [{"held_out_units": fold.test, "evaluations": fold.search.evaluations,
+                   "correction": correction_section(r.T_start, fold.T)} for fold in r.folds],
+        "evaluations": r.evaluations,
+        "observability": {**_stds(r.at_optimum.std), "score_noise": _finite(r.at_optimum.sigma)},
+        "std_at_result": _stds(r.at_result.std),
+        "fold_spread": _stds(r.fold_spread()),
+        "seconds": round(r.seconds, 3),
+    }
+
+
+def build_report(drive: Path, s: DriveSelection, chain: ModelChain | None, chain_estimate: ChainEstimate | None,
+                 gate: GateDecision, seen: tuple[Observability, np.ndarray] | None, refinement: Refinement | None,
+                 overlays: list[str], warnings: list[str], runtime_s: dict, device: str) -> dict:
+    """``report.json`` of one drive (schema in docs/calibrate.md) from what each step of the calibration found
+    (``chain`` and ``chain_estimate`` None: calibrated with ``--no-chain``)."""
+    inventory = s.inventory
+    estimate = chain_estimate.mean if chain_estimate is not None else None
     unobserved = [axis for axis, on in zip(AXES, seen[1]) if not on] if seen is not None else []
-    held = chain.held_axes + [axis for axis in unobserved if axis not in chain.held_axes]
+    chain_held = chain.held_axes if chain is not None and refinement is None else []  # the refinement searches them
+    held = chain_held + [axis for axis in unobserved if axis not in chain_held]
     T_result, used = gate.T, s.used_pairs()
+    if refinement is not None:  # the result's uncertainty: the curvature of the refinement's objective there
+        result_std = _stds(refinement.at_result.std)
+        spreads = (result_std["translation_cm"], result_std["rotation_deg"])
+    elif estimate is not None:
+        spreads = (estimate.spread_translation_cm, estimate.spread_rotation_deg)
+    else:
+        spreads = ([None] * 3, [None] * 3)
     offsets_ms = np.abs(s.pairs.offsets_ns[used]) / 1e6 if len(used) else np.zeros(0)
     return {
         "schema_version": SCHEMA_VERSION,
@@ -119,7 +158,7 @@ def build_report(drive: Path, s: DriveSelection, chain: ModelChain, chain_estima
                 "too_few_points_in_view": int(s.too_few_points),
                 "not_selected": int(len(s.candidates) - len(s.chosen)),
                 "images_not_decoded": int(s.undecodable),
-                "outliers": int((~estimate.inliers).sum()),
+                "outliers": int((~estimate.inliers).sum()) if estimate else 0,
             },
             "pairing_clock": s.pairs.clock,
             "time_offset_ms": {"median": float(np.median(offsets_ms)), "max": float(offsets_ms.max())},
@@ -129,8 +168,8 @@ def build_report(drive: Path, s: DriveSelection, chain: ModelChain, chain_estima
                     "image": int(s.pairs.images[row]),
                     "stamp_ns": int(s.scan_stamps[int(s.pairs.scans[row])].stamp_ns),
                     "points_in_view": int(s.in_view[row]),
-                    "inlier": bool(estimate.inliers[j]),
-                    "correction": correction_section(s.T_initial, chain_estimate.per_frame[j]),
+                    "inlier": bool(estimate.inliers[j]) if estimate else True,
+                    "correction": correction_section(s.T_initial, chain_estimate.per_frame[j]) if estimate else None,
                 }
                 for j, row in enumerate(used)
             ],
@@ -141,13 +180,13 @@ def build_report(drive: Path, s: DriveSelection, chain: ModelChain, chain_estima
         "correction": correction_section(s.T_initial, T_result),
         "uncertainty": {
             "spread_translation_cm": [
-                None if axis in held else _finite(v) for axis, v in zip(AXES[:3], estimate.spread_translation_cm)
+                None if axis in held or v is None else _finite(v) for axis, v in zip(AXES[:3], spreads[0])
             ],
             "spread_rotation_deg": [
-                None if axis in held else _finite(v) for axis, v in zip(AXES[3:], estimate.spread_rotation_deg)
+                None if axis in held or v is None else _finite(v) for axis, v in zip(AXES[3:], spreads[1])
             ],
             "held_axes": held,
-            "inlier_fraction": estimate.inlier_fraction,
+            "inlier_fraction": estimate.inlier_fraction if estimate else 1.0,
             "frames": len(s.used),
             "observability": None if seen is None else {
                 "std_translation_cm": [_finite(v * 100.0) for v in seen[0].std[:3]],
@@ -164,9 +203,10 @@ def build_report(drive: Path, s: DriveSelection, chain: ModelChain, chain_estima
             "accepted": gate.choice is not None,
             "candidates": {name: {k: _finite(v) for k, v in c.items()} for name, c in gate.candidates.items()},
             "validation": {k: _finite(v) if isinstance(v, float) else v for k, v in gate.validation.items()},
-            "proposed_correction": correction_section(s.T_initial, estimate.T),
+            "proposed_correction": correction_section(s.T_initial, estimate.T if estimate else s.T_initial),
         },
-        "models": chain.describe(),
+        "refinement": refinement_section(refinement),
+        "models": chain.describe() if chain is not None else [],
         "ros": ros_snippets(s.T_parent_lidar @ invert_transform(T_result), s.parent, s.camera_frame),
         "overlays": overlays,
         "warnings": warnings,

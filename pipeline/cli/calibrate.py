@@ -3,7 +3,7 @@
 ``calibrate drive.mcap --out report.json`` writes one report and its overlays beside it; ``calibrate a.mcap b.mcap
 DIR 'logs/*.mcap' --out-dir OUT`` writes ``OUT/<drive>/report.json`` per drive and ``OUT/summary.json``
 (:mod:`pipeline.calibrate.batch`). Models: the train stages of the current config (they must be trained; nothing is
-trained implicitly), or ``--models DIR``.
+trained implicitly), or ``--models DIR``; ``--no-chain`` runs none and refines the initial guess on the drive alone.
 """
 
 from __future__ import annotations
@@ -70,11 +70,13 @@ def _print_summary(summary: dict, out_dir: Path) -> None:
     metavar="NAME",
     help="Start the chain at this range's model (calibrate.start_stage), for an initial guess known to be closer.",
 )
+@click.option("--no-chain", is_flag=True,
+              help="No trained models: refine the initial guess on the drive alone (calibrate.refine).")
 @click.pass_obj
 def calibrate_command(session: Session, drives: tuple[str, ...], out: Path | None, out_dir: Path | None,
                       models: Path | None, initial: Path | None, intrinsics: Path | None, lidar_topic: str | None,
                       image_topic: str | None, camera_info_topic: str | None, jobs: int | None, backend: str | None,
-                      start_stage: str | None) -> None:
+                      start_stage: str | None, no_chain: bool) -> None:
     """Calibrate logged MCAP drives (files, folders or glob patterns) into reports."""
     import torch
 
@@ -96,8 +98,17 @@ def calibrate_command(session: Session, drives: tuple[str, ...], out: Path | Non
         raise click.UsageError("where should the report go? --out report.json (one drive) or --out-dir DIR")
     if out is not None and len(paths) > 1:
         raise click.UsageError(f"{len(paths)} drives: use --out-dir DIR for one report per drive")
-    model_files = find_model_files(models) if models is not None else trained_model_files(session.pipeline(), config)
-    if settings.start_stage is not None:  # refuse an unknown range once, before any drive is read
+    if no_chain and (models is not None or start_stage is not None):
+        raise click.UsageError("--no-chain runs no models: leave out --models and --start-stage")
+    if no_chain and not settings.refine.enabled:
+        raise click.UsageError("--no-chain refines the initial guess, but calibrate.refine.enabled is false")
+    if no_chain:
+        model_files = []
+    elif models is not None:
+        model_files = find_model_files(models)
+    else:
+        model_files = trained_model_files(session.pipeline(), config)
+    if settings.start_stage is not None and model_files:  # refuse an unknown range once, before any drive is read
         ModelChain(
             [load_model(p, torch.device("cpu")) for p in model_files], settings.min_axis_gain, settings.start_stage
         )

@@ -21,6 +21,7 @@ from pipeline.config.schema import (
     ModelConfig,
     PrecomputeConfig,
     PretrainPhase,
+    RefineConfig,
     SclConfig,
     StageRange,
     SynthConfig,
@@ -33,7 +34,8 @@ from pipeline.config.schema import (
 
 __all__ = [
     "CalibrateConfig", "Config", "ConfigSources", "DatasetConfig", "EvaluateConfig", "IngestConfig", "ModelConfig",
-    "PrecomputeConfig", "PretrainPhase", "SclConfig", "StageRange", "SynthConfig", "TrainConfig", "config_from_dict",
-    "dump_yaml", "find_config", "load_config", "parse_yaml", "preset_names", "pretraining_ranges", "render_doc",
+    "PrecomputeConfig", "PretrainPhase", "RefineConfig", "SclConfig", "StageRange", "SynthConfig", "TrainConfig",
+    "config_from_dict", "dump_yaml", "find_config", "load_config", "parse_yaml", "preset_names", "pretraining_ranges",
+    "render_doc",
     "resolve_config", "to_plain", "trained_ranges",
 ]

@@ -235,6 +235,28 @@ class EvaluateConfig:
 
 
 @dataclass(frozen=True)
+class RefineConfig:
+    enabled: bool = _field(True, help="refine the chain's estimate on the drive's own edges at full resolution")
+    silhouettes: Literal["sides", "tops", "both"] = _field("both",
+        help="LiDAR depth edges the refinement aligns: sides (vertical silhouettes), tops (object tops, skyline), both")
+    max_translation_cm: float = _field(20.0, NON_NEGATIVE,
+        help="the refinement moves each offset at most this far from where it starts, cm")
+    max_rotation_deg: float = _field(3.0, NON_NEGATIVE,
+        help="the refinement turns each angle at most this far from where it starts, degrees")
+    levels: tuple[float, ...] = _field((4.0, 2.0, 1.0), Distinct(),
+        help="edge fall-offs of the search's levels, coarse to fine, in multiples of the gate's (width / 160 px)")
+    halvings: int = _field(2, Range(0, 10), help="step halvings per level (steps start at the level's fall-off)")
+    offset_levels: int = _field(0, NON_NEGATIVE,
+        help="the finest levels that search the offsets too (0: the refinement turns only; the offsets keep the "
+             "chain's estimate)")
+    max_evaluations: int = _field(2000, POSITIVE, help="objective evaluations per search at most")
+
+    def __post_init__(self) -> None:
+        if not all(level > 0 for level in self.levels):
+            raise ConfigError(f"calibrate.refine.levels: expected positive fall-off multiples, got {list(self.levels)}")
+
+
+@dataclass(frozen=True)
 class CalibrateConfig:
     pair_tolerance_ms: float = _field(25.0, POSITIVE, help="max |image stamp - scan stamp| of a scan-image pair, ms")
     max_frames: int = _field(100, POSITIVE, help="pairs used per drive at most, taken evenly over the drive")
@@ -259,6 +281,7 @@ class CalibrateConfig:
     max_axis_std_deg: float = _field(0.5, POSITIVE,
         help="an angle whose standard deviation from the drive's score curvature exceeds this keeps the initial "
              "guess, degrees")
+    refine: RefineConfig = _section(RefineConfig, "refinement on the drive itself after the chain")
     start_stage: str | None = _field(None,
         help="range whose model starts the chain (wider ones left out); null = the widest")
     jobs: int = _field(1, POSITIVE, help="drives calibrated in parallel (--jobs)")

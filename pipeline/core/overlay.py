@@ -37,20 +37,19 @@ def draw_depth_overlay(
     return out
 
 
-def side_by_side(
-    left: np.ndarray, right: np.ndarray, labels: tuple[str, str] = ("", ""), gap_px: int = 8
-) -> np.ndarray:
-    """Two images of the same height next to each other, with an optional caption on each."""
-    if left.shape[0] != right.shape[0]:
-        raise ValueError(f"side_by_side: heights differ ({left.shape[0]} vs {right.shape[0]})")
-    gap = np.full((left.shape[0], gap_px, 3), 255, dtype=np.uint8)
+def side_by_side(*images: np.ndarray, labels: tuple[str, ...] = (), gap_px: int = 8) -> np.ndarray:
+    """Images of the same height next to each other (white gaps between), with an optional caption on each."""
+    if len({image.shape[0] for image in images}) > 1:
+        raise ValueError(f"side_by_side: heights differ ({' vs '.join(str(image.shape[0]) for image in images)})")
+    gap = np.full((images[0].shape[0], gap_px, 3), 255, dtype=np.uint8)
     panels = []
-    for image, label in zip((left, right), labels):
+    for k, image in enumerate(images):
         image = image.copy()
+        label = labels[k] if k < len(labels) else ""
         if label:
             scale = max(0.4, image.shape[0] / 600)
             cv2.putText(
                 image, label, (8, int(24 * scale)), cv2.FONT_HERSHEY_SIMPLEX, scale, (255, 255, 255), 2, cv2.LINE_AA
             )
-        panels.append(image)
-    return np.concatenate([panels[0], gap, panels[1]], axis=1)
+        panels += [gap, image] if panels else [image]
+    return np.concatenate(panels, axis=1)

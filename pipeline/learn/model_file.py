@@ -83,7 +83,8 @@ def find_model_files(folder: Path) -> list[Path]:
         raise ModelFileError(f"--models {folder}: not a folder")
     files = sorted(folder.rglob(MODEL_FILE)) or sorted(folder.glob("*.pt"))
     if not files:
-        raise ModelFileError(f"--models {folder}: no model.pt (or *.pt) files in it")
+        raise ModelFileError(f"--models {folder}: no model.pt (or *.pt) files in it (--no-chain refines the initial "
+                             "guess without models)")
     return files
 
 

@@ -6,6 +6,7 @@ what the score gate is for. Error drives are rewritten copies of the synthetic o
 
 from __future__ import annotations
 
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -14,7 +15,7 @@ from mcap.reader import make_reader
 from mcap.writer import Writer
 
 from pipeline.calibrate.chain import ModelChain
-from pipeline.config import CalibrateConfig, SynthConfig
+from pipeline.config import CalibrateConfig, RefineConfig, SynthConfig
 from pipeline.learn.model_file import load_model
 
 AXES = ("x", "y", "z", "roll", "pitch", "yaw")
@@ -27,7 +28,10 @@ LEARNED = {"error": {axis: 1.0 for axis in AXES}, "baseline": {axis: 25.0 for ax
 SYNTH = SynthConfig(seed=3, drive_frames=6, width=192, height=120, drive_lidar_layout="velodyne", drive_image="jpeg")
 
 
-SETTINGS = CalibrateConfig(min_frames=3, min_points_in_view=50, batch_size=4, threads=1, device="cpu")
+# the chain and its score gate alone (calibrate.refine off); the refinement has its own tests with REFINING
+SETTINGS = CalibrateConfig(min_frames=3, min_points_in_view=50, batch_size=4, threads=1, device="cpu",
+                           refine=RefineConfig(enabled=False))
+REFINING = replace(SETTINGS, refine=RefineConfig())
 
 
 CPU = torch.device("cpu")

@@ -23,6 +23,7 @@ from tests.calibrate.drives import (
     AXES,
     CPU,
     LEARNED,
+    REFINING,
     SETTINGS,
     SYNTH,
     as_foxglove,
@@ -75,7 +76,7 @@ def test_report_of_a_synthetic_drive(drive, models, tmp_path):
     for name in report["overlays"]:
         image = cv2.imread(str(report_path.parent / name))
         side_by_side = name.startswith("report_overlay")
-        assert image.shape == (SYNTH.height, 2 * SYNTH.width + 8 if side_by_side else SYNTH.width, 3)
+        assert image.shape == (SYNTH.height, 3 * SYNTH.width + 16 if side_by_side else SYNTH.width, 3)  # 3 panels
     assert report["uncertainty"]["held_axes"] == [] and None not in report["uncertainty"]["spread_rotation_deg"]
     assert report["models"][0]["applied_axes"] == list(AXES) and report["models"][0]["validation"] == LEARNED
 
@@ -319,3 +320,34 @@ def test_with_hold_unobserved_the_axes_the_drive_does_not_constrain_keep_the_ini
             assert abs(value) < 1e-9, (axis, value)  # kept at the initial guess, whatever the chain proposed
     spreads = held["uncertainty"]["spread_translation_cm"] + held["uncertainty"]["spread_rotation_deg"]
     assert [axis for axis, spread in zip(AXES, spreads) if spread is None] == unobserved
+
+
+def test_the_refinement_reports_its_search_and_keeps_the_offsets_of_the_initial_guess(drive, models, tmp_path):
+    """With calibrate.refine on (the default), after the chain: the report's refinement section, the held-out
+    verdict on the refinement alone, and offsets that stay exactly the initial guess's (offset_levels 0)."""
+    path, _ = drive
+    report = calibrate_drive(path, tmp_path / "r.json", chain_of(models), REFINING, DriveOptions(), CPU)
+    assert report["schema_version"] == 3
+    r, q = report["refinement"], report["quality"]
+    assert r["start"] == "chain" and set(r["searched_axes"]) <= {"roll", "pitch", "yaw"}
+    assert {axis: r["held_axes"][axis] for axis in ("x", "y", "z")} == {
+        axis: "not searched: calibrate.refine.offset_levels is 0" for axis in ("x", "y", "z")}
+    assert [level["sigma_px"] for level in r["levels"][:3]] == [12.0, 6.0, 3.0]  # 4, 2, 1 x max(3, 192 / 160)
+    assert all(level["objective_after"] >= level["objective_before"] for level in r["levels"])
+    assert len(r["folds"]) == 5 and r["evaluations"] > sum(level["evaluations"] for level in r["levels"])
+    assert set(q["candidates"]) == {"refined"} and q["validation"]["fold_choices"] is None
+    np.testing.assert_allclose(report["correction"]["translation_cm"], 0.0, atol=1e-9)
+    assert report["result"]["refined"] == ("refined" if q["accepted"] else None)
+    assert report["runtime_s"]["refine"] > 0 and report["uncertainty"]["held_axes"][:3] == ["x", "y", "z"]
+    assert any(w.startswith("kept at the initial guess by the refinement: x (chain ") for w in report["warnings"])
+
+
+def test_without_a_chain_the_refinement_starts_from_the_initial_guess(drive, tmp_path):
+    path, _ = drive
+    report = calibrate_drive(path, tmp_path / "r.json", None, REFINING, DriveOptions(), CPU)
+    assert report["refinement"]["start"] == "initial" and report["models"] == []
+    assert all(frame["correction"] is None for frame in report["frames"]["per_frame"])
+    assert report["quality"]["proposed_correction"]["angle_deg"] == 0.0
+    with pytest.raises(CalibrationError, match="nothing to calibrate with: no trained models"):
+        calibrate_drive(path, tmp_path / "s.json", None, SETTINGS, DriveOptions(), CPU)
+    assert not (tmp_path / "s.json").exists()

@@ -47,3 +47,22 @@ def test_cli_without_trained_models_says_what_to_run(drive, tmp_path, capsys):
     assert exit_info.value.code == 1
     err = capsys.readouterr().err
     assert "is not trained for this config" in err and "calibpipe train --all-stages" in err
+    assert "--no-chain to refine the initial guess on the drive alone" in err
+
+
+def test_cli_no_chain_refines_the_initial_guess_alone(drive, tmp_path, capsys):
+    path, _ = drive
+    small = ["--set", "calibrate.min_frames=3", "--set", "calibrate.min_points_in_view=50"]
+    main(["-q", *small, "calibrate", str(path), "--out", str(tmp_path / "r.json"), "--no-chain"])
+    assert (tmp_path / "r.json").is_file() and "report:" in capsys.readouterr().out
+    refused = [
+        ([*small, "calibrate", str(path), "--no-chain", "--models", str(tmp_path)],
+         "--no-chain runs no models: leave out --models and --start-stage"),
+        ([*small, "--set", "calibrate.refine.enabled=false", "calibrate", str(path), "--no-chain"],
+         "--no-chain refines the initial guess, but calibrate.refine.enabled is false"),
+    ]
+    for argv, message in refused:
+        with pytest.raises(SystemExit) as exit_info:
+            main(["-q", *argv, "--out", str(tmp_path / "x.json")])
+        assert exit_info.value.code == 2 and message in capsys.readouterr().err
+    assert not (tmp_path / "x.json").exists()

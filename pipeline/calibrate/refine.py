@@ -1,0 +1,369 @@
+"""Refinement on the drive itself: the extrinsic that best lays the drive's LiDAR silhouettes on its image edges.
+
+After the chain, calibrate searches the 6-DoF correction over all selected frames at the drive's full image
+resolution, bounded around where it starts (``calibrate.refine.*``).
+
+Objective (:class:`SilhouetteObjective`). LiDAR silhouettes are found once per level, at the level's starting
+extrinsic, by :func:`pipeline.calibrate.edge_score.depth_edge_points`: the near side of depth jumps to the left and
+right (``sides``: trunks, poles, posts), above and below (``tops``: object tops and the skyline, found between rings;
+the scan's top ring is not a top, :func:`~pipeline.calibrate.edge_score.scan_top_ring`), or both. Keeping the points
+fixed within a level makes the objective a smooth function of the extrinsic (re-detecting them at every step makes it
+jump as points enter and leave the test). The objective of an extrinsic is the mean over the frames (units) of the
+weighted mean of the image's edge map ``exp(-d / sigma)`` (``d``: pixels to the nearest Canny edge,
+:func:`~pipeline.calibrate.edge_score.image_edges`) at the silhouette points projected with it; a point that leaves
+the image scores 0, so running out of view never pays.
+
+Search (:func:`pattern_search`). A compass search in the correction ``delta = [tx, ty, tz, rx, ry, rz]`` of
+:func:`pipeline.calibrate.observability.moved` (camera frame; metres, radians): each free axis is tried at +-step in
+turn and a move is kept when it raises the objective; when no move does, the steps halve (``halvings`` times per
+level). Steps start at the level's fall-off: an angle of ``sigma / f`` radians, and the offset that moves the
+median silhouette point as far. The pyramid is over the fall-off, not the image size: ``levels`` multiples of the
+gate's fall-off (width / 160 px; 4x, 2x, 1x by default), wide first so that the basin is wide, narrow last so that the
+optimum is sharp. (Shrinking the image instead merges the grass of a trail into blurred blobs whose edges pulled the
+real RELLIS-3D frame the wrong way in a prototype.) Moves beyond ``max_translation_cm`` / ``max_rotation_deg`` from
+the start are not tried.
+
+Axes. An axis searches only when the drive constrains it: the curvature of the objective (Gaussian profile) at the
+start, :func:`pipeline.calibrate.observability.curvature_observability`, gives each axis's marginal standard
+deviation; an axis beyond ``calibrate.max_axis_std_cm`` / ``max_axis_std_deg`` keeps the **initial guess** (not the
+chain's proposal, which is reported beside it). One frame rarely constrains the offsets: an offset of 10 cm at 10 m
+moves the image as little as 0.6 deg does.
+
+Honest verdict (:func:`refine_drive`). The held-out units are those of the score gate
+(:func:`pipeline.calibrate.gate.held_out_units`: groups of near-identical frames, or the two image halves of a single
+view). For each fold the whole search runs again on the other units only, and its result is scored on the held-out
+ones with the gate's own score (:func:`pipeline.calibrate.edge_score.frame_scores`, silhouettes re-detected, as for
+any candidate); :func:`pipeline.calibrate.gate.decide_held_out` accepts the search on all units only when those
+held-out gains pass. The observability that frees the axes is measured once on all units (a fold does not redo it).
+
+Uncertainty: the marginal standard deviations of the curvature at the result, and the spread of the folds' results.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from pipeline.calibrate.edge_score import _sample, depth_edge_points, image_edges, scan_top_ring
+from pipeline.calibrate.gate import MAX_FOLDS, Unit, edge_sigma_px
+from pipeline.calibrate.observability import Observability, correction_of, curvature_observability, hold, moved
+from pipeline.config import CalibrateConfig, RefineConfig
+from pipeline.core.camera import PinholeCamera
+from pipeline.core.geometry import transform_points
+from pipeline.learn.model_file import AXES
+
+__all__ = ["EdgeFrame", "edge_frames", "SilhouetteObjective", "search_directions", "pattern_search", "grid_start",
+           "Level", "Search", "search", "Refinement", "refine_drive", "held_warnings"]
+
+KINDS = {"sides": ("sides",), "tops": ("tops",), "both": ("sides", "tops")}
+TOPS_GAP_DEG = 2.0  # neighbours above and below within this angle (beyond the ring spacing of 16-128 beam sensors)
+TOPS_BAND_DEG = 0.3  # ... in a band this wide across (beyond the horizontal spacing of 0.1-0.2 deg)
+
+
+@dataclass(frozen=True)
+class EdgeFrame:
+    """One frame prepared for the refinement."""
+
+    distance: np.ndarray  # (H, W) float32: pixels to the nearest image edge
+    xyz: np.ndarray  # (N, 3) float64 cloud in the LiDAR frame
+    scan_top: np.ndarray  # (N,) bool: the cloud's top ring
+
+
+def edge_frames(images: Sequence[np.ndarray], clouds_xyz: Sequence[np.ndarray]) -> list[EdgeFrame]:
+    """The :class:`EdgeFrame` of each BGR image and its LiDAR-frame cloud."""
+    frames = []
+    for image, xyz in zip(images, clouds_xyz):
+        edges = image_edges(image)
+        distance = (cv2.distanceTransform((edges == 0).astype(np.uint8), cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
+                    if edges.any() else np.full(edges.shape, np.float32(1e6)))
+        cloud = np.asarray(xyz, dtype=np.float64)
+        frames.append(EdgeFrame(distance.astype(np.float32), cloud, scan_top_ring(cloud)))
+    return frames
+
+
+class SilhouetteObjective:
+    """The objective of the module docstring on ``units`` of ``frames``, silhouettes found at ``T_select``.
+
+    Each unit's frames contribute their silhouette points whose pixel column at ``T_select`` lies in the unit's
+    columns; the objective is the mean over (unit, frame) entries that have points."""
+
+    def __init__(self, frames: Sequence[EdgeFrame], camera: PinholeCamera, units: Sequence[Unit],
+                 T_select: np.ndarray, sigma_px: float, silhouettes: str, profile: str = "exponential"):
+        self.camera = camera
+        self.entries: list[tuple[int, np.ndarray, np.ndarray]] = []  # (frame, xyz (m, 3), weights (m,))
+        self.maps: dict[int, np.ndarray] = {}
+        depths = []
+        for unit in units:
+            for i in unit.frames:
+                frame = frames[i]
+                points_cam = transform_points(T_select, frame.xyz)
+                index, weight = _silhouettes(points_cam, frame.scan_top, camera, KINDS[silhouettes])
+                uv, _ = camera.project(points_cam[index])
+                inside = (uv[:, 0] >= unit.columns[0]) & (uv[:, 0] < unit.columns[1])
+                if not inside.any():
+                    continue
+                self.entries.append((i, frame.xyz[index[inside]], weight[inside]))
+                depths.append(points_cam[index[inside], 2])
+                if i not in self.maps:
+                    d = frame.distance
+                    fall_off = (np.exp(-d / np.float32(sigma_px)) if profile == "exponential"
+                                else np.exp(-(d**2) / np.float32(2 * sigma_px**2)))
+                    self.maps[i] = fall_off.astype(np.float32)
+        self.median_depth = float(np.median(np.concatenate(depths))) if depths else float("nan")
+        self.evaluations = 0
+
+    def entry_scores(self, T: np.ndarray) -> np.ndarray:
+        """``(entries,)`` the weighted mean edge value of each entry's points under ``T``."""
+        self.evaluations += 1
+        out = np.empty(len(self.entries))
+        for k, (i, xyz, weight) in enumerate(self.entries):
+            uv, z = self.camera.project(transform_points(T, xyz))
+            seen = self.camera.in_view_mask(uv + 0.5, z)
+            value = _sample(self.maps[i], uv[seen]) if seen.any() else np.zeros(0)
+            out[k] = float(np.sum(weight[seen] * value) / np.sum(weight))
+        return out
+
+    def __call__(self, T: np.ndarray) -> float:
+        """The mean of :meth:`entry_scores`; NaN without entries."""
+        return float(self.entry_scores(T).mean()) if self.entries else float("nan")
+
+
+def _silhouettes(points_cam: np.ndarray, scan_top: np.ndarray, camera: PinholeCamera,
+                 kinds: tuple[str, ...]) -> tuple[np.ndarray, np.ndarray]:
+    """Indices and weights of the silhouette points of the given kinds (a point on both counts with its larger
+    weight)."""
+    weights = np.zeros(len(points_cam))
+    for kind in kinds:
+        extra = {} if kind == "sides" else {"gap_deg": TOPS_GAP_DEG, "band_deg": TOPS_BAND_DEG, "scan_top": scan_top}
+        index, weight = depth_edge_points(points_cam, camera, kind=kind, **extra)
+        weights[index] = np.maximum(weights[index], weight)
+    index = np.flatnonzero(weights > 0)
+    return index, weights[index]
+
+
+def search_directions(steps: np.ndarray, depth_m: float, free: np.ndarray) -> np.ndarray:
+    """``(6, 6)`` the compass search's directions (columns, in ``delta``): each free axis's step, the sideways and
+    vertical offsets combined with the turn that keeps the point at ``depth_m`` in place (module docstring); the
+    directions of held axes and the parts of directions on held axes are 0."""
+    directions = np.diag(np.asarray(steps, dtype=np.float64))
+    directions[4, 0] = -steps[0] / depth_m  # x right with a turn about y: only nearer or farther points move sideways
+    directions[3, 1] = steps[1] / depth_m  # y down with a turn about x: only nearer or farther points move vertically
+    return directions * free[:, None] * free[None, :]
+
+
+def pattern_search(f: Callable[[np.ndarray], float], T_center: np.ndarray, delta0: np.ndarray,
+                   directions: np.ndarray, bounds: np.ndarray, halvings: int,
+                   max_evaluations: int) -> tuple[np.ndarray, float, int]:
+    """Compass search of the module docstring: maximise ``f(moved(T_center, delta))`` from ``delta0`` along
+    ``directions`` (``(6, k)`` columns; all-zero columns are skipped), ``|delta| <= bounds`` per axis; returns the
+    best ``delta``, its value and the evaluations."""
+    delta = np.array(delta0, dtype=np.float64)
+    best, evaluations = f(moved(T_center, delta)), 1
+    columns = [np.asarray(directions[:, k], dtype=np.float64) for k in range(directions.shape[1])
+               if np.any(directions[:, k])]
+    scale = 1.0
+    for _ in range(halvings + 1):
+        improved = True
+        while improved and evaluations < max_evaluations:
+            improved = False
+            for column in columns:
+                for sign in (1.0, -1.0):
+                    trial = delta + sign * scale * column
+                    if np.any(np.abs(trial) > bounds + 1e-12) or evaluations >= max_evaluations:
+                        continue
+                    value = f(moved(T_center, trial))
+                    evaluations += 1
+                    if value > best:
+                        best, delta, improved = value, trial, True
+                        break
+        scale /= 2.0
+    return delta, best, evaluations
+
+
+def grid_start(f: Callable[[np.ndarray], float], T_center: np.ndarray, delta0: np.ndarray, spacing: float,
+               axes: np.ndarray, bounds: np.ndarray) -> tuple[np.ndarray, int]:
+    """The best ``delta`` of a grid of turns about the ``axes`` (``(6,)`` bool, rotations only) around ``delta0``,
+    ``spacing`` radians apart within the ``bounds``, by ``f(moved(T_center, delta))``; ``delta0`` itself is a grid
+    point. Returns it and the evaluations."""
+    free = np.flatnonzero(axes)
+    if free.size == 0 or spacing <= 0:
+        return np.asarray(delta0, dtype=np.float64), 0
+    offsets = [np.arange(-np.floor(bounds[a] / spacing), np.floor(bounds[a] / spacing) + 1) * spacing for a in free]
+    best, best_delta, evaluations = -np.inf, np.asarray(delta0, dtype=np.float64), 0
+    for point in np.stack(np.meshgrid(*offsets, indexing="ij"), axis=-1).reshape(-1, free.size):
+        trial = np.array(delta0, dtype=np.float64)
+        trial[free] += point
+        value = f(moved(T_center, trial))
+        evaluations += 1
+        if value > best:
+            best, best_delta = value, trial
+    return best_delta, evaluations
+
+
+@dataclass(frozen=True)
+class Level:
+    sigma_px: float  # the edge fall-off of this level
+    before: float  # the objective at the level's start
+    after: float  # ... at its end
+    evaluations: int
+
+
+@dataclass(frozen=True)
+class Search:
+    T: np.ndarray  # (4, 4) the search's result
+    levels: list[Level]
+
+    @property
+    def evaluations(self) -> int:
+        return sum(level.evaluations for level in self.levels)
+
+
+def search(frames: Sequence[EdgeFrame], camera: PinholeCamera, units: Sequence[Unit], T_start: np.ndarray,
+           free: np.ndarray, settings: RefineConfig) -> Search:
+    """The pyramid of :func:`pattern_search` levels on ``units`` from ``T_start`` (the module docstring)."""
+    bounds = np.array([settings.max_translation_cm / 100.0] * 3 + [np.deg2rad(settings.max_rotation_deg)] * 3)
+    base = edge_sigma_px(camera)
+    delta, levels = np.zeros(6), []
+    turns_only = np.array([False] * 3 + [True] * 3)
+    for k, multiple in enumerate(settings.levels):
+        sigma = multiple * base
+        axes = free if k >= len(settings.levels) - settings.offset_levels else free & turns_only
+        objective = SilhouetteObjective(frames, camera, units, moved(T_start, delta), sigma, settings.silhouettes)
+        if not objective.entries:
+            break
+        angle = sigma / max(camera.fx, camera.fy)
+        steps = np.array([angle * objective.median_depth] * 3 + [angle] * 3)
+        directions = search_directions(steps, objective.median_depth, axes)
+        before = objective(moved(T_start, delta))
+        grid_evaluations = 0
+        if k == 0:  # the coarsest level looks at a grid of turns first: the basin of the truth may be beside the start
+            delta, grid_evaluations = grid_start(objective, T_start, delta, angle, axes & turns_only, bounds)
+        delta, after, evaluations = pattern_search(objective, T_start, delta, directions, bounds, settings.halvings,
+                                                   settings.max_evaluations)
+        levels.append(Level(sigma, before, after, evaluations + grid_evaluations + 1))
+    return Search(moved(T_start, delta), levels)
+
+
+def measure_observability(frames: Sequence[EdgeFrame], camera: PinholeCamera, units: Sequence[Unit], T: np.ndarray,
+                          silhouettes: str) -> Observability:
+    """The curvature observability of the objective (Gaussian profile, the gate's fall-off) on ``units`` at ``T``,
+    with the noise of its per-unit scores."""
+    sigma = edge_sigma_px(camera)
+    objective = SilhouetteObjective(frames, camera, units, T, sigma, silhouettes, profile="gaussian")
+    if not objective.entries:
+        return Observability(np.full(6, np.inf), np.full((6, 6), np.nan), float("nan"), 0)
+    angle = sigma / 3.0 / max(camera.fx, camera.fy)  # steps of a third of the fall-off, as the observability module's
+    steps = np.array([angle * objective.median_depth] * 3 + [angle] * 3)
+    return curvature_observability(objective, T, steps, change_noise(objective, T, steps))
+
+
+def change_noise(objective: SilhouetteObjective, T: np.ndarray, steps: np.ndarray) -> float:
+    """The standard error of the objective's change over one step: the spread over its entries (frames) of their
+    changes under each +-step on each axis, over sqrt(entries), averaged over the 12 moves (NaN below 2 entries)."""
+    if len(objective.entries) < 2:
+        return float("nan")
+    here = objective.entry_scores(T)
+    errors = []
+    for axis in range(6):
+        for sign in (1.0, -1.0):
+            change = objective.entry_scores(moved(T, sign * steps[axis] * np.eye(6)[axis])) - here
+            errors.append(np.std(change, ddof=1) / np.sqrt(len(change)))
+    return float(np.mean(errors))
+
+
+@dataclass(frozen=True)
+class Fold:
+    test: list[int]  # indices of the held-out units
+    search: Search  # the search on the other units
+
+    @property
+    def T(self) -> np.ndarray:
+        return self.search.T
+
+
+@dataclass(frozen=True)
+class Refinement:
+    T_start: np.ndarray  # (4, 4) where the folds' searches start: the chain's estimate, unconstrained axes held
+    T: np.ndarray  # (4, 4) the search's result on all units
+    start: str  # "chain" or "initial"
+    observed: np.ndarray  # (6,) bool: the axes the drive constrains (the others keep the initial guess)
+    at_optimum: Observability  # the curvature at the six-axis search's optimum (judges the axes)
+    at_result: Observability  # ... at the result (the uncertainty; the same when every axis is observed)
+    full: Search
+    folds: list[Fold]
+    seconds: float
+    held: dict[str, str]  # axis -> why it keeps the initial guess
+
+    @property
+    def evaluations(self) -> int:
+        """Objective evaluations of the whole refinement: both observabilities, every fold and the final search."""
+        again = self.at_result.evaluations if self.at_result is not self.at_optimum else 0
+        return (self.at_optimum.evaluations + again + self.full.evaluations
+                + sum(fold.search.evaluations for fold in self.folds))
+
+    def fold_spread(self) -> np.ndarray:
+        """``(6,)`` standard deviation of the folds' corrections from the start (metres, radians; NaN below 2)."""
+        if len(self.folds) < 2:
+            return np.full(6, np.nan)
+        corrections = np.array([correction_of(self.T_start, fold.T) for fold in self.folds])
+        return corrections.std(axis=0, ddof=1)
+
+
+def searched_axes(settings: RefineConfig) -> np.ndarray:
+    """``(6,)`` bool: the axes the refinement may move (the offsets only with ``offset_levels``)."""
+    return np.array([settings.offset_levels > 0 and bool(settings.levels)] * 3 + [True] * 3)
+
+
+def refine_drive(frames: Sequence[EdgeFrame], camera: PinholeCamera, units: Sequence[Unit], T_initial: np.ndarray,
+                 T_chain: np.ndarray | None, settings: CalibrateConfig) -> Refinement:
+    """The refinement of the module docstring, from the chain's estimate (``T_chain``; None: the initial guess)."""
+    started = time.perf_counter()
+    refine = settings.refine
+    T_start = T_initial if T_chain is None else T_chain
+    full = search(frames, camera, units, T_start, searched_axes(refine), refine)
+    at_optimum = measure_observability(frames, camera, units, full.T, refine.silhouettes)
+    constrained = at_optimum.observable(settings.max_axis_std_cm / 100.0, np.deg2rad(settings.max_axis_std_deg))
+    observed = constrained & searched_axes(refine)
+    held = {}
+    for i, axis in enumerate(AXES):
+        if not searched_axes(refine)[i]:
+            held[axis] = "not searched: calibrate.refine.offset_levels is 0"
+        elif not constrained[i]:
+            std, limit, unit = ((at_optimum.std[i] * 100.0, settings.max_axis_std_cm, "cm") if i < 3 else
+                                (np.rad2deg(at_optimum.std[i]), settings.max_axis_std_deg, "deg"))
+            held[axis] = (f"not constrained by the drive: std {std:.2f} {unit} > calibrate.max_axis_std_{unit} "
+                          f"{limit:g}")
+    if not observed.all():  # the axes the drive does not constrain go back to the initial guess; search the others
+        again = search(frames, camera, units, hold(T_initial, full.T, observed), observed, refine)
+        full = Search(again.T, full.levels + again.levels)
+    T_from = hold(T_initial, T_start, observed)
+    folds = []
+    n_folds = min(len(units), MAX_FOLDS) if len(units) >= 2 else 0
+    for fold in range(n_folds):
+        test = [u for u in range(len(units)) if u % n_folds == fold]
+        train = [units[u] for u in range(len(units)) if u % n_folds != fold]
+        folds.append(Fold(test, search(frames, camera, train, T_from, observed, refine)))
+    at_result = measure_observability(frames, camera, units, full.T, refine.silhouettes) if not observed.all() \
+        else at_optimum
+    return Refinement(T_from, full.T, "initial" if T_chain is None else "chain", observed, at_optimum, at_result, full,
+                      folds, time.perf_counter() - started, held)
+
+
+def held_warnings(refinement: Refinement, proposed: dict | None) -> list[str]:
+    """One warning naming the axes that keep the initial guess and why, with the chain's proposal on them
+    (``proposed``: its :func:`~pipeline.calibrate.report.correction_section`; None without a chain)."""
+    if not refinement.held:
+        return []
+    values = [*proposed["translation_cm"], *proposed["rotation_deg"]] if proposed else None
+    parts = []
+    for reason in dict.fromkeys(refinement.held.values()):
+        axes = [axis for axis, why in refinement.held.items() if why == reason]
+        shown = ", ".join(axis if values is None else
+                          f"{axis} (chain {values[AXES.index(axis)]:+.2f} {'cm' if AXES.index(axis) < 3 else 'deg'})"
+                          for axis in axes)
+        parts.append(f"{shown}: {reason}")
+    return [f"kept at the initial guess by the refinement: {'; '.join(parts)}"]

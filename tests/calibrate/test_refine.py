@@ -1,0 +1,139 @@
+"""The refinement on the drive itself: silhouettes in both directions, the search's directions and bounds, the
+objective's optimum on a toy scene, and the whole refinement with its held-out verdict."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from pipeline.calibrate.edge_score import depth_edge_points, scan_top_ring
+from pipeline.calibrate.gate import Unit, decide_held_out, drive_frames, held_out_units
+from pipeline.calibrate.observability import correction_of, moved
+from pipeline.calibrate.refine import (
+    SilhouetteObjective,
+    edge_frames,
+    pattern_search,
+    refine_drive,
+    search,
+    search_directions,
+)
+from pipeline.config import CalibrateConfig, RefineConfig, config_from_dict
+from pipeline.errors import ConfigError
+from tests.calibrate.test_edge_score import CAMERA, V0, V1, rectangle_image, rectangle_points
+
+
+def test_tops_are_the_upper_and_lower_boundary_of_the_rectangle_and_the_scan_top_is_not_one() -> None:
+    points, near = rectangle_points(6.0)
+    slope = points[:, 1] / points[:, 2]
+    top_ring = slope <= slope.min() + 1e-9  # the plane's highest ring (camera y points down)
+    index, weight = depth_edge_points(points, CAMERA, kind="tops", gap_deg=1.0, band_deg=0.2, scan_top=top_ring)
+    uv, _ = CAMERA.project(points[index])
+    rows = np.floor(uv[:, 1] + 0.5)
+    assert near[index].all() and np.allclose(weight, 1.0)  # only the near side, jump 2 -> 6 m clipped at 1
+    ring_rows = np.floor(CAMERA.project(points[near])[0][:, 1] + 0.5)
+    assert set(rows) == {ring_rows.min(), ring_rows.max()}  # its top and bottom rings
+    assert V0 < ring_rows.min() and ring_rows.max() < V1
+    alone, _ = rectangle_points(None)  # against the sky: only its top (nothing above), not its bottom
+    index, _ = depth_edge_points(alone, CAMERA, kind="tops", gap_deg=1.0, band_deg=0.2)
+    top = np.floor(CAMERA.project(alone)[0][:, 1] + 0.5).min()
+    assert set(np.floor(CAMERA.project(alone[index])[0][:, 1] + 0.5)) == {top}
+    index, _ = depth_edge_points(alone, CAMERA, kind="tops", gap_deg=1.0, band_deg=0.2,
+                                 scan_top=np.ones(len(alone), bool))  # the scan's own top ring
+    assert index.size == 0
+    with pytest.raises(ValueError, match="kind must be 'sides' or 'tops'"):
+        depth_edge_points(points, CAMERA, kind="diagonal")
+
+
+def test_the_scan_top_ring_is_the_highest_elevation_within_the_ring_width() -> None:
+    xyz = np.array([[10.0, 0.0, np.tan(np.deg2rad(e)) * 10.0] for e in (-15.0, 0.0, 14.5, 15.0)])
+    assert scan_top_ring(xyz, ring_deg=1.0).tolist() == [False, False, True, True]
+    assert scan_top_ring(np.zeros((0, 3))).shape == (0,)
+
+
+def test_search_directions_pair_the_sideways_offsets_with_the_turn_that_keeps_the_median_point() -> None:
+    steps = np.array([0.1, 0.2, 0.3, 0.01, 0.02, 0.03])
+    directions = search_directions(steps, 10.0, np.ones(6, bool))
+    expected = np.diag(steps)
+    expected[4, 0], expected[3, 1] = -0.01, 0.02
+    np.testing.assert_array_equal(directions, expected)
+    point = np.array([[0.0, 0.0, 10.0]])  # a point at the median depth straight ahead does not move
+    for column in (0, 1):
+        moved_point = moved(np.eye(4), directions[:, column]) @ np.r_[point[0], 1.0]
+        uv, _ = CAMERA.project(moved_point[None, :3])
+        np.testing.assert_allclose(uv[0], [CAMERA.cx, CAMERA.cy], atol=0.02 * CAMERA.fx / 10.0)
+    free = np.array([True, True, True, False, True, True])  # roll held: y moves alone
+    assert search_directions(steps, 10.0, free)[3].tolist() == [0.0] * 6
+    assert not search_directions(steps, 10.0, free)[:, 3].any()
+
+
+def test_pattern_search_finds_a_quadratic_optimum_within_its_last_step_and_keeps_the_bounds() -> None:
+    target = np.array([0.05, -0.03, 0.0, 0.01, 0.0, -0.02])
+
+    def f(T: np.ndarray) -> float:
+        return -float(np.sum((correction_of(np.eye(4), T) - target) ** 2))
+
+    steps = np.full(6, 0.016)
+    free = np.ones(6, bool)
+    delta, best, evaluations = pattern_search(f, np.eye(4), np.zeros(6), np.diag(steps), np.full(6, 1.0), 4, 10_000)
+    assert np.all(np.abs(delta - target) <= 0.001 + 1e-9) and evaluations > 12
+    bounded, _, _ = pattern_search(f, np.eye(4), np.zeros(6), np.diag(steps) * free, np.full(6, 0.02), 4, 10_000)
+    assert np.all(np.abs(bounded) <= 0.02 + 1e-12) and bounded[0] == pytest.approx(0.02, abs=1e-3)
+    _, _, capped = pattern_search(f, np.eye(4), np.zeros(6), np.diag(steps), np.full(6, 1.0), 4, 7)
+    assert capped == 7
+
+
+# LiDAR frame x forward, y left, z up (REP 103) into the camera optical frame
+LIDAR_TO_CAMERA = np.array([[0.0, -1.0, 0.0, 0.0], [0.0, 0.0, -1.0, 0.0], [1.0, 0.0, 0.0, 0.0], [0.0, 0.0, 0.0, 1.0]])
+
+
+def _toy_drive():
+    """The rectangle scene of the edge-score tests as one frame, its cloud in a LiDAR frame (truth LIDAR_TO_CAMERA)."""
+    points, _ = rectangle_points(6.0)
+    return [rectangle_image()], [points @ LIDAR_TO_CAMERA[:3, :3]]
+
+
+def test_the_objective_is_highest_at_the_truth_and_a_turned_start_is_searched_back() -> None:
+    images, clouds = _toy_drive()
+    frames = edge_frames(images, clouds)
+    units = [Unit((0,))]
+    turned = moved(LIDAR_TO_CAMERA, np.array([0.0, 0.0, 0.0, 0.0, np.deg2rad(2.0), 0.0]))  # 10 px sideways
+    objective = SilhouetteObjective(frames, CAMERA, units, LIDAR_TO_CAMERA, 3.0, "both")
+    assert objective(LIDAR_TO_CAMERA) > 0.75  # silhouettes within a pixel of an edge
+    assert objective(turned) < objective(LIDAR_TO_CAMERA) - 0.2  # the sides leave their edges (the tops stay)
+    settings = RefineConfig(levels=(4.0, 2.0, 1.0), offset_levels=0)
+    free = np.array([False] * 3 + [True] * 3)
+    result = search(frames, CAMERA, units, turned, free, settings)
+    assert np.abs(np.rad2deg(correction_of(LIDAR_TO_CAMERA, result.T)[3:])).max() < 0.15
+    assert all(level.after >= level.before for level in result.levels) and result.evaluations > 0
+    assert np.allclose(correction_of(LIDAR_TO_CAMERA, result.T)[:3], 0.0)  # offsets not searched at offset_levels 0
+
+
+def test_refine_drive_and_its_held_out_verdict_on_image_halves_of_one_view() -> None:
+    images, clouds = _toy_drive()
+    turned = moved(LIDAR_TO_CAMERA, np.array([0.0, 0.0, 0.0, np.deg2rad(-1.0), np.deg2rad(1.5), 0.0]))
+    groups = np.zeros(1, np.int64)
+    kind, units = held_out_units(groups, CAMERA.width)
+    assert kind == "image halves" and [u.columns for u in units] == [(-np.inf, 160.0), (160.0, np.inf)]
+    settings = replace(CalibrateConfig(max_axis_std_deg=5.0, max_axis_std_cm=100.0),
+                       refine=RefineConfig(offset_levels=0))
+    refinement = refine_drive(edge_frames(images, clouds), CAMERA, units, turned, None, settings)
+    assert refinement.start == "initial" and len(refinement.folds) == 2
+    assert np.abs(np.rad2deg(correction_of(LIDAR_TO_CAMERA, refinement.T)[3:5])).max() < 0.4  # 2 px at f = 300 px
+    assert refinement.evaluations == (refinement.at_optimum.evaluations + refinement.full.evaluations
+                                      + sum(f.search.evaluations for f in refinement.folds)
+                                      + (0 if refinement.at_result is refinement.at_optimum
+                                         else refinement.at_result.evaluations))
+    gate = decide_held_out(drive_frames(images, clouds, CAMERA), CAMERA, groups, turned, refinement.T,
+                           [(f.test, f.T) for f in refinement.folds], 0.0, 0.0)
+    assert gate.validation["units"] == "image halves" and gate.validation["held_out_units"] == 2
+    assert gate.validation["held_out_gain"] > 0.1 and gate.choice == "refined" and gate.after > gate.before
+
+
+def test_refine_levels_must_be_positive() -> None:
+    with pytest.raises(ConfigError, match=r"calibrate.refine.levels: expected positive fall-off multiples, got \[2.0, "
+                                          r"-1.0\]"):
+        config_from_dict({"calibrate": {"refine": {"levels": [2, -1]}}})
+    with pytest.raises(ConfigError, match="calibrate.refine.silhouettes"):
+        config_from_dict({"calibrate": {"refine": {"silhouettes": "diagonal"}}})
