@@ -39,7 +39,12 @@ within ``gap_deg``, so the test adapts to any point density. A point is on a dep
   range; weight 1). Points within ``gap_deg`` of the left or right image border are not tested for this (their
   scan line goes on outside the image).
 
-Only vertical (and slanted) silhouettes are found this way, as in Levinson–Thrun; the tops of objects are not.
+This finds vertical (and slanted) silhouettes, as in Levinson–Thrun (``kind="sides"``, what the score gate uses).
+:func:`depth_edge_points` with ``kind="tops"`` runs the same test turned by 90 degrees, between rings along the image
+columns, for object tops and the skyline (used by :mod:`pipeline.calibrate.refine`): there the band across is the
+*nearest* point within it (the farthest would mark a jump beside every side silhouette), a point with a neighbour
+below and none above is a top against the sky, and nothing is lost below it (the ground ends a scan there), except
+on the scan's own top ring (:func:`scan_top_ring`), above which no beam exists.
 Only the *foreground* side of a jump is marked: the silhouette belongs to the nearer object, which both sensors see,
 while the background next to it may be hidden from the camera by the parallax between the sensors.
 

@@ -13,30 +13,39 @@ weighted mean of the image's edge map ``exp(-d / sigma)`` (``d``: pixels to the 
 :func:`~pipeline.calibrate.edge_score.image_edges`) at the silhouette points projected with it; a point that leaves
 the image scores 0, so running out of view never pays.
 
-Search (:func:`pattern_search`). A compass search in the correction ``delta = [tx, ty, tz, rx, ry, rz]`` of
-:func:`pipeline.calibrate.observability.moved` (camera frame; metres, radians): each free axis is tried at +-step in
-turn and a move is kept when it raises the objective; when no move does, the steps halve (``halvings`` times per
-level). Steps start at the level's fall-off: an angle of ``sigma / f`` radians, and the offset that moves the
-median silhouette point as far. The pyramid is over the fall-off, not the image size: ``levels`` multiples of the
-gate's fall-off (width / 160 px; 4x, 2x, 1x by default), wide first so that the basin is wide, narrow last so that the
-optimum is sharp. (Shrinking the image instead merges the grass of a trail into blurred blobs whose edges pulled the
-real RELLIS-3D frame the wrong way in a prototype.) Moves beyond ``max_translation_cm`` / ``max_rotation_deg`` from
-the start are not tried.
+Search (:func:`search`). A pyramid over the edge fall-off, not the image size: ``levels`` multiples of the gate's
+fall-off (width / 160 px; 4x, 2x, 1x by default: 48, 24, 12 px at 1920 wide), wide first so that the basin is wide,
+narrow last so that the optimum is sharp. (Shrinking the image instead merges the grass of a trail into blobs whose
+edges pulled the real RELLIS-3D frame the wrong way in a prototype.) The coarsest level first scores a grid of turns
+(:func:`grid_start`: about each free rotation axis, one fall-off apart, within ``max_rotation_deg``), because the
+truth's basin may lie beside the start; then each level runs a compass search (:func:`pattern_search`) in the
+correction ``delta = [tx, ty, tz, rx, ry, rz]`` of :func:`pipeline.calibrate.observability.moved` (camera frame;
+metres, radians): each free direction is tried at +-step in turn and a move is kept when it raises the objective;
+when none does, the steps halve (``halvings`` times per level). Steps start at the level's fall-off: an angle of
+``sigma / f`` radians, and the offset that moves the median silhouette point as far. The sideways and vertical
+offsets move together with the turn that keeps the median point in place (:func:`search_directions`: ``x`` with
+``-x / depth`` about ``y``, ``y`` with ``+y / depth`` about ``x``), so that an offset changes only the parallax
+between near and far points and does not compete with a turn for the same image shift. Offsets are searched only on
+the finest ``offset_levels`` levels (0 by default: the refinement turns only, see docs/calibrate.md for the
+measurement). Moves beyond ``max_translation_cm`` / ``max_rotation_deg`` from the start are not tried.
 
-Axes. An axis searches only when the drive constrains it: the curvature of the objective (Gaussian profile) at the
-start, :func:`pipeline.calibrate.observability.curvature_observability`, gives each axis's marginal standard
-deviation; an axis beyond ``calibrate.max_axis_std_cm`` / ``max_axis_std_deg`` keeps the **initial guess** (not the
-chain's proposal, which is reported beside it). One frame rarely constrains the offsets: an offset of 10 cm at 10 m
-moves the image as little as 0.6 deg does.
+Axes (:func:`refine_drive`). At the optimum of that search, the curvature of the objective (Gaussian profile),
+:func:`pipeline.calibrate.observability.curvature_observability`, with the noise of its changes over the frames
+(:func:`change_noise`) gives each axis's marginal standard deviation; an axis beyond ``calibrate.max_axis_std_cm`` /
+``max_axis_std_deg``, or one not searched, keeps the **initial guess** (not the chain's proposal, which is reported
+beside it), and the other axes are searched again from there. The curvature is judged at the optimum because far
+from it (a 3 deg guess is 150 px off at 1920 wide) the objective's curvature says nothing about the drive.
 
 Honest verdict (:func:`refine_drive`). The held-out units are those of the score gate
 (:func:`pipeline.calibrate.gate.held_out_units`: groups of near-identical frames, or the two image halves of a single
-view). For each fold the whole search runs again on the other units only, and its result is scored on the held-out
-ones with the gate's own score (:func:`pipeline.calibrate.edge_score.frame_scores`, silhouettes re-detected, as for
-any candidate); :func:`pipeline.calibrate.gate.decide_held_out` accepts the search on all units only when those
-held-out gains pass. The observability that frees the axes is measured once on all units (a fold does not redo it).
+view). For each fold the whole search runs again on the other units only, on the axes judged above, and its result
+is scored on the held-out ones with the gate's own score (:func:`pipeline.calibrate.edge_score.frame_scores`,
+silhouettes re-detected, as for any candidate); :func:`pipeline.calibrate.gate.decide_held_out` accepts the search
+on all units only when those held-out gains pass. The axes are judged once on all units (a fold does not judge them
+again): a small optimism of the verdict.
 
-Uncertainty: the marginal standard deviations of the curvature at the result, and the spread of the folds' results.
+Uncertainty (:meth:`Refinement.std`): per axis the larger of the curvature's marginal standard deviation at the
+result and the delete-a-fold jackknife of the folds' results.
 """
 
 from __future__ import annotations
@@ -306,11 +315,20 @@ class Refinement:
                 + sum(fold.search.evaluations for fold in self.folds))
 
     def fold_spread(self) -> np.ndarray:
-        """``(6,)`` standard deviation of the folds' corrections from the start (metres, radians; NaN below 2)."""
-        if len(self.folds) < 2:
+        """``(6,)`` the delete-a-fold jackknife standard error of the correction (metres, radians; NaN below 2
+        folds): ``sqrt((k - 1) / k * sum_i (c_i - mean c)^2)`` over the ``k`` folds' corrections ``c_i``."""
+        k = len(self.folds)
+        if k < 2:
             return np.full(6, np.nan)
         corrections = np.array([correction_of(self.T_start, fold.T) for fold in self.folds])
-        return corrections.std(axis=0, ddof=1)
+        return np.sqrt((k - 1) / k * ((corrections - corrections.mean(axis=0)) ** 2).sum(axis=0))
+
+    def std(self) -> np.ndarray:
+        """``(6,)`` the result's standard deviation per axis: the larger of the curvature's at the result and the
+        folds' jackknife (either alone covered too few true errors on synthetic drives); NaN on a held axis."""
+        spread = self.fold_spread()
+        std = np.where(np.isfinite(spread), np.maximum(self.at_result.std, spread), self.at_result.std)
+        return np.where(self.observed, std, np.nan)
 
 
 def searched_axes(settings: RefineConfig) -> np.ndarray:

@@ -120,8 +120,8 @@ def build_report(drive: Path, s: DriveSelection, chain: ModelChain | None, chain
     chain_held = chain.held_axes if chain is not None and refinement is None else []  # the refinement searches them
     held = chain_held + [axis for axis in unobserved if axis not in chain_held]
     T_result, used = gate.T, s.used_pairs()
-    if refinement is not None:  # the result's uncertainty: the curvature of the refinement's objective there
-        result_std = _stds(refinement.at_result.std)
+    if refinement is not None:  # the result's uncertainty: curvature and folds (Refinement.std)
+        result_std = _stds(refinement.std())
         spreads = (result_std["translation_cm"], result_std["rotation_deg"])
     elif estimate is not None:
         spreads = (estimate.spread_translation_cm, estimate.spread_rotation_deg)

@@ -78,6 +78,11 @@ def summary(rows: list[dict]) -> None:
               "(target >= 80 %)")
     worse = [int(i) for i, r in enumerate(rows) if (r["after"] > r["before"] + 1e-6).any()]
     print(f"drives farther from the truth than their initial guess on some axis: {worse} (target: none)")
+    turned = [int(i) for i, r in enumerate(rows) if (r["after"][3:] > r["before"][3:] + 1e-6).any()]
+    longer = [int(i) for i, r in enumerate(rows)
+              if np.linalg.norm(r["after"][:3]) > np.linalg.norm(r["before"][:3]) + 1e-6]
+    print(f"  ... on a rotation axis: {turned}; with a longer offset error: {longer} (an offset not searched changes "
+          "per axis only as the turn rotates its error vector)")
 
 
 def main() -> None:

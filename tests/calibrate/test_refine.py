@@ -137,3 +137,22 @@ def test_refine_levels_must_be_positive() -> None:
         config_from_dict({"calibrate": {"refine": {"levels": [2, -1]}}})
     with pytest.raises(ConfigError, match="calibrate.refine.silhouettes"):
         config_from_dict({"calibrate": {"refine": {"silhouettes": "diagonal"}}})
+
+
+def test_the_result_std_is_the_larger_of_curvature_and_the_folds_jackknife() -> None:
+    from pipeline.calibrate.observability import Observability
+    from pipeline.calibrate.refine import Fold, Refinement, Search
+
+    offsets = [0.01, 0.03, 0.02, 0.02]  # x of four folds: jackknife sqrt(3/4 * 0.0002) = 0.01225
+    folds = [Fold([k], Search(moved(np.eye(4), np.array([x, 0, 0, 0, 0, 0.001 * k])), [])) for k, x in
+             enumerate(offsets)]
+    curvature = Observability(np.array([0.001, 0.5, 0.5, 0.01, 0.01, 0.0001]), np.zeros((6, 6)), 0.01, 73)
+    observed = np.array([True, False, True, True, True, True])
+    refinement = Refinement(np.eye(4), np.eye(4), "initial", observed, curvature, curvature, Search(np.eye(4), []),
+                            folds, 1.0, {"y": "not constrained"})
+    spread = refinement.fold_spread()
+    assert spread[0] == pytest.approx(np.sqrt(0.75 * 0.0002), rel=1e-6) and spread[1] == pytest.approx(0.0, abs=1e-12)
+    assert spread[5] == pytest.approx(np.sqrt(0.75 * 5e-6), rel=1e-4)  # yaw 0, 1, 2, 3 mrad
+    std = refinement.std()
+    assert std[0] == pytest.approx(spread[0]) and np.isnan(std[1]) and std[2] == 0.5 and std[3] == 0.01
+    assert std[5] == pytest.approx(spread[5])
