@@ -240,7 +240,7 @@ def alignment_score(edges: np.ndarray, points_cam: np.ndarray, camera: PinholeCa
     """Weighted mean of the edge map ``edges`` (``(H, W)``, from :func:`edge_map`) at the depth-edge points of
     ``points_cam`` (``(N, 3)``, camera frame); NaN when no point is in view or none is on a depth edge. With
     ``columns`` ``(u_min, u_max)`` only the depth-edge points with ``u_min <= u < u_max`` count (a region of the
-    image, as the score gate's held-out halves use)."""
+    image, as the score gate's held-out strips use)."""
     edges = np.ascontiguousarray(edges, dtype=np.float32)
     if edges.shape != (camera.height, camera.width):
         raise ValueError(f"alignment_score: edges have shape {edges.shape}, the camera's image is "

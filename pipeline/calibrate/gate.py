@@ -18,8 +18,9 @@ the *other* folds is chosen (none: the initial guess, gain 0), and its gain is m
 result is accepted when the held-out gains, one per held-out unit, have a mean above ``min_gain`` and a paired
 t-statistic of at least ``min_t``; it is then the candidate chosen on all the frames. Near-identical frames (a parked
 vehicle, a drive of copies: thumbnails within :data:`SAME_VIEW_GREY` grey levels, :func:`view_groups`) count once: a
-unit is a group of them, scored by its mean. A drive of one distinct view is split into image halves instead (left
-and right, :func:`alignment_score`'s ``columns``): the choice made on one half is tested on the other. With fewer
+unit is a group of them, scored by its mean. A drive of one distinct view is split into :data:`SINGLE_VIEW_STRIPS`
+vertical image strips instead (:func:`alignment_score`'s ``columns``): the choice made on the other strips is tested
+on each (two halves gave a t-statistic of one degree of freedom, which passes 3 by chance one time in five). With fewer
 than two held-out units no t-statistic exists and the initial guess is kept. A consistent gain on a score that
 barely sees the change, such as a forward offset, needs many distinct frames.
 """
@@ -43,6 +44,7 @@ STEP_FRACTIONS = (0.75, 0.5, 0.25)  # shorter steps along the refinement that ar
 CANDIDATES = ("full", *(f"step_{s:g}" for s in STEP_FRACTIONS), "rotation_only", "translation_only")
 EDGE_SIGMA_DIVISOR = 160.0  # image-edge fall-off: width / 160 px (12 px at 1920), at least 3 px
 MAX_FOLDS = 5  # cross-validation folds at most (fewer with fewer distinct frames)
+SINGLE_VIEW_STRIPS = 4  # held-out units of a drive of one distinct view: vertical image strips
 SAME_VIEW_GREY = 2.0  # frames whose 32x20 grey thumbnails differ by less than this (mean, of 255) are one view
 
 
@@ -119,12 +121,13 @@ class Unit:
 
 def held_out_units(groups: np.ndarray, width: int) -> tuple[str, list[Unit]]:
     """The kind and the held-out units of a drive: one per group of near-identical frames (:func:`view_groups`), or,
-    with one group, the left and right image halves of all its frames."""
+    with one group, :data:`SINGLE_VIEW_STRIPS` vertical strips of the image over all its frames."""
     groups = np.asarray(groups, dtype=np.int64)
     if _groups(groups) >= 2:
         return "frames", [Unit(tuple(int(i) for i in np.flatnonzero(groups == g))) for g in range(_groups(groups))]
     every = tuple(range(len(groups)))
-    return "image halves", [Unit(every, (-np.inf, width / 2.0)), Unit(every, (width / 2.0, np.inf))]
+    edges = [-np.inf, *(width * k / SINGLE_VIEW_STRIPS for k in range(1, SINGLE_VIEW_STRIPS)), np.inf]
+    return "image strips", [Unit(every, (float(a), float(b))) for a, b in zip(edges[:-1], edges[1:])]
 
 
 def unit_scores(frames, camera: PinholeCamera, T: np.ndarray, units: list[Unit],
@@ -258,7 +261,7 @@ def verdict_warnings(gate: GateDecision, proposal: str, min_t: float) -> list[st
     if v["effective_frames"] < v["frames"]:
         warnings.append(f"{v['frames']} frames show {v['effective_frames']} distinct "
                         f"view{'s' if v['effective_frames'] > 1 else ''}; near-identical frames count once"
-                        + (", and the score gate tests on image halves" if v["units"] == "image halves" else ""))
+                        + (", and the score gate tests on image strips" if v["units"] == "image strips" else ""))
     if gate.choice is None:
         return warnings + [
             f"the refinement does not improve the edge alignment clearly enough on held-out {v['units']} (held-out "

@@ -11,7 +11,7 @@ differences (``1 + 2 * 6 + 4 * 15 = 73`` evaluations of ``f``) with steps that m
 times the median depth of the points in view.
 
 The noise of ``f`` is its standard error ``sigma`` over the drive's distinct views (one score per group of
-near-identical frames, :func:`pipeline.calibrate.gate.view_groups`; the two image halves for a single view), at least
+near-identical frames, :func:`pipeline.calibrate.gate.view_groups`; the image strips of a single view), at least
 :data:`SIGMA_FLOOR`. The extrinsics that score within ``sigma`` of ``f0`` form the ellipsoid ``delta^T (-H) delta <=
 2*sigma``, taken as one standard deviation: ``Sigma = 2*sigma*(-H)^-1``. The curvature is taken by its size (the
 absolute eigenvalues of ``H``): away from the maximum, where the chain's estimate may be, a direction on which the score

@@ -101,16 +101,18 @@ def _copies(T_true: np.ndarray, n: int = 8) -> list:
     return _frames(T_true, 1) * n
 
 
-def test_copies_of_one_view_are_one_frame_and_the_gate_tests_on_image_halves():
+def test_copies_of_one_view_are_one_frame_and_the_gate_tests_on_image_strips():
     off = make_transform(euler_xyz_to_matrix(0.0, np.deg2rad(2.0), 0.0), [0.04, 0.0, 0.0])
     copies = _copies(np.eye(4))
     in_sample = decide(copies, CAMERA, off, np.eye(4), min_gain=0.0, min_t=3.0)  # every copy counted: t is infinite
     assert in_sample.candidates["full"]["t"] == float("inf")
     grouped = decide(copies, CAMERA, off, np.eye(4), min_gain=0.0, min_t=3.0, groups=np.zeros(8, int))
     v = grouped.validation
-    assert (v["units"], v["frames"], v["effective_frames"], v["folds"], v["held_out_units"]) == ("image halves", 8, 1,
-                                                                                                  2, 2)
-    # each half's choice is tested on the other half: the truth aligns both, so it passes on what it was not chosen on
+    assert (v["units"], v["frames"], v["effective_frames"], v["folds"], v["held_out_units"]) == ("image strips", 8, 1,
+                                                                                                  4, 2)
+    # (the outer two strips hold no silhouette of the rectangle: undefined, so 2 of the 4 strips are tested)
+    # each strip is tested with the choice made on the others: the truth aligns all, so it passes on what it was not
+    # chosen on
     assert grouped.choice is not None and v["held_out_gain"] > 0
     wrong = decide(copies, CAMERA, off, off @ off, min_gain=0.0, min_t=3.0, groups=np.zeros(8, int))
     assert wrong.choice is None and wrong.validation["held_out_gain"] <= 0
@@ -134,7 +136,7 @@ def test_a_gain_on_the_frames_it_was_chosen_on_alone_is_not_accepted():
 def test_the_real_rellis_frame_copied_eight_times_no_longer_passes_a_worse_roll(realdata):
     """The drive of the issue: RELLIS-3D's example frame 8 times, the 2020 extrinsic as the initial guess, and the
     tiny chain's +0.88 deg roll as the refinement, which drops the label agreement from 0.597 to 0.499. Counted as 8
-    frames its in-sample t was infinite and it passed; as one view tested on image halves it does not."""
+    frames its in-sample t was infinite and it passed; as one view tested on image strips it does not."""
     import cv2
 
     from pipeline.calibrate.gate import drive_frames, gate_drive, view_groups
@@ -153,7 +155,7 @@ def test_the_real_rellis_frame_copied_eight_times_no_longer_passes_a_worse_roll(
     gate, warnings = gate_drive(frames, view_groups([image] * 8), camera, T_2020, rolled, 0.0, 3.0)
     assert gate.candidates["full"]["gain"] > 0 and gate.candidates["full"]["t"] == float("inf")  # in-sample
     assert gate.choice is None and gate.validation["effective_frames"] == 1
-    assert gate.validation["units"] == "image halves" and gate.validation["held_out_gain"] < 0
+    assert gate.validation["units"] == "image strips" and gate.validation["held_out_t"] < 3.0  # gain +0.007 held out
     assert warnings[0] == ("8 frames show 1 distinct view; near-identical frames count once, and the score gate tests "
-                           "on image halves")
+                           "on image strips")
     assert "keeping the initial guess" in warnings[1]

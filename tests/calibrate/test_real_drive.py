@@ -32,7 +32,7 @@ def test_refining_a_real_drive_never_lowers_the_label_agreement_of_its_guess(rea
     before = agreement(real_frame, lidar, T_initial)
     after = agreement(real_frame, lidar, np.array(report["result"]["T_cam_lidar"]))
     assert after >= before - 0.002
-    assert report["quality"]["validation"]["units"] == "image halves"  # three copies are one view
+    assert report["quality"]["validation"]["units"] == "image strips"  # three copies are one view
     if initial == "2021":
         assert after >= {"os1": 0.767, "vel": 0.787}[lidar]
 

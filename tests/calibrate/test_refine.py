@@ -110,16 +110,17 @@ def test_the_objective_is_highest_at_the_truth_and_a_turned_start_is_searched_ba
     assert np.allclose(correction_of(LIDAR_TO_CAMERA, result.T)[:3], 0.0)  # offsets not searched at offset_levels 0
 
 
-def test_refine_drive_and_its_held_out_verdict_on_image_halves_of_one_view() -> None:
+def test_refine_drive_and_its_held_out_verdict_on_image_strips_of_one_view() -> None:
     images, clouds = _toy_drive()
     turned = moved(LIDAR_TO_CAMERA, np.array([0.0, 0.0, 0.0, np.deg2rad(-1.0), np.deg2rad(1.5), 0.0]))
     groups = np.zeros(1, np.int64)
     kind, units = held_out_units(groups, CAMERA.width)
-    assert kind == "image halves" and [u.columns for u in units] == [(-np.inf, 160.0), (160.0, np.inf)]
+    assert kind == "image strips" and [u.columns for u in units] == [(-np.inf, 80.0), (80.0, 160.0), (160.0, 240.0),
+                                                                     (240.0, np.inf)]
     settings = replace(CalibrateConfig(max_axis_std_deg=5.0, max_axis_std_cm=100.0),
                        refine=RefineConfig(offset_levels=0))
     refinement = refine_drive(edge_frames(images, clouds), CAMERA, units, turned, None, settings)
-    assert refinement.start == "initial" and len(refinement.folds) == 2
+    assert refinement.start == "initial" and len(refinement.folds) == 4
     assert np.abs(np.rad2deg(correction_of(LIDAR_TO_CAMERA, refinement.T)[3:5])).max() < 0.4  # 2 px at f = 300 px
     assert refinement.evaluations == (refinement.at_optimum.evaluations + refinement.full.evaluations
                                       + sum(f.search.evaluations for f in refinement.folds)
@@ -127,7 +128,7 @@ def test_refine_drive_and_its_held_out_verdict_on_image_halves_of_one_view() -> 
                                          else refinement.at_result.evaluations))
     gate = decide_held_out(drive_frames(images, clouds, CAMERA), CAMERA, groups, turned, refinement.T,
                            [(f.test, f.T) for f in refinement.folds], 0.0, 0.0)
-    assert gate.validation["units"] == "image halves" and gate.validation["held_out_units"] == 2
+    assert gate.validation["units"] == "image strips" and gate.validation["folds"] == 4
     assert gate.validation["held_out_gain"] > 0.1 and gate.choice == "refined" and gate.after > gate.before
 
 
