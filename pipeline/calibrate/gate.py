@@ -18,9 +18,10 @@ the *other* folds is chosen (none: the initial guess, gain 0), and its gain is m
 result is accepted when the held-out gains, one per held-out unit, have a mean above ``min_gain`` and a paired
 t-statistic of at least ``min_t``; it is then the candidate chosen on all the frames. Near-identical frames (a parked
 vehicle, a drive of copies: thumbnails within :data:`SAME_VIEW_GREY` grey levels, :func:`view_groups`) count once: a
-unit is a group of them, scored by its mean. A drive of one distinct view is split into :data:`SINGLE_VIEW_STRIPS`
-vertical image strips instead (:func:`alignment_score`'s ``columns``): the choice made on the other strips is tested
-on each (two halves gave a t-statistic of one degree of freedom, which passes 3 by chance one time in five). With fewer
+unit is a group of them, scored by its mean. A drive of fewer than :data:`SINGLE_VIEW_STRIPS` distinct views is
+split into that many vertical image strips per view instead (:func:`alignment_score`'s ``columns``): the choice made
+on the other strips is tested on each (two units give a t-statistic of one degree of freedom, which passes 3 by
+chance one time in five). With fewer
 than two held-out units no t-statistic exists and the initial guess is kept. A consistent gain on a score that
 barely sees the change, such as a forward offset, needs many distinct frames.
 """
@@ -121,13 +122,14 @@ class Unit:
 
 def held_out_units(groups: np.ndarray, width: int) -> tuple[str, list[Unit]]:
     """The kind and the held-out units of a drive: one per group of near-identical frames (:func:`view_groups`), or,
-    with one group, :data:`SINGLE_VIEW_STRIPS` vertical strips of the image over all its frames."""
+    with fewer than :data:`SINGLE_VIEW_STRIPS` groups, :data:`SINGLE_VIEW_STRIPS` vertical image strips of each
+    group's frames."""
     groups = np.asarray(groups, dtype=np.int64)
-    if _groups(groups) >= 2:
-        return "frames", [Unit(tuple(int(i) for i in np.flatnonzero(groups == g))) for g in range(_groups(groups))]
-    every = tuple(range(len(groups)))
+    views = [tuple(int(i) for i in np.flatnonzero(groups == g)) for g in range(_groups(groups))]
+    if len(views) >= SINGLE_VIEW_STRIPS:
+        return "frames", [Unit(view) for view in views]
     edges = [-np.inf, *(width * k / SINGLE_VIEW_STRIPS for k in range(1, SINGLE_VIEW_STRIPS)), np.inf]
-    return "image strips", [Unit(every, (float(a), float(b))) for a, b in zip(edges[:-1], edges[1:])]
+    return "image strips", [Unit(view, (float(a), float(b))) for view in views for a, b in zip(edges[:-1], edges[1:])]
 
 
 def unit_scores(frames, camera: PinholeCamera, T: np.ndarray, units: list[Unit],
@@ -258,9 +260,10 @@ def gate_drive(frames: list[tuple[np.ndarray, np.ndarray]], groups: np.ndarray, 
 def verdict_warnings(gate: GateDecision, proposal: str, min_t: float) -> list[str]:
     """The warnings a verdict deserves: near-identical frames, and a proposal (candidate ``proposal``) not kept."""
     v, warnings = gate.validation, []
-    if v["effective_frames"] < v["frames"]:
+    if v["units"] == "image strips" or v["effective_frames"] < v["frames"]:
         warnings.append(f"{v['frames']} frames show {v['effective_frames']} distinct "
-                        f"view{'s' if v['effective_frames'] > 1 else ''}; near-identical frames count once"
+                        f"view{'s' if v['effective_frames'] > 1 else ''}"
+                        + ("; near-identical frames count once" if v["effective_frames"] < v["frames"] else "")
                         + (", and the score gate tests on image strips" if v["units"] == "image strips" else ""))
     if gate.choice is None:
         return warnings + [
