@@ -273,8 +273,8 @@ class CalibrateConfig:
     min_axis_gain: float = _field(0.1, FRACTION,
         help="a model moves an axis only if its validation error there is this fraction below no correction")
     hold_unobserved: bool = _field(False,
-        help="measure which axes the drive constrains (73 scorings) and keep the initial guess on the others "
-             "(max_axis_std_*)")
+        help="with refine off: measure which axes the drive constrains (73 scorings) and keep the initial guess on "
+             "the others (max_axis_std_*); the refinement always does")
     max_axis_std_cm: float = _field(5.0, POSITIVE,
         help="an offset whose standard deviation from the drive's score curvature exceeds this keeps the initial "
              "guess, cm")
