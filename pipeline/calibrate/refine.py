@@ -37,11 +37,11 @@ beside it), and the other axes are searched again from there. The curvature is j
 from it (a 3 deg guess is 150 px off at 1920 wide) the objective's curvature says nothing about the drive.
 
 Honest verdict (:func:`refine_drive`). The held-out units are those of the score gate
-(:func:`pipeline.calibrate.gate.held_out_units`: groups of near-identical frames, or the vertical image strips of a
-single view). For each fold the whole search runs again on the other units only, on the axes judged above, and its result
-is scored on the held-out ones with the gate's own score (:func:`pipeline.calibrate.edge_score.frame_scores`,
-silhouettes re-detected, as for any candidate); :func:`pipeline.calibrate.gate.decide_held_out` accepts the search
-on all units only when those held-out gains pass. The axes are judged once on all units (a fold does not judge them
+(:func:`pipeline.calibrate.gate.held_out_units`: groups of near-identical frames, or vertical image strips of each
+view when there are fewer than 4). For each fold the whole search runs again on the other units only, on the axes
+judged above, and its result is scored on the held-out ones with the gate's own score
+(:func:`pipeline.calibrate.edge_score.frame_scores`, silhouettes re-detected, as for any candidate);
+:func:`pipeline.calibrate.gate.decide_held_out` accepts the search on all units only when those held-out gains pass. The axes are judged once on all units (a fold does not judge them
 again): a small optimism of the verdict.
 
 Uncertainty (:meth:`Refinement.std`): per axis the larger of the curvature's marginal standard deviation at the

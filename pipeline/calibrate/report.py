@@ -21,7 +21,7 @@ from pipeline.calibrate.chain import ModelChain
 from pipeline.calibrate.estimate import ChainEstimate
 from pipeline.calibrate.gate import GateDecision
 from pipeline.calibrate.observability import Observability
-from pipeline.calibrate.refine import Refinement
+from pipeline.calibrate.refine import Refinement, Search
 from pipeline.calibrate.selection import DriveSelection
 from pipeline.core.geometry import (
     describe_transform,
@@ -87,6 +87,11 @@ def _stds(values: np.ndarray) -> dict:
             "rotation_deg": [_finite(float(np.rad2deg(v))) for v in values[3:]]}
 
 
+def _levels(search: Search) -> list[dict]:
+    return [{"sigma_px": round(level.sigma_px, 3), "objective_before": _finite(level.before),
+             "objective_after": _finite(level.after), "evaluations": level.evaluations} for level in search.levels]
+
+
 def refinement_section(r: Refinement | None) -> dict | None:
     """The report's ``refinement``: where it started, the axes searched, its levels, folds and evaluations, and the
     uncertainty of its result (null when the refinement is off)."""
@@ -96,10 +101,8 @@ def refinement_section(r: Refinement | None) -> dict | None:
         "start": r.start,
         "searched_axes": [axis for axis, on in zip(AXES, r.observed) if on],
         "held_axes": r.held,
-        "levels": [{"sigma_px": round(level.sigma_px, 3), "objective_before": _finite(level.before),
-                    "objective_after": _finite(level.after), "evaluations": level.evaluations}
-                   for level in r.full.levels],
-        "folds": [{"held_out_units": fold.test, "evaluations": fold.search.evaluations,
+        "levels": _levels(r.full),
+        "folds": [{"held_out_units": fold.test, "levels": _levels(fold.search), "evaluations": fold.search.evaluations,
                    "correction": correction_section(r.T_start, fold.T)} for fold in r.folds],
         "evaluations": r.evaluations,
         "observability": {**_stds(r.at_optimum.std), "score_noise": _finite(r.at_optimum.sigma)},

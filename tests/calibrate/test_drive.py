@@ -335,6 +335,7 @@ def test_the_refinement_reports_its_search_and_keeps_the_offsets_of_the_initial_
     assert [level["sigma_px"] for level in r["levels"][:3]] == [12.0, 6.0, 3.0]  # 4, 2, 1 x max(3, 192 / 160)
     assert all(level["objective_after"] >= level["objective_before"] for level in r["levels"])
     assert len(r["folds"]) == 5 and r["evaluations"] > sum(level["evaluations"] for level in r["levels"])
+    assert all(sum(level["evaluations"] for level in fold["levels"]) == fold["evaluations"] for fold in r["folds"])
     assert set(q["candidates"]) == {"refined"} and q["validation"]["fold_choices"] is None
     np.testing.assert_allclose(report["correction"]["translation_cm"], 0.0, atol=1e-9)
     assert report["result"]["refined"] == ("refined" if q["accepted"] else None)
