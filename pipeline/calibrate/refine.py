@@ -41,8 +41,8 @@ Honest verdict (:func:`refine_drive`). The held-out units are those of the score
 view when there are fewer than 4). For each fold the whole search runs again on the other units only, on the axes
 judged above, and its result is scored on the held-out ones with the gate's own score
 (:func:`pipeline.calibrate.edge_score.frame_scores`, silhouettes re-detected, as for any candidate);
-:func:`pipeline.calibrate.gate.decide_held_out` accepts the search on all units only when those held-out gains pass. The axes are judged once on all units (a fold does not judge them
-again): a small optimism of the verdict.
+:func:`pipeline.calibrate.gate.decide_held_out` accepts the search on all units only when those held-out gains pass.
+The axes are judged once on all units (a fold does not judge them again): a small optimism of the verdict.
 
 Uncertainty (:meth:`Refinement.std`): per axis the larger of the curvature's marginal standard deviation at the
 result and the delete-a-fold jackknife of the folds' results.
