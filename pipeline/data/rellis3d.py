@@ -19,7 +19,9 @@ Where a sequence has no PLY names, images and scans are paired by index, with a 
 the two counters happen to agree.
 
 Splits: the official lists name Ouster scans (``<seq>/os1_cloud_node_kitti_bin/NNNNNN.bin ...``); a frame belongs to
-the split that lists its scan index, and frames no list names are left out. Without the list files, whole sequences
+the split that lists its scan index, and frames no list names are left out. A line is checked against the chosen
+LiDAR's scan of its index (a tree with the Velodyne scans alone, as ``synth --lidar vel`` writes, uses the same
+lists). Without the list files, whole sequences
 are assigned to train/val/test by a seeded shuffle (70/15/15, at least one sequence for val and test where there are
 three or more; with fewer, contiguous blocks of each sequence's frames), and a warning says so.
 """
@@ -95,7 +97,8 @@ def _pair(images: dict[int, tuple[Path, int]], scans: dict[int, Path], scan_stam
     return sorted((image, scan) for scan, (_, image) in best.items())
 
 
-def _official_splits(root: Path, on_problem: Callable[[str], None]) -> dict[tuple[str, int], str] | None:
+def _official_splits(root: Path, lidar: str,
+                     on_problem: Callable[[str], None]) -> dict[tuple[str, int], str] | None:
     lists = {split: root / f"pt_{split}.lst" for split in SPLITS}
     if not any(p.is_file() for p in lists.values()):
         return None
@@ -108,8 +111,9 @@ def _official_splits(root: Path, on_problem: Callable[[str], None]) -> dict[tupl
             parts = Path(scan_path).parts
             if len(parts) != 3 or not parts[2].endswith(".bin"):
                 raise rf.FormatError(path, f"line {scan_path!r}: expected <seq>/<lidar folder>/NNNNNN.bin")
-            if not (root / scan_path).is_file():
-                on_problem(f"{path}: names {scan_path}, which does not exist")
+            scan = root / parts[0] / SCAN_DIRS[lidar] / parts[2]  # the chosen LiDAR's scan of the listed index
+            if not scan.is_file():
+                on_problem(f"{path}: names {scan_path}, whose {lidar} scan {scan.relative_to(root)} does not exist")
                 continue
             membership[(parts[0], int(Path(parts[2]).stem))] = split
     return membership
@@ -203,7 +207,7 @@ def index_rellis3d(
         pairs[seq_dir.name] = seq_pairs
         files[seq_dir.name] = (images, scans, scan_stamps)
 
-    membership = _official_splits(root, problem)
+    membership = _official_splits(root, lidar, problem)
     if membership is None:
         membership, index.split_source = _fallback_splits([s.name for s in index.sequences], pairs, split_seed)
         index.warnings.append(f"no pt_*.lst split lists under {root}; split {index.split_source}")

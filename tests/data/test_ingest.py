@@ -310,7 +310,8 @@ def _first_seq(tree: Path) -> Path:
             lambda seq: (seq.parent / "pt_val.lst").write_text(
                 "00000/os1_cloud_node_kitti_bin/999999.bin 00000/x/999999.label\n"
             ),
-            r"pt_val\.lst: names 00000/os1_cloud_node_kitti_bin/999999\.bin, which does not exist",
+            r"pt_val\.lst: names 00000/os1_cloud_node_kitti_bin/999999\.bin, whose vel scan "
+            r"00000/vel_cloud_node_kitti_bin/999999\.bin does not exist",
         ),
     ],
 )
@@ -321,6 +322,23 @@ def test_bad_dataset_files_name_the_file(synthetic: Path, tmp_path: Path, breaka
         index_rellis3d(tree, "vel", rf.RELLIS_DISTORTION)
     skipped = index_rellis3d(tree, "vel", rf.RELLIS_DISTORTION, skip_errors=True)
     assert len(skipped.skipped) == 1 and skipped.frames
+
+
+def test_a_tree_with_the_velodyne_scans_alone_uses_the_official_lists(synthetic: Path, tmp_path: Path) -> None:
+    """As ``synth --lidar vel`` writes it, or a user who downloaded one LiDAR: the lists name Ouster scans, which are
+    not there; the Velodyne scans of the same indices are."""
+    tree = _copy_tree(synthetic, tmp_path / "tree")
+    removed = list(tree.glob("Rellis-3D/*/os1_cloud_node_kitti_bin"))
+    for folder in removed:
+        shutil.rmtree(folder)
+    assert len(removed) == 3
+    with_both = index_rellis3d(synthetic, "vel", rf.RELLIS_DISTORTION)
+    alone = index_rellis3d(tree, "vel", rf.RELLIS_DISTORTION)
+    assert alone.split_source == "official lists" and not alone.warnings
+    assert [(f.sequence, f.scan_path.name, f.splits) for f in alone.frames] == [
+        (f.sequence, f.scan_path.name, f.splits) for f in with_both.frames]
+    with pytest.raises(InputError, match=r"os1_cloud_node_kitti_bin: no scans"):
+        index_rellis3d(tree, "os1", rf.RELLIS_DISTORTION)
 
 
 def test_empty_root_and_missing_sequences_are_clear_errors(tmp_path: Path, synthetic: Path) -> None:
