@@ -22,7 +22,7 @@ from pipeline.workflow.runner import StageRun, StageSpec
 from stages.ingest import STORE
 from stages.train import stage_name
 
-VERSION = 2  # 2: metrics.json names the widest range (the chain's perturbations)
+VERSION = 3  # 2: metrics.json names the widest range (the chain's perturbations); 3: evaluate.min_points honoured
 
 
 def run(stage: StageRun) -> dict:
@@ -31,7 +31,7 @@ def run(stage: StageRun) -> dict:
               for s in config.stages]
     metrics = evaluate_models(NetworkInputs(stage.upstream["precompute"] / INPUTS),
                               store.open_store(stage.upstream["ingest"] / STORE), config.stages, models,
-                              config.precompute, config.evaluate.batch_size)
+                              config.precompute, config.evaluate.batch_size, config.evaluate.min_points)
     (stage.out_dir / "metrics.json").write_text(json.dumps(metrics, indent=1))
     (stage.out_dir / "table.md").write_text(render_tables(metrics))
     final, baseline = metrics["chain"][f"after_{config.stages[-1].name}"], metrics["chain"]["baseline"]

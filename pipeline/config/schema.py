@@ -231,7 +231,8 @@ class TrainConfig:
 @dataclass(frozen=True)
 class EvaluateConfig:
     batch_size: int = _field(16, POSITIVE, help="frames per forward pass")
-    min_points: int = _field(10, NON_NEGATIVE, help="skip frames with fewer projected points (LCCNet: 10)")
+    min_points: int = _field(10, NON_NEGATIVE,
+        help="leave out test frames whose perturbed cloud puts fewer points into the image (LCCNet: 10)")
 
 
 @dataclass(frozen=True)

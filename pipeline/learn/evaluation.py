@@ -10,6 +10,10 @@ RMSE), their averages over the three axes as the paper prints them, and success 
 no-correction baseline (``E = H``) of the same perturbations. (LCCNet's printout indexes frames where it means axes;
 here the statistics are computed over the stacked ``(n, 3)`` arrays.)
 
+Frames whose perturbed cloud (``H @ p``) puts fewer than ``evaluate.min_points`` points into the native image are
+left out of a table, as LCCNet skips them (:func:`points_in_view`; for the chain, by the widest range's perturbation);
+``skipped_min_points`` counts them per table.
+
 Chaining re-projects the cloud after each stage's correction (``p <- C_k @ p``) and renders a new depth image for the
 next stage, as LCCNet's multi-range evaluation does; the RGB image is unchanged.
 """
@@ -111,10 +115,22 @@ def chain(models: list[LCCNet], rgb: torch.Tensor, clouds: list[np.ndarray], H: 
     return results
 
 
+def points_in_view(clouds: list[np.ndarray], H: np.ndarray, cameras: list) -> np.ndarray:
+    """``(n,)`` int: how many points of each camera-frame cloud ``clouds[i]`` (``(m, 3)``) land in the image of
+    ``cameras[i]`` once perturbed by ``H[i]`` (``p_mis = H @ p``; in view as :func:`pipeline.core.depth.depth_image`
+    has it)."""
+    counts = []
+    for cloud, T, camera in zip(clouds, H, cameras):
+        uv, z = camera.project((T[:3, :3] @ np.asarray(cloud, dtype=np.float64).T).T + T[:3, 3])
+        counts.append(int(camera.in_view_mask(uv + 0.5, z).sum()))
+    return np.array(counts, dtype=np.int64)
+
+
 def evaluate_models(inputs: NetworkInputs, source: zarr.Group, stages: list[StageRange], models: list[LCCNet],
-                    settings: PrecomputeConfig, batch_size: int) -> dict:
+                    settings: PrecomputeConfig, batch_size: int, min_points: int = 0) -> dict:
     """``metrics.json`` of the evaluate stage: each model on its own range's test perturbations (``single``) and the
-    chain of all of them from the widest range's (``chain``: the residual after each), beside no correction.
+    chain of all of them from the widest range's (``chain``: the residual after each), beside no correction; frames
+    with fewer than ``min_points`` perturbed points in view are left out (module docstring).
 
     ``stages`` and ``models`` are in chain order (widest first); ``source`` is the ingest store (native cameras) and
     ``settings`` the precompute section (network input size, interpolation, depth range)."""
@@ -122,15 +138,24 @@ def evaluate_models(inputs: NetworkInputs, source: zarr.Group, stages: list[Stag
     rgb = inputs.rgb(rows)
     clouds = inputs.clouds(rows)
     cameras = [pc.frame_camera(source, int(frame)) for frame in inputs.frames(rows)]
-    metrics: dict = {"frames": int(len(rows)), "widest": stages[0].name, "single": {}, "chain": {}}
+    metrics: dict = {"frames": int(len(rows)), "widest": stages[0].name, "min_points": min_points,
+                     "skipped_min_points": {}, "single": {}, "chain": {}}
     for stage, model in zip(stages, models):
         H = inputs.perturbation_matrices(stage.name, "test")
-        C = corrections(model, rgb, inputs.depth(stage.name, "test"), batch_size)
-        metrics["single"][stage.name] = {"baseline": summarise(residual_errors(H)),
-                                         "model": summarise(residual_errors(np.einsum("nij,njk->nik", C, H)))}
+        keep = points_in_view(clouds, H, cameras) >= min_points
+        metrics["skipped_min_points"][stage.name] = int((~keep).sum())
+        rows_kept = torch.from_numpy(keep)
+        C = corrections(model, rgb[rows_kept], inputs.depth(stage.name, "test")[rows_kept], batch_size)
+        metrics["single"][stage.name] = {"baseline": summarise(residual_errors(H[keep])),
+                                         "model": summarise(residual_errors(np.einsum("nij,njk->nik", C, H[keep])))}
     H = inputs.perturbation_matrices(stages[0].name, "test")
-    residuals = chain(models, rgb, clouds, H, cameras, (settings.input_height, settings.input_width),
-                      settings.interpolation, settings.max_depth_m, batch_size)
+    keep = points_in_view(clouds, H, cameras) >= min_points
+    metrics["skipped_min_points"]["chain"] = int((~keep).sum())
+    kept = np.flatnonzero(keep)
+    H = H[keep]
+    residuals = chain(models, rgb[torch.from_numpy(keep)], [clouds[i] for i in kept], H, [cameras[i] for i in kept],
+                      (settings.input_height, settings.input_width), settings.interpolation, settings.max_depth_m,
+                      batch_size)
     metrics["chain"]["baseline"] = summarise(residual_errors(H))
     for stage, E in zip(stages, residuals):
         metrics["chain"][f"after_{stage.name}"] = summarise(residual_errors(E))

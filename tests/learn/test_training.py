@@ -130,6 +130,14 @@ def test_killed_training_resumes_from_its_last_checkpoint(tmp_path: Path) -> Non
     assert "| after s1 |" in out and "| s1 no correction |" in out
     table = (next((tmp_path / "work" / "evaluate").glob("*/table.md"))).read_text()
     assert "| after s1 |" in table and "| s1 model |" in table
+    metrics = json.loads(next((tmp_path / "work" / "evaluate").glob("*/metrics.json")).read_text())
+    skipped = metrics["skipped_min_points"]
+    assert metrics["min_points"] == 10 and set(skipped) == {"s1", "chain"}
+    assert metrics["single"]["s1"]["model"]["frames"] == metrics["frames"] - skipped["s1"]
+    assert metrics["chain"]["baseline"]["frames"] == metrics["frames"] - skipped["chain"]
+    strict = _calibpipe(tmp_path, "--set", "evaluate.min_points=100000000", "evaluate", "--chain")
+    out, _ = strict.communicate(timeout=300)  # every frame left out: an empty table, not a crash
+    assert strict.returncode == 0, out
     chain_only = _calibpipe(tmp_path, "evaluate", "--chain")
     out, _ = chain_only.communicate(timeout=300)
     assert chain_only.returncode == 0 and "| after s1 |" in out and "| s1 model |" not in out, out
