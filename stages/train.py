@@ -71,6 +71,7 @@ def specs(config: Config) -> list[StageSpec]:
     unused = {"threads"} if config.scl.enabled else {"threads", "scl_batch_size"}
     train = {k: v for k, v in to_plain(config.train).items() if k not in unused}
     scl = to_plain(config.scl) if config.scl.enabled else {"enabled": False}
+    model = {k: v for k, v in to_plain(config.model).items() if not (k == "head" and v == "lccnet")}  # (old keys)
     out, pretraining = [], pretraining_ranges(config)
     for i, (stage, previous) in enumerate(training_order(config)):
         first = i == 0
@@ -78,7 +79,7 @@ def specs(config: Config) -> list[StageSpec]:
             name=stage_name(stage.name),
             folder="train",
             version=SCL_PHASE_VERSION if stage in pretraining and config.scl.enabled else VERSION,
-            config={"stage": to_plain(stage), "model": to_plain(config.model), "scl": scl, "train": train},
+            config={"stage": to_plain(stage), "model": model, "scl": scl, "train": train},
             run=_runner(stage, previous, first),
             upstream=("ingest", "precompute") + ((previous,) if previous else ()),
             inputs=(lambda: check_fits(Path(config.train.init_weights), config))

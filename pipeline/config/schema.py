@@ -191,6 +191,9 @@ class ModelConfig:
     rgb_weights: str | None = _field(None,
         help="local file with torchvision resnet18 ImageNet weights; null = random init")
     dropout: float = _field(0.0, FRACTION, help="dropout before the fully connected head (LCCNet: 0.0)")
+    head: Literal["lccnet", "identity"] = _field("lccnet",
+        help="output layers: lccnet = raw metres and quaternion; identity = scaled to the range, starting at no "
+             "correction")
 
 
 @dataclass(frozen=True)

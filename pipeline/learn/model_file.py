@@ -72,6 +72,7 @@ def load_model(path: Path, device: torch.device) -> TrainedModel:
     size = (int(state["input"]["height"]), int(state["input"]["width"]))
     network = LCCNet(architecture, size, feature_stride=architecture.feature_stride, load_rgb_weights=False)
     network.load_state_dict(state["model"])
+    network.set_output_range(float(state["max_translation_m"]), float(state["max_rotation_deg"]))
     network.to(device).eval()
     return TrainedModel(Path(path), str(state["stage"]), str(state.get("key", "")), float(state["max_translation_m"]),
                         float(state["max_rotation_deg"]), dict(state["input"]), dict(state["validation"]), network)

@@ -277,7 +277,7 @@ def train_stage(out_dir: Path, inputs_path: Path, store_path: Path, stage: Stage
     train = load_frames(inputs_path, store_path, "train")
     if len(train) == 0:
         raise ValueError("the train split is empty")
-    model = LCCNet.from_config(config).to(device)
+    model = LCCNet.from_config(config).set_output_range(stage.max_translation_m, stage.max_rotation_deg).to(device)
     optimizer = torch.optim.Adam(model.parameters(), lr=config.train.lr, weight_decay=config.train.weight_decay)
     milestones, gamma = lr_schedule(stage, config)
     scheduler = torch.optim.lr_scheduler.MultiStepLR(optimizer, list(milestones), gamma)

@@ -18,6 +18,13 @@ Every channel / feature count except the 3 and 1 input channels, the ``(2d+1)^2`
 takes the features after ``layer3`` instead (``layer4`` is then not built in either encoder; the fc1 input grows
 4x at the same input size).
 
+Output head (``model.head``): ``lccnet`` (LCCNet's) reads the final layers as metres and an unnormalised
+quaternion; with PyTorch's default initialisation an untrained network proposes an arbitrary rotation. ``identity``
+scales them to the range the network is trained for (:meth:`LCCNet.set_output_range`, set by training and by
+:func:`pipeline.learn.model_file.load_model` from the range in ``model.pt``): ``t = max_t * o_t`` and the quaternion
+``[sin(max_r / 2) * o_xyz, 1 + o_w]`` normalised, with the final layers initialised within ``+-IDENTITY_INIT`` and zero
+biases, so an untrained network proposes almost no correction and its outputs are of order one across the range.
+
 What the prediction means: the *correction* ``C`` of :mod:`pipeline.core.geometry` (``p_cam = C @ p_mis``), as
 ``translation`` (metres) and ``quaternion_xyzw`` (unit norm, calibpipe's [x, y, z, w] order; the sign is whatever
 the network outputs, ``q`` and ``-q`` are the same rotation, so the rotation loss must be sign-invariant). The
@@ -85,6 +92,8 @@ FC1_FEATURES = 512
 BRANCH_FEATURES = 256
 FEATURE_STRIDES = (16, 32)
 DECODER_CONTEXTS = ("none", "lidar", "both")  # index = how many encoder feature maps join the correlation
+HEADS = ("lccnet", "identity")  # output layers (module docstring)
+IDENTITY_INIT = 1e-3  # the identity head's final layers: weights uniform in +-this, biases 0
 LEAKY_SLOPE = 0.1
 
 
@@ -172,11 +181,27 @@ class LCCNet(nn.Module):
         self.fc2_rotation = nn.Linear(self.branch_dim, 4)
         self.act = nn.LeakyReLU(LEAKY_SLOPE)
         # Linear layers keep PyTorch's default initialisation (as LCCNet); convolutions are Kaiming fan_in (above).
+        self.head = str(getattr(config, "head", "lccnet"))
+        if self.head not in HEADS:
+            raise ValueError(f"head must be one of {HEADS}, got {self.head!r}")
+        # the range the identity head scales to (set_output_range); not saved: model.pt records the range itself
+        self.register_buffer("max_translation_m", torch.tensor(1.0), persistent=False)
+        self.register_buffer("rotation_half_sine", torch.tensor(1.0), persistent=False)
+        if self.head == "identity":
+            for layer in (self.fc2_translation, self.fc2_rotation):
+                nn.init.uniform_(layer.weight, -IDENTITY_INIT, IDENTITY_INIT)
+                nn.init.zeros_(layer.bias)
 
         self.rgb_weights_loaded: str | None = None
         if load_rgb_weights and config.rgb_weights is not None:
             load_torchvision_weights(self.rgb_encoder, config.rgb_weights)
             self.rgb_weights_loaded = str(Path(config.rgb_weights))
+
+    def set_output_range(self, max_translation_m: float, max_rotation_deg: float) -> LCCNet:
+        """The range the ``identity`` head's outputs scale to (no effect on the ``lccnet`` head); returns self."""
+        self.max_translation_m.fill_(float(max_translation_m))
+        self.rotation_half_sine.fill_(math.sin(math.radians(max_rotation_deg) / 2.0))
+        return self
 
     @classmethod
     def from_config(cls, config: Config, *, load_rgb_weights: bool = True) -> LCCNet:
@@ -233,7 +258,11 @@ class LCCNet(nn.Module):
         translation_feature = self.act(self.fc1_translation(fc1))
         rotation_feature = self.act(self.fc1_rotation(fc1))
         translation = self.fc2_translation(translation_feature)
-        quaternion = F.normalize(self.fc2_rotation(rotation_feature), dim=1)
+        rotation = self.fc2_rotation(rotation_feature)
+        if self.head == "identity":  # t = max_t o; q = [sin(max_r / 2) o_xyz, 1 + o_w] before normalising
+            translation = self.max_translation_m * translation
+            rotation = torch.cat([self.rotation_half_sine * rotation[:, :3], 1.0 + rotation[:, 3:]], dim=1)
+        quaternion = F.normalize(rotation, dim=1)
         return {
             "translation": translation,
             "quaternion_xyzw": quaternion,
