@@ -15,6 +15,9 @@ stages:
   - {name: 50cm_5deg, max_translation_m: 0.5, max_rotation_deg: 5.0, epochs: 30}
   - {name: 20cm_2deg, max_translation_m: 0.2, max_rotation_deg: 2.0, epochs: 30}
 
+model:
+  head: lccnet  # tiny's identity head is not measured on this benchmark yet; its figures are LCCNet's head
+
 train:
   lr: 1.0e-3
   lr_milestones: [20]

@@ -22,6 +22,7 @@ stages:
 model:
   width_multiplier: 0.25
   feature_stride: 16
+  head: identity  # outputs scaled to the range from no correction (docs/results.md, 2026-12-18: chain 2.60 -> 2.15 deg)
 
 train:
   batch_size: 16
