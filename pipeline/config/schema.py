@@ -215,6 +215,10 @@ class TrainConfig:
     weight_decay: float = _field(5e-6, NON_NEGATIVE, help="Adam weight decay (LCCNet: 5e-6)")
     lr_milestones: tuple[int, ...] = _field((20, 50, 70), help="epochs at which the LR is multiplied by lr_gamma")
     lr_gamma: float = _field(0.5, Range(0, 1, low_open=True), help="LR decay factor at each milestone")
+    optimizer: Literal["adam", "adamw"] = _field("adam", help="adam (LCCNet) or adamw (decoupled weight decay)")
+    schedule: Literal["milestones", "cosine"] = _field("milestones",
+        help="milestones: lr_milestones/lr_gamma per epoch (LCCNet); cosine: per step, after warmup_steps, to 0")
+    warmup_steps: int = _field(0, NON_NEGATIVE, help="linear warm-up steps of the cosine schedule")
     weight_translation: float = _field(2.0, NON_NEGATIVE, help="lambda_t of the pose loss (LCCNet: 2.0)")
     weight_rotation: float = _field(1.0, NON_NEGATIVE, help="lambda_r of the pose loss (LCCNet: 1.0)")
     weight_point_cloud: float = _field(0.5, FRACTION, help="w_pc: total = (1-w)*pose + w*cloud distance (LCCNet: 0.5)")

@@ -3,8 +3,9 @@
 Data: the precompute output (RGB at network size, ground-truth camera-frame clouds) and the native cameras of the
 ingest store. Every step samples fresh perturbations in the stage's range and re-projects the depth images on the
 training device (:func:`pipeline.core.depth.network_depth`), as LCCNet does. The offsets are drawn only on the stage's
-``translation_axes`` (the others stay 0). Adam; the LR decays at the stage's ``lr_milestones`` by its ``lr_gamma``, or
-at ``train``'s where the stage gives none (:func:`lr_schedule`).
+``translation_axes`` (the others stay 0). Adam (or AdamW); the LR decays at the stage's ``lr_milestones`` by its
+``lr_gamma``, or at ``train``'s where the stage gives none, or follows a warm-up and a cosine per step
+(:mod:`pipeline.learn.schedule`).
 
 A step with SCL on (``scl.enabled``) takes ``b = train.scl_batch_size`` (image, cloud) pairs and ``b`` rotations and
 ``b`` translations and builds all ``b^3`` inputs of the paper's Table 1 (:mod:`pipeline.learn.composition`). Each of the
@@ -51,6 +52,7 @@ from pipeline.learn.losses import scl, total_loss
 from pipeline.learn.model.lccnet import LCCNet
 from pipeline.learn.model_file import MODEL_FILE, model_contents, save_torch_atomic
 from pipeline.learn.plots import plot_curves
+from pipeline.learn.schedule import make_optimizer, make_scheduler
 
 CHECKPOINT = "checkpoint.pt"
 METRICS = "metrics.jsonl"
@@ -123,13 +125,6 @@ def _cameras(frames: FrameSet, items: np.ndarray, pair: torch.Tensor, device: to
     idx = torch.as_tensor(items, dtype=torch.long)[pair]
     width, height = frames.native_size
     return CameraTensor(frames.K[idx].to(device), frames.D[idx].to(device), None, height, width)
-
-
-def lr_schedule(stage: StageRange, config: Config) -> tuple[tuple[int, ...], float]:
-    """The range's LR milestones (epochs) and decay factor: its own where it gives them, else ``train``'s."""
-    t = config.train
-    return (t.lr_milestones if stage.lr_milestones is None else stage.lr_milestones,
-            t.lr_gamma if stage.lr_gamma is None else stage.lr_gamma)
 
 
 def _random_perturbations(n: int, stage: StageRange, generator: torch.Generator) -> torch.Tensor:
@@ -278,9 +273,11 @@ def train_stage(out_dir: Path, inputs_path: Path, store_path: Path, stage: Stage
     if len(train) == 0:
         raise ValueError("the train split is empty")
     model = LCCNet.from_config(config).set_output_range(stage.max_translation_m, stage.max_rotation_deg).to(device)
-    optimizer = torch.optim.Adam(model.parameters(), lr=config.train.lr, weight_decay=config.train.weight_decay)
-    milestones, gamma = lr_schedule(stage, config)
-    scheduler = torch.optim.lr_scheduler.MultiStepLR(optimizer, list(milestones), gamma)
+    step_size = config.train.scl_batch_size if config.scl.enabled else config.train.batch_size
+    step_size = min(step_size, max(1, len(train) // ctx.world_size))
+    steps = distributed.steps_per_epoch(len(train), step_size, ctx)
+    optimizer = make_optimizer(model.parameters(), config)
+    scheduler, per_step = make_scheduler(optimizer, stage, config, steps)
     generator = torch.Generator().manual_seed(config.train.seed)
     start_epoch = 0
     history: list[dict] = []
@@ -301,9 +298,6 @@ def train_stage(out_dir: Path, inputs_path: Path, store_path: Path, stage: Stage
     if ctx.enabled:
         network = DistributedDataParallel(network, device_ids=[device.index] if device.type == "cuda" else None)
     autocast = config.train.mixed_precision and device.type == "cuda"
-    step_size = config.train.scl_batch_size if config.scl.enabled else config.train.batch_size
-    step_size = min(step_size, max(1, len(train) // ctx.world_size))
-    steps = distributed.steps_per_epoch(len(train), step_size, ctx)
     for epoch in range(start_epoch, stage.epochs):
         model.train()
         lr = optimizer.param_groups[0]["lr"]  # this epoch's (the scheduler steps after it)
@@ -319,12 +313,15 @@ def train_stage(out_dir: Path, inputs_path: Path, store_path: Path, stage: Stage
             optimizer.zero_grad(set_to_none=True)
             loss.backward()
             optimizer.step()
+            if per_step:
+                scheduler.step()
             for k, v in logs.items():
                 totals[k] = totals.get(k, 0.0) + v / steps
             bar.set_postfix(loss=f"{logs['loss']:.3f}")
             bar.update(1)
         bar.close()
-        scheduler.step()
+        if not per_step:
+            scheduler.step()
         totals = {k: distributed.average(v, ctx) for k, v in totals.items()}
         if not ctx.is_writer:
             continue

@@ -80,7 +80,7 @@ def equal_sample_overrides(config: Config) -> tuple[str, ...]:
     Epochs round up (at least 1); so do LR milestones, which are then kept below the epoch count (a milestone at or
     past the last epoch would never fire; for the phases' shared schedule, the longest phase's) and keep their
     repeats (``MultiStepLR`` decays once per repeat). Every range gets its own milestones (its effective schedule,
-    :func:`pipeline.learn.training.lr_schedule`, scaled); ``train.lr_milestones`` then holds the phases' schedule."""
+    :func:`pipeline.learn.schedule.lr_schedule`, scaled); ``train.lr_milestones`` then holds the phases' schedule."""
     b = config.train.scl_batch_size
 
     def scaled(n: int, factor: int) -> int:

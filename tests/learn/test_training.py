@@ -232,7 +232,7 @@ def test_training_perturbations_offset_only_the_stage_translation_axes() -> None
 
 def test_a_range_may_give_its_own_lr_schedule() -> None:
     from pipeline.config import config_from_dict
-    from pipeline.learn.training import lr_schedule
+    from pipeline.learn.schedule import lr_schedule
 
     config = config_from_dict({"train": {"lr_milestones": [5], "lr_gamma": 0.5}, "stages": [
         {"name": "a"}, {"name": "b", "lr_milestones": [20, 30], "lr_gamma": 0.3}, {"name": "c", "lr_milestones": []}]})
