@@ -19,6 +19,9 @@ model:
   head: lccnet  # tiny's identity head is not measured on this benchmark yet; its figures are LCCNet's head
 
 train:
+  optimizer: adam  # tiny's AdamW, cosine and warm-up are not measured on this benchmark yet: LCCNet's schedule
+  schedule: milestones
+  warmup_steps: 0
   lr: 1.0e-3
   lr_milestones: [20]
   lr_gamma: 0.3

@@ -28,5 +28,8 @@ train:
   batch_size: 16
   scl_batch_size: 2
   lr_milestones: []
+  optimizer: adamw  # with the cosine schedule and warm-up: chain 23.00 cm / 1.98 deg against 23.97 / 2.15 (results.md)
+  schedule: cosine
+  warmup_steps: 10
   threads: 1  # torch's OpenMP threads slow down many-fold when the 2 cores are shared
   device: cpu
