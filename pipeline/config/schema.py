@@ -256,7 +256,7 @@ class RefineConfig:
     halvings: int = _field(2, Range(0, 10), help="step halvings per level (steps start at the level's fall-off)")
     offset_levels: int = _field(0, NON_NEGATIVE,
         help="the finest levels that search the offsets too (0: the refinement turns only; the offsets keep the "
-             "chain's estimate)")
+             "initial guess)")
     max_evaluations: int = _field(2000, POSITIVE, help="objective evaluations per search at most")
 
     def __post_init__(self) -> None:
