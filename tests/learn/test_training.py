@@ -38,6 +38,10 @@ SMALL = [
     "precompute.input_width=48",
     "--set",
     "stages=[{name: s1, max_translation_m: 0.2, max_rotation_deg: 2.0, epochs: 4, lr_milestones: [2], lr_gamma: 0.5}]",
+    "--set",  # the range's milestones, not tiny's cosine: the resume test checks the LR of every epoch
+    "train.schedule=milestones",
+    "--set",
+    "train.warmup_steps=0",
 ]
 
 
