@@ -15,41 +15,22 @@ semantic label agreement of the initial guess, of the search's own result, and o
 from __future__ import annotations
 
 import argparse
+import sys
 import time
 from dataclasses import replace
 from pathlib import Path
 
-import cv2
 import numpy as np
 
 from pipeline.calibrate.gate import decide_held_out, drive_frames, held_out_units, view_groups
 from pipeline.calibrate.observability import correction_of, moved
 from pipeline.calibrate.refine import edge_frames, refine_drive
 from pipeline.config import CalibrateConfig
-from pipeline.core.camera import PinholeCamera
-from pipeline.core.geometry import make_transform
 
 REPO = Path(__file__).resolve().parents[2]
-KITTI = Path("kitti_object_vis/data/object/training")
+sys.path.insert(0, str(REPO))  # the real-frame readers of the tests
 
-
-def kitti_frame(realdata: Path, index: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, PinholeCamera, np.ndarray]:
-    """Image, velodyne xyz, ring of each point, the rectified left colour camera, T_cam2_velo."""
-    base = realdata / KITTI
-    image = cv2.imread(str(base / "image_2" / f"{index:06d}.png"))
-    xyz = np.fromfile(base / "velodyne" / f"{index:06d}.bin", np.float32).reshape(-1, 4)[:, :3].astype(np.float64)
-    azimuth = np.arctan2(xyz[:, 1], xyz[:, 0])
-    ring = np.concatenate([[0], np.cumsum(np.abs(np.diff(azimuth)) > np.pi)])
-    values = {}
-    for line in (base / "calib" / f"{index:06d}.txt").read_text().splitlines():
-        if ":" in line:
-            key, numbers = line.split(":", 1)
-            values[key] = np.array(numbers.split(), dtype=np.float64)
-    P2 = values["P2"].reshape(3, 4)
-    R0 = make_transform(values["R0_rect"].reshape(3, 3), np.zeros(3))
-    Tr = np.vstack([values["Tr_velo_to_cam"].reshape(3, 4), [0.0, 0.0, 0.0, 1.0]])
-    T = make_transform(np.eye(3), np.linalg.solve(P2[:, :3], P2[:, 3])) @ R0 @ Tr
-    return image, xyz, ring, PinholeCamera(P2[:, :3], np.zeros(5), image.shape[1], image.shape[0]), T
+from tests.calibrate.real_drives import agreement, read_kitti_frame, read_real_frame  # noqa: E402
 
 
 def refine_once(images, clouds, camera, T_initial, settings):
@@ -70,7 +51,7 @@ def errors(T, T_true) -> np.ndarray:
 
 def kitti(realdata: Path, perturbations: int, settings: CalibrateConfig) -> None:
     rng = np.random.default_rng(16)
-    frames = {i: kitti_frame(realdata, i) for i in range(3)}
+    frames = {i: read_kitti_frame(realdata, i) for i in range(3)}
     drives = {"frame 0": [0], "frame 1": [1], "frame 2": [2], "frames 1+2": [1, 2]}
     print("KITTI: mean |error| per axis (x y z cm, roll pitch yaw deg), accepted share, seconds per refinement")
     for rings in (64, 32, 16):
@@ -95,11 +76,6 @@ def kitti(realdata: Path, perturbations: int, settings: CalibrateConfig) -> None
 
 
 def rellis(realdata: Path, settings: CalibrateConfig) -> None:
-    import sys
-
-    sys.path.insert(0, str(REPO))
-    from tests.calibrate.real_drives import agreement, read_real_frame
-
     frame = read_real_frame(realdata)
     print("RELLIS-3D example frame, one view: label agreement initial -> search -> kept (accepted?)")
     for lidar in ("os1", "vel"):

@@ -1,6 +1,7 @@
-"""Drives built from RELLIS-3D's real example frame (``../shared/realdata``): its image and one of its two LiDAR scans,
-copied a few times as a parked vehicle would log them, with the 2020 or the 2021 extrinsic as the ``/tf_static``
-guess; and the semantic label agreement that judges a result (:mod:`pipeline.calibrate.label_agreement`)."""
+"""Real frames for the calibrate tests and measurements (``../shared/realdata``): drives built from RELLIS-3D's
+example frame (its image and one of its two LiDAR scans, copied a few times as a parked vehicle would log them, with
+the 2020 or the 2021 extrinsic as the ``/tf_static`` guess), the semantic label agreement that judges a result
+(:mod:`pipeline.calibrate.label_agreement`), and KITTI object frames with their trusted calibration."""
 
 from __future__ import annotations
 
@@ -12,12 +13,13 @@ import numpy as np
 
 from pipeline.calibrate.label_agreement import label_agreement, transfer_labels
 from pipeline.core.camera import PinholeCamera
-from pipeline.core.geometry import invert_transform
+from pipeline.core.geometry import invert_transform, make_transform
 from pipeline.io import rellis_files as rf
 from pipeline.io.mcap_writer import DriveWriter
 from pipeline.io.pointcloud2 import LAYOUTS
 
 EXAMPLE = Path("utils") / "example"
+KITTI_TRAINING = Path("kitti_object_vis/data/object/training")
 START_NS = 1_581_624_663_149_000_000  # the example frame's stamp
 
 
@@ -73,3 +75,25 @@ def agreement(frame: RealFrame, lidar: str, T_cam_lidar: np.ndarray) -> float:
     kept = frame.labels[lidar] >= 0
     return label_agreement(frame.clouds[lidar][kept], frame.labels[lidar][kept], frame.label_image, frame.camera,
                            T_cam_lidar)[0]
+
+
+def read_kitti_frame(realdata: Path, index: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, PinholeCamera,
+                                                         np.ndarray]:
+    """KITTI object training frame ``index``: image, velodyne xyz ``(N, 3)`` float64, the ring of each point (the count
+    of azimuth wraps before it in the file's scan order), the rectified left colour camera and its
+    ``T_cam2_velo = [I | K^-1 P2[:, 3]] R0 Tr``."""
+    base = realdata / KITTI_TRAINING
+    image = cv2.imread(str(base / "image_2" / f"{index:06d}.png"))
+    xyz = np.fromfile(base / "velodyne" / f"{index:06d}.bin", np.float32).reshape(-1, 4)[:, :3].astype(np.float64)
+    azimuth = np.arctan2(xyz[:, 1], xyz[:, 0])
+    ring = np.concatenate([[0], np.cumsum(np.abs(np.diff(azimuth)) > np.pi)])
+    values = {}
+    for line in (base / "calib" / f"{index:06d}.txt").read_text().splitlines():
+        if ":" in line:
+            key, numbers = line.split(":", 1)
+            values[key] = np.array(numbers.split(), dtype=np.float64)
+    P2 = values["P2"].reshape(3, 4)
+    R0 = make_transform(values["R0_rect"].reshape(3, 3), np.zeros(3))
+    Tr = np.vstack([values["Tr_velo_to_cam"].reshape(3, 4), [0.0, 0.0, 0.0, 1.0]])
+    T = make_transform(np.eye(3), np.linalg.solve(P2[:, :3], P2[:, 3])) @ R0 @ Tr
+    return image, xyz, ring, PinholeCamera(P2[:, :3], np.zeros(5), image.shape[1], image.shape[0]), T

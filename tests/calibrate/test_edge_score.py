@@ -22,6 +22,7 @@ from pipeline.io import rellis_files as rf
 from pipeline.synth.rig import T_base_os1, rellis_camera, sample_rig
 from pipeline.synth.scene import SceneParams, generate_scene
 from pipeline.synth.sensors import LIDAR_MODELS, render_camera, scan_lidar
+from tests.calibrate.real_drives import read_kitti_frame
 
 # ---------------------------------------------------------------------------------------------- the rectangle scene
 # A pinhole camera looking at a far plane with a nearer rectangle in front of it; the image is a white rectangle on
@@ -213,24 +214,6 @@ def test_drive_score_is_the_mean_over_the_frames_where_the_score_is_defined(synt
 
 # ---------------------------------------------------------------------------------------------- real data
 RELLIS_EXAMPLE = Path("utils/example")
-KITTI_TRAINING = Path("kitti_object_vis/data/object/training")
-
-
-def _kitti_frame(realdata: Path, index: int) -> tuple[np.ndarray, np.ndarray, PinholeCamera, np.ndarray]:
-    """Image, velodyne xyz, the rectified left colour camera and its T_cam2_velo = [I | K^-1 P2[:, 3]] R0 Tr."""
-    base = realdata / KITTI_TRAINING
-    image = cv2.imread(str(base / "image_2" / f"{index:06d}.png"))
-    xyz = np.fromfile(base / "velodyne" / f"{index:06d}.bin", np.float32).reshape(-1, 4)[:, :3]
-    values = {}
-    for line in (base / "calib" / f"{index:06d}.txt").read_text().splitlines():
-        if ":" in line:
-            key, numbers = line.split(":", 1)
-            values[key] = np.array(numbers.split(), dtype=np.float64)
-    P2 = values["P2"].reshape(3, 4)
-    R0 = make_transform(values["R0_rect"].reshape(3, 3), np.zeros(3))
-    Tr = np.vstack([values["Tr_velo_to_cam"].reshape(3, 4), [0.0, 0.0, 0.0, 1.0]])
-    T = make_transform(np.eye(3), np.linalg.solve(P2[:, :3], P2[:, 3])) @ R0 @ Tr
-    return image, xyz, PinholeCamera(P2[:, :3], np.zeros(5), image.shape[1], image.shape[0]), T
 
 
 def test_real_rellis_frame_prefers_the_current_extrinsic(realdata):
@@ -256,7 +239,7 @@ def test_real_rellis_frame_prefers_the_current_extrinsic(realdata):
 def test_real_kitti_frames_prefer_the_calibrated_extrinsic(realdata):
     beaten = []
     for index in range(3):
-        image, xyz, camera, T = _kitti_frame(realdata, index)
+        image, xyz, _, camera, T = read_kitti_frame(realdata, index)
         frames = [(edge_map(image), xyz)]
         true = drive_score(frames, camera, T)
         perturbed = _perturbed_scores(frames, camera, T, seed=4 + index, scale=1.0)
