@@ -69,7 +69,7 @@ def _runner(stage_range: StageRange, previous: str | None, first: bool):
 
 def specs(config: Config) -> list[StageSpec]:
     unused = {"threads"} if config.scl.enabled else {"threads", "scl_batch_size"}
-    defaults = {"optimizer": "adam", "schedule": "milestones", "warmup_steps": 0}  # left out at LCCNet's: old keys
+    defaults = {"optimizer": "adam", "schedule": "milestones", "warmup_steps": 0, "loss": "lccnet"}  # (old keys)
     train = {k: v for k, v in to_plain(config.train).items() if k not in unused and defaults.get(k, ...) != v}
     scl = to_plain(config.scl) if config.scl.enabled else {"enabled": False}
     model = {k: v for k, v in to_plain(config.model).items() if not (k == "head" and v == "lccnet")}  # (old keys)

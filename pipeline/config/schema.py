@@ -219,6 +219,8 @@ class TrainConfig:
     schedule: Literal["milestones", "cosine"] = _field("milestones",
         help="milestones: lr_milestones/lr_gamma per epoch (LCCNet); cosine: per step, after warmup_steps, to 0")
     warmup_steps: int = _field(0, NON_NEGATIVE, help="linear warm-up steps of the cosine schedule")
+    loss: Literal["lccnet", "range"] = _field("lccnet",
+        help="lccnet: SmoothL1 metres, radians, metres; range: L1 offsets, angle and cloud term in units of the range")
     weight_translation: float = _field(2.0, NON_NEGATIVE, help="lambda_t of the pose loss (LCCNet: 2.0)")
     weight_rotation: float = _field(1.0, NON_NEGATIVE, help="lambda_r of the pose loss (LCCNet: 1.0)")
     weight_point_cloud: float = _field(0.5, FRACTION, help="w_pc: total = (1-w)*pose + w*cloud distance (LCCNet: 0.5)")

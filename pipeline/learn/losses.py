@@ -275,8 +275,15 @@ def total_loss(
     weight_translation: float = 2.0,
     weight_rotation: float = 1.0,
     weight_point_cloud: float = 0.5,
+    range_scale: tuple[float, float] | None = None,
 ) -> dict[str, torch.Tensor]:
     """LCCNet's combined loss ``(1 - w_pc) * L_cal + w_pc * L_pc`` for predictions of ``C = H^-1``.
+
+    With ``range_scale = (max_t_m, max_r_rad)`` (``train.loss: range``) the terms are in units of the range instead:
+    ``translation`` is ``mean_b sum_xyz |t_pred - t| / max_t`` (L1: its gradient does not vanish near the optimum, as
+    SmoothL1's quadratic part of 1 m does at a 20 cm range), ``rotation`` the geodesic over ``max_r``, and
+    ``cloud_distance`` over ``max_t``; so each is of order one across any range, and the weights mean the same at
+    every range. (A range without rotation, an offsets pretraining phase, divides the rotation by 1 rad.)
 
     The regression targets are derived from ``H`` (:func:`correction_targets`). Weights default to LCCNet's and map
     to ``TrainConfig.weight_translation``, ``weight_rotation`` and ``weight_point_cloud``. Returns scalar tensors:
@@ -290,8 +297,15 @@ def total_loss(
         raise ValueError(f"weight_point_cloud must lie in [0, 1], got {weight_point_cloud}")
     target_t, target_q = correction_targets(H.to(pred_t))
     loss_t, loss_r = _calibration_parts(pred_t, pred_q, target_t, target_q)
-    calibration = weight_translation * loss_t + weight_rotation * loss_r
     cloud = cloud_distance_loss(pred_t, pred_q, H, points, batch_index)
+    if range_scale is not None:
+        max_t, max_r = range_scale
+        if not max_t > 0:
+            raise ValueError(f"range_scale: the range's translation must be positive, got {max_t}")
+        loss_t = (pred_t - target_t.to(pred_t)).abs().sum(dim=-1).mean() / max_t
+        loss_r = loss_r / (max_r if max_r > 0 else 1.0)
+        cloud = cloud / max_t
+    calibration = weight_translation * loss_t + weight_rotation * loss_r
     total = (1.0 - weight_point_cloud) * calibration + weight_point_cloud * cloud
     return {
         "translation": loss_t,

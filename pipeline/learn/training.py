@@ -175,8 +175,9 @@ def training_step(network: torch.nn.Module, frames: FrameSet, items: np.ndarray,
                           p.interpolation, p.max_depth_m)
     rgb = color_jitter(frames.rgb[torch.as_tensor(items)], t.color_jitter, generator).to(device)
     out = network(rgb, depth, pair.to(device))
+    scale = (stage.max_translation_m, math.radians(stage.max_rotation_deg)) if t.loss == "range" else None
     parts = total_loss(out["translation"], out["quaternion_xyzw"], H_dev, points, sample,
-                       t.weight_translation, t.weight_rotation, t.weight_point_cloud)
+                       t.weight_translation, t.weight_rotation, t.weight_point_cloud, scale)
     loss = parts["total"]
     logs = {"loss_calibration": parts["calibration"].item(), "loss_cloud": parts["cloud_distance"].item()}
     if composition is not None:

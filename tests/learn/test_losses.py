@@ -269,6 +269,27 @@ def test_total_loss_combines_like_lccnet(rng):
     )
 
 
+def test_the_range_loss_is_l1_offsets_and_every_term_in_units_of_the_range(rng):
+    H = _t(_random_H(rng, 3))
+    points, batch_index = _ragged_clouds(rng, [20, 30, 40])
+    target_t, target_q = correction_targets(H)
+    error = _t(np.array([[0.02, 0.0, -0.01], [0.0, 0.0, 0.0], [-0.03, 0.01, 0.0]]))
+    pred_q = _t(_random_quaternions(rng, 3))
+    plain = total_loss(target_t + error, pred_q, H, points, batch_index)
+    scaled = total_loss(target_t + error, pred_q, H, points, batch_index, range_scale=(0.2, np.deg2rad(2.0)))
+    assert scaled["translation"].item() == pytest.approx((0.03 + 0.0 + 0.04) / 3 / 0.2, abs=1e-12)  # L1, not SmoothL1
+    assert plain["translation"].item() < scaled["translation"].item() * 0.2 / 10  # SmoothL1 of cm errors is tiny
+    assert scaled["rotation"].item() == pytest.approx(plain["rotation"].item() / np.deg2rad(2.0), rel=1e-12)
+    assert scaled["cloud_distance"].item() == pytest.approx(plain["cloud_distance"].item() / 0.2, rel=1e-12)
+    assert scaled["total"].item() == pytest.approx(
+        0.5 * (2.0 * scaled["translation"].item() + scaled["rotation"].item()) + 0.5 * scaled["cloud_distance"].item(),
+        rel=1e-12)
+    phase = total_loss(target_t + error, pred_q, H, points, batch_index, range_scale=(0.2, 0.0))  # offsets only
+    assert phase["rotation"].item() == pytest.approx(plain["rotation"].item(), rel=1e-12)
+    with pytest.raises(ValueError, match="range_scale: the range's translation must be positive, got 0.0"):
+        total_loss(target_t, pred_q, H, points, batch_index, range_scale=(0.0, 0.1))
+
+
 # --------------------------------------------------------------------------------------------------
 # Supervised contrastive loss
 
