@@ -11,7 +11,7 @@ Reads the config section ``synth`` only; no upstream. Output (``<workdir>/synth/
 
 from __future__ import annotations
 
-from pipeline.config import Config, to_plain
+from pipeline.config import Config, keyed_plain
 from pipeline.synth.dataset import default_jobs, write_world
 from pipeline.workflow.runner import StageRun, StageSpec
 
@@ -27,7 +27,7 @@ def run(stage: StageRun) -> dict:
 
 def synth_key(config: Config) -> dict:
     """The ``synth`` section as the key reads it (see :data:`KEYED_WHEN_SET`)."""
-    return {k: v for k, v in to_plain(config.synth).items() if KEYED_WHEN_SET.get(k, object()) != v}
+    return keyed_plain(config.synth, KEYED_WHEN_SET)
 
 
 def specs(config: Config) -> list[StageSpec]:

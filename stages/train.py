@@ -21,7 +21,7 @@ from __future__ import annotations
 import logging
 from pathlib import Path
 
-from pipeline.config import Config, StageRange, pretraining_ranges, to_plain
+from pipeline.config import Config, StageRange, keyed_plain, pretraining_ranges, to_plain
 from pipeline.core.device import device_for
 from pipeline.data.inputs import INPUTS
 from pipeline.learn.model_file import MODEL_FILE, check_fits
@@ -29,6 +29,9 @@ from pipeline.learn.training import train_stage
 from pipeline.workflow.runner import StageRun, StageSpec
 from stages.ingest import STORE
 
+# options that join the key only away from LCCNet's values, so models trained before they existed stay cached
+MODEL_KEYED_WHEN_SET = {"head": "lccnet"}
+TRAIN_KEYED_WHEN_SET = {"optimizer": "adam", "schedule": "milestones", "warmup_steps": 0, "loss": "lccnet"}
 VERSION = 3  # 2: model.pt carries its architecture and network input; 3: and its validation figures
 SCL_PHASE_VERSION = VERSION + 1  # a pretraining phase with SCL on composes b^2 inputs, not b^3 (b copies of each);
 # derived, so that a bump of VERSION retrains these phases too
@@ -69,10 +72,9 @@ def _runner(stage_range: StageRange, previous: str | None, first: bool):
 
 def specs(config: Config) -> list[StageSpec]:
     unused = {"threads"} if config.scl.enabled else {"threads", "scl_batch_size"}
-    defaults = {"optimizer": "adam", "schedule": "milestones", "warmup_steps": 0, "loss": "lccnet"}  # (old keys)
-    train = {k: v for k, v in to_plain(config.train).items() if k not in unused and defaults.get(k, ...) != v}
+    train = {k: v for k, v in keyed_plain(config.train, TRAIN_KEYED_WHEN_SET).items() if k not in unused}
     scl = to_plain(config.scl) if config.scl.enabled else {"enabled": False}
-    model = {k: v for k, v in to_plain(config.model).items() if not (k == "head" and v == "lccnet")}  # (old keys)
+    model = keyed_plain(config.model, MODEL_KEYED_WHEN_SET)
     out, pretraining = [], pretraining_ranges(config)
     for i, (stage, previous) in enumerate(training_order(config)):
         first = i == 0

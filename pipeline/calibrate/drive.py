@@ -60,17 +60,18 @@ def calibrate_drive(drive: Path, report_path: Path, chain: ModelChain | None, se
     T_chain = chain_estimate.mean.T if chain_estimate is not None else None
     groups = view_groups(selection.images)
     frames = drive_frames(selection.images, selection.clouds_xyz, camera)
+    proposed = correction_section(T_initial, T_chain if T_chain is not None else T_initial)
     seen, refinement = None, None
     if settings.refine.enabled:
         units = held_out_units(groups, camera.width)[1]
         refinement = refine_drive(edge_frames(selection.images, selection.clouds_xyz), camera, units, T_initial,
                                   T_chain, settings)
-        seen = refinement.at_optimum, refinement.observed
+        seen = refinement.at_optimum, refinement.constrained
         gate = decide_held_out(frames, camera, groups, T_initial, refinement.T,
                                [(fold.test, fold.T) for fold in refinement.folds], settings.min_score_gain,
                                settings.min_score_t)
-        gate_warnings = (held_warnings(refinement, correction_section(T_initial, T_chain) if T_chain is not None
-                                       else None) + verdict_warnings(gate, "refined", settings.min_score_t))
+        gate_warnings = (held_warnings(refinement, proposed if chain is not None else None)
+                         + verdict_warnings(gate, "refined", settings.min_score_t))
     else:
         T_proposed = T_chain
         if settings.hold_unobserved:  # 73 scorings of the drive: about 10x the gate's cost, so only when asked for
@@ -80,7 +81,6 @@ def calibrate_drive(drive: Path, report_path: Path, chain: ModelChain | None, se
             T_proposed = hold(T_initial, T_chain, seen[1])
         gate, gate_warnings = gate_drive(frames, groups, camera, T_initial, T_proposed, settings.min_score_gain,
                                          settings.min_score_t)
-    proposed = correction_section(T_initial, T_chain if T_chain is not None else T_initial)
     warnings = (selection.warnings + (chain_estimate.warnings if chain_estimate else [])
                 + (unobserved_warnings(seen, proposed, settings) if refinement is None else []) + gate_warnings
                 + (beyond_widest_range(chain, proposed) if chain is not None else []))

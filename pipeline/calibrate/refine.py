@@ -59,7 +59,14 @@ import numpy as np
 
 from pipeline.calibrate.edge_score import _sample, depth_edge_points, image_edges, scan_top_ring
 from pipeline.calibrate.gate import MAX_FOLDS, Unit, edge_sigma_px
-from pipeline.calibrate.observability import Observability, correction_of, curvature_observability, hold, moved
+from pipeline.calibrate.observability import (
+    STEP_OF_SIGMA,
+    Observability,
+    correction_of,
+    curvature_observability,
+    hold,
+    moved,
+)
 from pipeline.config import CalibrateConfig, RefineConfig
 from pipeline.core.camera import PinholeCamera
 from pipeline.core.geometry import transform_points
@@ -265,7 +272,7 @@ def measure_observability(frames: Sequence[EdgeFrame], camera: PinholeCamera, un
     objective = SilhouetteObjective(frames, camera, units, T, sigma, silhouettes, profile="gaussian")
     if not objective.entries:
         return Observability(np.full(6, np.inf), np.full((6, 6), np.nan), float("nan"), 0)
-    angle = sigma / 3.0 / max(camera.fx, camera.fy)  # steps of a third of the fall-off, as the observability module's
+    angle = STEP_OF_SIGMA * sigma / max(camera.fx, camera.fy)  # the observability module's steps
     steps = np.array([angle * objective.median_depth] * 3 + [angle] * 3)
     return curvature_observability(objective, T, steps, change_noise(objective, T, steps))
 
@@ -306,6 +313,7 @@ class Refinement:
     folds: list[Fold]
     seconds: float
     held: dict[str, str]  # axis -> why it keeps the initial guess
+    constrained: np.ndarray  # (6,) bool: the axes the curvature at the optimum finds within the limits
 
     @property
     def evaluations(self) -> int:
@@ -368,7 +376,7 @@ def refine_drive(frames: Sequence[EdgeFrame], camera: PinholeCamera, units: Sequ
     at_result = measure_observability(frames, camera, units, full.T, refine.silhouettes) if not observed.all() \
         else at_optimum
     return Refinement(T_from, full.T, "initial" if T_chain is None else "chain", observed, at_optimum, at_result, full,
-                      folds, time.perf_counter() - started, held)
+                      folds, time.perf_counter() - started, held, constrained)
 
 
 def held_warnings(refinement: Refinement, proposed: dict | None) -> list[str]:

@@ -120,8 +120,11 @@ def build_report(drive: Path, s: DriveSelection, chain: ModelChain | None, chain
     inventory = s.inventory
     estimate = chain_estimate.mean if chain_estimate is not None else None
     unobserved = [axis for axis, on in zip(AXES, seen[1]) if not on] if seen is not None else []
-    chain_held = chain.held_axes if chain is not None and refinement is None else []  # the refinement searches them
-    held = chain_held + [axis for axis in unobserved if axis not in chain_held]
+    if refinement is not None:  # it searches the axes no model learned; it holds the unconstrained and unsearched
+        held = [axis for axis in AXES if axis in refinement.held]
+    else:
+        chain_held = chain.held_axes if chain is not None else []
+        held = chain_held + [axis for axis in unobserved if axis not in chain_held]
     T_result, used = gate.T, s.used_pairs()
     if refinement is not None:  # the result's uncertainty: curvature and folds (Refinement.std)
         result_std = _stds(refinement.std())
@@ -192,8 +195,7 @@ def build_report(drive: Path, s: DriveSelection, chain: ModelChain | None, chain
             "inlier_fraction": estimate.inlier_fraction if estimate else 1.0,
             "frames": len(s.used),
             "observability": None if seen is None else {
-                "std_translation_cm": [_finite(v * 100.0) for v in seen[0].std[:3]],
-                "std_rotation_deg": [_finite(float(np.rad2deg(v))) for v in seen[0].std[3:]],
+                **{f"std_{unit}": values for unit, values in _stds(seen[0].std).items()},
                 "unobserved_axes": unobserved,
                 "score_noise": _finite(seen[0].sigma),
                 "evaluations": seen[0].evaluations,

@@ -27,6 +27,7 @@ from pipeline.config.schema import (
     SynthConfig,
     TrainConfig,
     config_from_dict,
+    keyed_plain,
     pretraining_ranges,
     to_plain,
     trained_ranges,
@@ -35,7 +36,7 @@ from pipeline.config.schema import (
 __all__ = [
     "CalibrateConfig", "Config", "ConfigSources", "DatasetConfig", "EvaluateConfig", "IngestConfig", "ModelConfig",
     "PrecomputeConfig", "PretrainPhase", "RefineConfig", "SclConfig", "StageRange", "SynthConfig", "TrainConfig",
-    "config_from_dict", "dump_yaml", "find_config", "load_config", "parse_yaml", "preset_names", "pretraining_ranges",
-    "render_doc",
+    "config_from_dict", "dump_yaml", "find_config", "keyed_plain", "load_config", "parse_yaml", "preset_names",
+    "pretraining_ranges", "render_doc",
     "resolve_config", "to_plain", "trained_ranges",
 ]

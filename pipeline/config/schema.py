@@ -236,6 +236,11 @@ class TrainConfig:
     device: Literal["auto", "cpu", "cuda"] = _field("auto", help="auto = CUDA when available")
     mixed_precision: bool = _field(False, help="autocast to bfloat16/float16 on CUDA")
 
+    def __post_init__(self) -> None:
+        if self.warmup_steps and self.schedule != "cosine":
+            raise ConfigError(f"train.warmup_steps: {self.warmup_steps} needs train.schedule: cosine "
+                              "(milestones has no warm-up)")
+
 
 @dataclass(frozen=True)
 class EvaluateConfig:
@@ -466,6 +471,12 @@ def trained_ranges(config: Config) -> tuple[StageRange, ...]:
 def config_from_dict(data: dict | None) -> Config:
     """Build a validated :class:`Config` from plain data (missing keys keep their defaults)."""
     return _from_mapping(Config, data, "")
+
+
+def keyed_plain(section: Any, keyed_when_set: dict[str, Any]) -> dict:
+    """A config section as a stage's cache key reads it: :func:`to_plain`, less the fields of ``keyed_when_set`` that
+    hold the value given there (options added after caches existed, so entries made before them stay valid)."""
+    return {k: v for k, v in to_plain(section).items() if keyed_when_set.get(k, object()) != v}
 
 
 def to_plain(value: Any) -> Any:

@@ -4,7 +4,7 @@
 ``train.schedule``:
 
 - ``milestones`` (LCCNet's): the LR is multiplied by ``lr_gamma`` at each of the range's ``lr_milestones`` epochs
-  (:func:`lr_schedule`), stepped once per epoch; ``warmup_steps`` must be 0;
+  (:func:`lr_schedule`), stepped once per epoch (``warmup_steps`` must be 0: the config refuses it);
 - ``cosine``: stepped once per optimiser step ``k`` (0-based) of the range's ``K = steps_per_epoch * epochs``, the
   factor on ``train.lr`` is :func:`cosine_factor`: a linear warm-up ``(k + 1) / W`` over the first ``W =
   warmup_steps`` steps, then a cosine from 1 to 0 over the rest, ``0.5 * (1 + cos(pi * (k - W) / (K - W)))``.
@@ -19,7 +19,6 @@ import math
 import torch
 
 from pipeline.config import Config, StageRange
-from pipeline.errors import ConfigError
 
 __all__ = ["lr_schedule", "cosine_factor", "make_optimizer", "make_scheduler"]
 
@@ -52,8 +51,5 @@ def make_scheduler(optimizer: torch.optim.Optimizer, stage: StageRange, config: 
     if t.schedule == "cosine":
         total = steps_per_epoch * stage.epochs
         return torch.optim.lr_scheduler.LambdaLR(optimizer, lambda k: cosine_factor(k, total, t.warmup_steps)), True
-    if t.warmup_steps:
-        raise ConfigError(f"train.warmup_steps: {t.warmup_steps} needs train.schedule: cosine (milestones has no "
-                          "warm-up)")
     milestones, gamma = lr_schedule(stage, config)
     return torch.optim.lr_scheduler.MultiStepLR(optimizer, list(milestones), gamma), False

@@ -150,7 +150,7 @@ def test_the_result_std_is_the_larger_of_curvature_and_the_folds_jackknife() -> 
     curvature = Observability(np.array([0.001, 0.5, 0.5, 0.01, 0.01, 0.0001]), np.zeros((6, 6)), 0.01, 73)
     observed = np.array([True, False, True, True, True, True])
     refinement = Refinement(np.eye(4), np.eye(4), "initial", observed, curvature, curvature, Search(np.eye(4), []),
-                            folds, 1.0, {"y": "not constrained"})
+                            folds, 1.0, {"y": "not constrained"}, observed)
     spread = refinement.fold_spread()
     assert spread[0] == pytest.approx(np.sqrt(0.75 * 0.0002), rel=1e-6) and spread[1] == pytest.approx(0.0, abs=1e-12)
     assert spread[5] == pytest.approx(np.sqrt(0.75 * 5e-6), rel=1e-4)  # yaw 0, 1, 2, 3 mrad

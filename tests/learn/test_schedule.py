@@ -46,7 +46,7 @@ def test_the_schedules_step_by_step() -> None:
     assert kind is torch.optim.Adam and not per_step
     assert milestones == pytest.approx([1e-3, 1e-3, 5e-4, 5e-4, 5e-4, 5e-4])  # LCCNet's, once per epoch
     with pytest.raises(ConfigError, match="train.warmup_steps: 3 needs train.schedule: cosine"):
-        _lrs({"warmup_steps": 3}, 2, 1)
+        config_from_dict({"train": {"warmup_steps": 3}})  # refused with the config, before any training
 
 
 def test_the_train_key_names_the_optimiser_and_schedule_only_when_they_are_not_lccnets() -> None:
