@@ -8,12 +8,14 @@ with them every trained stage downstream). Upstream: ``ingest``. Output ``<workd
 
 from __future__ import annotations
 
-from pipeline.config import Config, to_plain, trained_ranges
+from pipeline.config import Config, keyed_plain, trained_ranges
 from pipeline.data.inputs import INPUTS, write_inputs
 from pipeline.workflow.runner import StageRun, StageSpec
 from stages.ingest import STORE
 
 VERSION = 1
+KEYED_WHEN_SET = {"depth_encoding": "linear"}
+# ^ options that join the key only away from these values (LCCNet's), so inputs made before they existed stay cached
 
 
 def run(stage: StageRun) -> dict:
@@ -33,7 +35,7 @@ def specs(config: Config) -> list[StageSpec]:
         name="precompute",
         folder="precompute",
         version=VERSION,
-        config={"precompute": to_plain(config.precompute), "stages": stage_ranges(config)},
+        config={"precompute": keyed_plain(config.precompute, KEYED_WHEN_SET), "stages": stage_ranges(config)},
         run=run,
         upstream=("ingest",),
         description="network inputs, subsampled clouds, fixed evaluation perturbations",

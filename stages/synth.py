@@ -17,7 +17,8 @@ from pipeline.workflow.runner import StageRun, StageSpec
 
 VERSION = 1
 DATASET_DIR = "Rellis-3D"  # the synthetic RELLIS-3D root inside the stage output
-KEYED_WHEN_SET = {"drive_frame_spacing_m": None, "drive_sensor_timing": "shared"}
+KEYED_WHEN_SET = {"drive_frame_spacing_m": None, "drive_sensor_timing": "shared", "near_objects": 0.0,
+                  "compact_sequences": False, "split": "frames"}
 # ^ options that join the key only when they differ from these values, so worlds made before they existed stay cached
 
 

@@ -12,7 +12,8 @@ the first range starts from the last phase; no phase is part of the chain (docs/
 sideways offset learns, with the height left out the forward one, and with ``model.decoder_context: lidar`` the first
 range keeps them).
 Outputs: ``model.pt`` (weights, range, key, architecture, network input), ``metrics.jsonl`` (one line per epoch),
-``curves.png`` (the losses per epoch) and ``checkpoint.pt`` (written atomically every epoch; an interrupted training
+``curves.png`` (the losses and the per-axis validation errors per epoch), with ``train.tensorboard`` the same scalars
+in ``tensorboard/``, and ``checkpoint.pt`` (written atomically every epoch; an interrupted training
 resumes from it, also when the range was initialised from another).
 """
 
@@ -21,7 +22,7 @@ from __future__ import annotations
 import logging
 from pathlib import Path
 
-from pipeline.config import Config, StageRange, keyed_plain, pretraining_ranges, to_plain
+from pipeline.config import Config, StageRange, keyed_plain, pretraining_ranges
 from pipeline.core.device import device_for
 from pipeline.data.inputs import INPUTS
 from pipeline.learn.model_file import MODEL_FILE, check_fits
@@ -31,7 +32,10 @@ from stages.ingest import STORE
 
 # options that join the key only away from LCCNet's values, so models trained before they existed stay cached
 MODEL_KEYED_WHEN_SET = {"head": "lccnet"}
-TRAIN_KEYED_WHEN_SET = {"optimizer": "adam", "schedule": "milestones", "warmup_steps": 0, "loss": "lccnet"}
+TRAIN_KEYED_WHEN_SET = {"optimizer": "adam", "schedule": "milestones", "warmup_steps": 0, "loss": "lccnet",
+                        "scl_groups": 1, "tensorboard": False}
+SCL_KEYED_WHEN_SET = {"projection_dim": 0}
+STAGE_KEYED_WHEN_SET = {"scl_weight": None, "scl_temperature": None}
 VERSION = 3  # 2: model.pt carries its architecture and network input; 3: and its validation figures
 SCL_PHASE_VERSION = VERSION + 1  # a pretraining phase with SCL on composes b^2 inputs, not b^3 (b copies of each);
 # derived, so that a bump of VERSION retrains these phases too
@@ -71,9 +75,9 @@ def _runner(stage_range: StageRange, previous: str | None, first: bool):
 
 
 def specs(config: Config) -> list[StageSpec]:
-    unused = {"threads"} if config.scl.enabled else {"threads", "scl_batch_size"}
+    unused = {"threads"} if config.scl.enabled else {"threads", "scl_batch_size", "scl_groups"}
     train = {k: v for k, v in keyed_plain(config.train, TRAIN_KEYED_WHEN_SET).items() if k not in unused}
-    scl = to_plain(config.scl) if config.scl.enabled else {"enabled": False}
+    scl = keyed_plain(config.scl, SCL_KEYED_WHEN_SET) if config.scl.enabled else {"enabled": False}
     model = keyed_plain(config.model, MODEL_KEYED_WHEN_SET)
     out, pretraining = [], pretraining_ranges(config)
     for i, (stage, previous) in enumerate(training_order(config)):
@@ -82,7 +86,7 @@ def specs(config: Config) -> list[StageSpec]:
             name=stage_name(stage.name),
             folder="train",
             version=SCL_PHASE_VERSION if stage in pretraining and config.scl.enabled else VERSION,
-            config={"stage": to_plain(stage), "model": model, "scl": scl, "train": train},
+            config={"stage": keyed_plain(stage, STAGE_KEYED_WHEN_SET), "model": model, "scl": scl, "train": train},
             run=_runner(stage, previous, first),
             upstream=("ingest", "precompute") + ((previous,) if previous else ()),
             inputs=(lambda: check_fits(Path(config.train.init_weights), config))

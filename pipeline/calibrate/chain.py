@@ -6,7 +6,9 @@ it.
 
 Conventions (:mod:`pipeline.core.geometry`): clouds are ``(n, 3)`` float32 in the camera optical frame under the current
 guess; each model predicts a correction ``C`` (``p <- C @ p``), the cloud is moved and re-rendered for the next model
-(:func:`pipeline.learn.evaluation.chain`), and the refined extrinsic is ``T = C_k @ ... @ C_1 @ T_initial``.
+(:func:`pipeline.learn.evaluation.chain`), and the refined extrinsic is ``T = C_k @ ... @ C_1 @ T_initial``. The
+depth images are rendered as the models were trained: the input size, interpolation, ``max_depth_m`` and depth encoding
+of their ``model.pt`` ``input`` record (``linear`` for a file written before the encoding existed).
 
 Axes a model has not learned are held: ``model.pt`` records the final validation error of each axis (x, y, z in cm,
 roll, pitch, yaw in degrees) beside the no-correction error of the same perturbations, and a model moves an axis
@@ -59,6 +61,7 @@ class ModelChain:
         self.input_size = (int(first["height"]), int(first["width"]))
         self.interpolation = str(first["interpolation"])
         self.max_depth_m = float(first["max_depth_m"])
+        self.depth_encoding = str(first["depth_encoding"])
 
     @property
     def widest(self) -> TrainedModel:
@@ -85,7 +88,7 @@ class ModelChain:
         n = len(clouds)
         residuals = chain([m.network for m in self.models], self.network_rgb(images_bgr), clouds,
                           np.tile(np.eye(4), (n, 1, 1)), [camera] * n, self.input_size, self.interpolation,
-                          self.max_depth_m, batch_size, self.axis_masks)
+                          self.max_depth_m, self.depth_encoding, batch_size, self.axis_masks)
         return np.einsum("nij,jk->nik", residuals[-1], T_initial)
 
     def describe(self) -> list[dict]:

@@ -112,6 +112,20 @@ class SynthConfig:
     time_offset_ms: float = _field(12.0, help="mean camera-minus-LiDAR header stamp offset in drives, ms")
     time_jitter_ms: float = _field(3.0, NON_NEGATIVE, help="std of the stamp offset's jitter, ms")
     recorder_delay_ms: float = _field(25.0, NON_NEGATIVE, help="mean log_time minus header.stamp, ms")
+    near_objects: float = _field(0.0, NON_NEGATIVE,
+        help="bushes, trees, rocks and poles per 100 m of path just beside the road (reaching to 0-1.5 m from its "
+             "edge), seen at 3-15 m by the forward camera; 0 = none")
+    compact_sequences: bool = _field(False,
+        help="a sequence costs what it renders (for many short ones): its scene spans the road it drives plus 80 m "
+             "ahead, and the LiDAR leads the camera by 1-2 scans (false: 3-9, and 60 m margins)")
+    split: Literal["frames", "sequences"] = _field("frames",
+        help="pt_*.lst: frames = contiguous 70/15/15 blocks of each sequence; sequences = whole sequences to "
+             "train/val/test (15 % each to val and test, at least one), so test scenes are never trained on")
+
+    def __post_init__(self) -> None:
+        if self.split == "sequences" and self.sequences < 3:
+            raise ConfigError(f"synth.split: sequences needs synth.sequences >= 3 (one each for train, val and "
+                              f"test), got {self.sequences}")
 
 
 @dataclass(frozen=True)
@@ -143,6 +157,9 @@ class PrecomputeConfig:
     subsample_rate: Literal[1, 2, 4, 8] = _field(1, help="keep every k-th point (or beam) of each scan")
     subsample_mode: Literal["point", "ring"] = _field("point", help="uniform point subsampling or every k-th beam")
     max_depth_m: float = _field(80.0, POSITIVE, help="depth normalisation: value = z / max_depth_m (LCCNet: 80)")
+    depth_encoding: Literal["linear", "near"] = _field("linear",
+        help="network depth value, set per point before the interpolation; empty pixels 0: linear = z / max_depth_m "
+             "(LCCNet), near = 1 - z / max_depth_m clipped to [0, 1] (max-pooling keeps the nearest point)")
     cull_margin_deg: float = _field(5.0, NON_NEGATIVE,
         help="extra cone angle kept around the view (see pipeline/data/precompute.py)")
     eval_seed: int = _field(1, NON_NEGATIVE, help="seed of the fixed validation/test perturbations")
@@ -159,6 +176,9 @@ class StageRange:
     lr_milestones: tuple[int, ...] | None = _field(None,
         help="this range's epochs at which the LR decays; null = train's")
     lr_gamma: float | None = _field(None, Range(0, 1, low_open=True), help="this range's decay factor; null = train's")
+    scl_weight: float | None = _field(None, NON_NEGATIVE,
+        help="this range's factor on scl.weight_rotation and scl.weight_translation; null = 1")
+    scl_temperature: float | None = _field(None, POSITIVE, help="this range's SupCon temperature; null = scl's")
 
 
 @dataclass(frozen=True)
@@ -204,6 +224,8 @@ class SclConfig:
     weight_translation: float = _field(0.1, NON_NEGATIVE, help="lambda_trans on the translation-feature SCL term")
     feature_layer: Literal["branch", "fc1"] = _field("branch",
         help="features: rotation/translation branch embeddings or fc1")
+    projection_dim: int = _field(0, NON_NEGATIVE,
+        help="SCL on a 2-layer projection of the features to this size (SupCon's practice); 0 = on the features")
 
 
 @dataclass(frozen=True)
@@ -211,6 +233,8 @@ class TrainConfig:
     batch_size: int = _field(120, POSITIVE, help="samples per step before b^3 composition (paper: 120)")
     scl_batch_size: int = _field(4, POSITIVE,
         help="b of the b^3 composition (b^3 samples per SCL step; b^2 in a phase)")
+    scl_groups: int = _field(1, POSITIVE,
+        help="b^3 compositions stacked in one SCL step, each with its own pairs and draws (paper: 1)")
     lr: float = _field(3e-4, POSITIVE, help="Adam learning rate (LCCNet: 3e-4)")
     weight_decay: float = _field(5e-6, NON_NEGATIVE, help="Adam weight decay (LCCNet: 5e-6)")
     lr_milestones: tuple[int, ...] = _field((20, 50, 70), help="epochs at which the LR is multiplied by lr_gamma")
@@ -235,6 +259,8 @@ class TrainConfig:
         help="torch CPU threads (0 = torch's default); 1 is robust on a shared machine")
     device: Literal["auto", "cpu", "cuda"] = _field("auto", help="auto = CUDA when available")
     mixed_precision: bool = _field(False, help="autocast to bfloat16/float16 on CUDA")
+    tensorboard: bool = _field(False,
+        help="also log each epoch's scalars to <train entry>/tensorboard/ (pip install 'calibpipe[tensorboard]')")
 
     def __post_init__(self) -> None:
         if self.warmup_steps and self.schedule != "cosine":

@@ -25,12 +25,27 @@ Conventions
 - Z-buffer: when several points land in one pixel the *nearest* (smallest z) wins. LCCNet's code has no z-buffer
   (``depth[v, u] = z`` with NumPy fancy indexing keeps whichever point was written last in array order), so
   occluded background points can show through there; this is a deliberate deviation. Implemented as one
-  ``scatter_reduce_(..., "amin", include_self=False)`` into a zero image (no Python loop over points or frames).
-- Value: ``z / max_depth_m`` (camera z, not range; default 80 m as LCCNet), ``0`` where no point lands.
-  **No clipping**, like LCCNet: a point beyond ``max_depth_m`` gives a value above 1 (RELLIS-3D's Ouster reaches
-  about 120 m). Clipping would make every far point look equally far (losing their order, which the z-buffer and
-  the pooling below compare) and would change the input distribution of LCCNet's backbone; the network sees an
-  unbounded but small positive value instead.
+  ``scatter_reduce_(..., "amin", include_self=False)`` into a zero image (``"amax"`` for the ``near`` encoding
+  below; no Python loop over points or frames).
+- Value (:data:`DEPTH_ENCODINGS`, ``precompute.depth_encoding``), from the camera z (not the range) of the nearest
+  point of the pixel; ``0`` is an empty pixel in both encodings:
+
+  ``linear`` (LCCNet, the default)
+      ``z / max_depth_m`` (default 80 m as LCCNet). **No clipping**, like LCCNet: a point beyond ``max_depth_m``
+      gives a value above 1 (RELLIS-3D's Ouster reaches about 120 m). Clipping would make every far point look
+      equally far (losing their order, which the z-buffer and the pooling below compare) and would change the
+      input distribution of LCCNet's backbone; the network sees an unbounded but small positive value instead.
+  ``near``
+      ``1 - z / max_depth_m`` clipped to ``[0, 1]``: near points are large, so a max over a window keeps the
+      nearest point (below). A point at or beyond ``max_depth_m`` gives 0 and looks like an empty pixel (it is
+      still behind any nearer point of its pixel). Same linear scale as ``linear``, reversed, so that comparing the
+      two isolates which point the pooling keeps; inverse depth (``min_depth / z``) would also change the
+      resolution over depth (and need a minimum depth) and is not offered.
+
+  The encoding is applied per point, inside the z-buffer and so **before** the interpolation below:
+  ``linear`` scatters ``z / max_depth_m`` with ``amin``, ``near`` scatters ``max(0, 1 - z / max_depth_m)`` with
+  ``amax``; both keep the nearest point of a pixel, and on an occupied pixel (nearest ``z < max_depth_m``)
+  ``near == 1 - linear`` exactly (``1 - x`` rounds monotonically).
 - dtype: the computation runs in the dtype of ``points_cam`` (float32 or float64) on its device; the camera
   parameters (held in float64) are cast to it. float64 reproduces :meth:`PinholeCamera.project` bit for bit;
   float32 is within about 2e-4 px of it over the RELLIS-3D image (a point that close to a pixel edge can change
@@ -39,7 +54,8 @@ Conventions
 Interpolation to the network input size (:func:`interpolate_depth`, :data:`INTERPOLATION_MODES`)
 -----------------------------------------------------------------------------------------------
 Sizes are ``(height, width)``. Zeros are "no point" but every pooling below treats them as ordinary values
-(literal torch operators, no masking):
+(literal torch operators, no masking); the operators see the encoded values (above), whose effect is given for each
+mode:
 
 ``maxpool``
     ``F.adaptive_max_pool2d``: output cell ``i`` takes the max over input rows ``[floor(i h/ĥ), ceil((i+1) h/ĥ))``
@@ -48,27 +64,35 @@ Sizes are ``(height, width)``. Zeros are "no point" but every pooling below trea
     stride = ``h/ĥ`` and are identical (tested against ``F.max_pool2d``). For a non-integer ratio (RELLIS-3D
     1200x1920 -> 256x512 is 4.6875 x 3.75) the literal formula has no integer stride; we follow the cited torch
     operator, whose windows are 5 or 6 rows (4 or 5 columns) wide -- an interpretation.
-    Because depth is ``z / 80`` and empty pixels are 0, the max keeps the **farthest** point of each window (and 0
+    With ``linear`` depth (``z / 80``, empty pixels 0) the max keeps the **farthest** point of each window (and 0
     only for an empty window): background wins over foreground, the opposite of a z-buffer. This is what the paper's
-    max-pooling literally does and it is what is implemented; a nearest-point pooling would be a different method.
+    max-pooling literally does and it is the default. With ``near`` the max keeps the **nearest** point of each
+    window (a z-buffer over the window; 0 for a window that is empty or holds only points beyond ``max_depth_m``).
 ``avgpool``
     ``F.adaptive_avg_pool2d`` over the same windows, zeros included: the value is ``sum(z/80) / window_area``, i.e.
     diluted by the empty pixels (a window with one point at 0.5 among 15 empty pixels gives 0.03125). Literal
-    average pooling; a mean over occupied pixels only would be an interpretation and is not implemented.
+    average pooling; a mean over occupied pixels only would be an interpretation and is not implemented. With
+    ``near``, for a window whose points are all nearer than ``max_depth_m``, the value is ``occupied / area`` minus
+    the ``linear`` one (exact arithmetic): it grows with how many points the window holds and how near they are; no
+    point is chosen over another.
 ``linear``
     ``F.interpolate(mode="bilinear", align_corners=False)`` (no antialias): what LCCNet's code does to its sparse
     depth image. When shrinking by more than 2 each output pixel samples only the 2x2 input pixels around its centre,
-    so most points are dropped and the rest are blended with zeros.
+    so most points are dropped and the rest are blended with zeros. The blend is linear in the values, so with
+    ``near`` (samples nearer than ``max_depth_m``) the output is the summed bilinear weight of the occupied samples
+    minus the ``linear`` output: the same samples with the same weights, nearer ones larger.
 ``nearest``
     ``F.interpolate(mode="nearest-exact")``: each output pixel copies the input pixel whose centre is nearest to
     its own centre under the pixel-centre mapping ``u' = (u + 0.5) s - 0.5`` of :meth:`PinholeCamera.scaled`
     (the source index is ``floor((i + 0.5) h/ĥ)``). torch's legacy ``"nearest"`` (``floor(i h/ĥ)``, like
     ``cv2.INTER_NEAREST``) is shifted by up to half an input window towards the top-left and is not used.
+    A copy, so the encoding only relabels the copied pixel: ``near == 1 - linear`` on occupied output pixels.
 ``none``
     No interpolation: the depth image is projected directly at the output size with the camera scaled to it
     (exact pixel-centre scaling ``fx' = fx s``, ``cx' = (cx + 0.5) s - 0.5``, as :meth:`PinholeCamera.scaled`),
     so ``interpolate_depth(..., "none")`` only accepts an input that already has the output size.
-    :func:`network_depth` does the right thing for every mode.
+    :func:`network_depth` does the right thing for every mode. The z-buffer at the output size keeps each pixel's
+    nearest point under either encoding, so ``near == 1 - linear`` on occupied pixels, as for ``nearest``.
 """
 
 from __future__ import annotations
@@ -84,6 +108,7 @@ from pipeline.core.camera import PinholeCamera
 
 __all__ = [
     "INTERPOLATION_MODES",
+    "DEPTH_ENCODINGS",
     "DEFAULT_MAX_DEPTH_M",
     "CameraTensor",
     "project_points",
@@ -94,6 +119,7 @@ __all__ = [
 ]
 
 INTERPOLATION_MODES = ("none", "maxpool", "avgpool", "linear", "nearest")
+DEPTH_ENCODINGS = ("linear", "near")  #: the network depth value (module docstring); linear is LCCNet's
 DEFAULT_MAX_DEPTH_M = 80.0  #: LCCNet's depth normalisation
 
 
@@ -339,8 +365,11 @@ def _scatter_depth(
     batch_index: torch.Tensor | None,
     n_frames: int,
     max_depth_m: float,
+    encoding: str,
 ) -> torch.Tensor:
-    """``(n_frames * H * W,)`` z-buffered depth, one flat scatter_reduce("amin") for the whole batch."""
+    """``(n_frames * H * W,)`` z-buffered, encoded depth, one flat scatter_reduce for the whole batch (``amin`` of
+    ``linear``, ``amax`` of ``near``: the nearest point either way)."""
+    encoding = _check_encoding(encoding)
     ok = isinstance(max_depth_m, (int, float, np.integer, np.floating)) and not isinstance(max_depth_m, bool)
     if not (ok and np.isfinite(max_depth_m) and max_depth_m > 0):
         raise ValueError(f"max_depth_m must be a positive finite number, got {max_depth_m!r}")
@@ -366,19 +395,26 @@ def _scatter_depth(
     flat += u.index_select(0, sel).to(torch.long)
     if bidx is not None:
         flat += bidx.index_select(0, sel) * (H * W)
+    value = Z.index_select(0, sel) / max_depth_m
+    if encoding == "near":
+        value = value.neg_().add_(1.0).clamp_(min=0.0)  # 1 - z / max_depth_m, clipped to [0, 1] (z > 0)
     out = torch.zeros(n_frames * H * W, dtype=dtype, device=device)
-    out.scatter_reduce_(0, flat, Z.index_select(0, sel) / max_depth_m, reduce="amin", include_self=False)
+    out.scatter_reduce_(0, flat, value, reduce="amin" if encoding == "linear" else "amax", include_self=False)
     return out
 
 
 def depth_image(
-    points_cam: torch.Tensor, camera: CameraTensor, max_depth_m: float = DEFAULT_MAX_DEPTH_M
+    points_cam: torch.Tensor,
+    camera: CameraTensor,
+    max_depth_m: float = DEFAULT_MAX_DEPTH_M,
+    encoding: str = "linear",
 ) -> torch.Tensor:
-    """``(H, W)`` depth image of one frame: nearest ``z / max_depth_m`` per pixel, 0 where no point lands."""
+    """``(H, W)`` depth image of one frame: the nearest point of each pixel under ``encoding`` (``linear``:
+    ``z / max_depth_m``; ``near``: ``1 - z / max_depth_m`` clipped to [0, 1]), 0 where no point lands."""
     points_cam = _check_points(points_cam)
     if camera.batched:
         raise ValueError("depth_image: expected an unbatched camera (use depth_images for a batch)")
-    return _scatter_depth(points_cam, camera, None, 1, max_depth_m).view(camera.height, camera.width)
+    return _scatter_depth(points_cam, camera, None, 1, max_depth_m, encoding).view(camera.height, camera.width)
 
 
 def depth_images(
@@ -386,19 +422,28 @@ def depth_images(
     batch_index: torch.Tensor,
     cameras: CameraTensor,
     max_depth_m: float = DEFAULT_MAX_DEPTH_M,
+    encoding: str = "linear",
 ) -> torch.Tensor:
-    """``(B, 1, H, W)`` depth images of a ragged batch: ``points_cam`` ``(P, 3)`` holds every frame's points, point
-    ``i`` belongs to frame ``batch_index[i]`` (long, in ``[0, B)``, any order), ``cameras`` is batched (``B``
-    cameras of one image size). One flat ``scatter_reduce`` over ``B*H*W``; equal to B :func:`depth_image` calls."""
+    """``(B, 1, H, W)`` depth images (values as :func:`depth_image`) of a ragged batch: ``points_cam`` ``(P, 3)``
+    holds every frame's points, point ``i`` belongs to frame ``batch_index[i]`` (long, in ``[0, B)``, any order),
+    ``cameras`` is batched (``B`` cameras of one image size). One flat ``scatter_reduce`` over ``B*H*W``; equal to B
+    :func:`depth_image` calls."""
     points_cam = _check_points(points_cam)
     if not cameras.batched:
         raise ValueError("depth_images: expected a batched camera (CameraTensor.from_cameras)")
     B = cameras.batch_size
     _check_batch_index(batch_index, points_cam.shape[0], B, points_cam.device)
-    return _scatter_depth(points_cam, cameras, batch_index, B, max_depth_m).view(B, 1, cameras.height, cameras.width)
+    return _scatter_depth(points_cam, cameras, batch_index, B, max_depth_m, encoding).view(
+        B, 1, cameras.height, cameras.width)
 
 
 # ---------------------------------------------------------------------- interpolation
+def _check_encoding(encoding: str) -> str:
+    if encoding not in DEPTH_ENCODINGS:
+        raise ValueError(f"unknown depth encoding {encoding!r}; expected one of {', '.join(DEPTH_ENCODINGS)}")
+    return encoding
+
+
 def _check_mode(mode: str) -> str:
     if mode not in INTERPOLATION_MODES:
         raise ValueError(f"unknown interpolation mode {mode!r}; expected one of {', '.join(INTERPOLATION_MODES)}")
@@ -443,20 +488,21 @@ def network_depth(
     out_size: Sequence[int],
     mode: str,
     max_depth_m: float = DEFAULT_MAX_DEPTH_M,
+    encoding: str = "linear",
 ) -> torch.Tensor:
-    """``(B, 1, ĥ, ŵ)`` network-input depth for every mode: project at the native camera resolution and
-    :func:`interpolate_depth` to ``out_size = (ĥ, ŵ)``, or, for ``"none"``, project directly with the cameras scaled
-    to ``out_size``. ``native_cameras`` batched with ``batch_index``, or unbatched with ``batch_index=None``
-    (one frame, ``B = 1``)."""
+    """``(B, 1, ĥ, ŵ)`` network-input depth for every mode: project at the native camera resolution, encode
+    (``encoding``, before any pooling) and :func:`interpolate_depth` to ``out_size = (ĥ, ŵ)``, or, for ``"none"``,
+    project directly with the cameras scaled to ``out_size``. ``native_cameras`` batched with ``batch_index``, or
+    unbatched with ``batch_index=None`` (one frame, ``B = 1``)."""
     mode = _check_mode(mode)
     h, w = _check_size(out_size)
     cameras = native_cameras.scaled(w, h) if mode == "none" else native_cameras
     if cameras.batched:
         if batch_index is None:
             raise ValueError("network_depth: a batched camera needs batch_index")
-        depth = depth_images(points_cam, batch_index, cameras, max_depth_m)
+        depth = depth_images(points_cam, batch_index, cameras, max_depth_m, encoding)
     else:
         if batch_index is not None:
             raise ValueError("network_depth: batch_index given with an unbatched camera")
-        depth = depth_image(points_cam, cameras, max_depth_m)[None, None]
+        depth = depth_image(points_cam, cameras, max_depth_m, encoding)[None, None]
     return interpolate_depth(depth, (h, w), mode)

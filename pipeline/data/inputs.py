@@ -8,9 +8,11 @@ Layout, for the ``M`` frames of every split (``<workdir>/precompute/<key>/inputs
     offsets       (M + 1,) int64        row i's points are points[offsets[i]:offsets[i + 1]]
     splits/{train,val,test}             rows of each split
     eval/<stage>/<split>/perturbation   (n, 6) float64 fixed [tx, ty, tz, rx, ry, rz] (m, rad), p_mis = H @ p_cam
-    eval/<stage>/<split>/depth          (n, h, w) float32 network-input depth under that perturbation
+    eval/<stage>/<split>/depth          (n, h, w) float32 network-input depth under that perturbation, encoded as
+                                        training encodes it (precompute.depth_encoding, pipeline.core.depth)
 
-Attributes: ``input_size`` ``[h, w]``, ``interpolation``, ``max_depth_m``, ``subsample`` ``[rate, mode]``, ``stages``.
+Attributes: ``input_size`` ``[h, w]``, ``interpolation``, ``max_depth_m``, ``depth_encoding``, ``subsample``
+``[rate, mode]``, ``stages``.
 Beside the store, ``lccnet/<split>_RT_<stage>.csv`` holds the same perturbations in LCCNet's CSV format. The native
 cameras stay in the ingest store (``sequences/K``, ``sequences/D``, ``image_size``). Evaluation perturbations exist
 for the ``val`` and ``test`` splits.
@@ -121,6 +123,7 @@ def write_inputs(path: Path, store_path: Path, settings: PrecomputeConfig, range
             "input_size": [h, w],
             "interpolation": settings.interpolation,
             "max_depth_m": settings.max_depth_m,
+            "depth_encoding": settings.depth_encoding,
             "subsample": [settings.subsample_rate, settings.subsample_mode],
             "stages": [s.name for s in ranges],
         }
@@ -148,6 +151,6 @@ def _write_evaluation_sets(out: zarr.Group, csv_dir: Path, source: zarr.Group, f
                 cloud = np.asarray(out["points"][offsets[row] : offsets[row + 1]])
                 H = pc.perturbation_matrix(table[k])
                 depth[k] = pc.perturbed_depth(cloud, H, pc.frame_camera(source, frame), (h, w), settings.interpolation,
-                                              settings.max_depth_m)
+                                              settings.max_depth_m, settings.depth_encoding)
             store.write_array(group, "depth", depth)
             pc.write_lccnet_csv(csv_dir / f"{split}_RT_{stage.name}.csv", frames[rows], table)

@@ -104,14 +104,16 @@ def resize_rgb(image_rgb: np.ndarray, width: int, height: int) -> np.ndarray:
 
 
 def perturbed_depth(points_cam: np.ndarray, H: np.ndarray, camera: PinholeCamera, out_size: tuple[int, int],
-                    mode: str, max_depth_m: float) -> np.ndarray:
-    """``(h, w)`` float32 network-input depth of the cloud after the perturbation ``H`` (``p_mis = H @ p_cam``)."""
+                    mode: str, max_depth_m: float, encoding: str = "linear") -> np.ndarray:
+    """``(h, w)`` float32 network-input depth of the cloud after the perturbation ``H`` (``p_mis = H @ p_cam``),
+    interpolated with ``mode`` and encoded with ``encoding`` (:func:`pipeline.core.depth.network_depth`)."""
     import torch
 
     from pipeline.core.depth import CameraTensor, network_depth
 
     moved = transform_points(H, points_cam.astype(np.float64)).astype(np.float32)
-    depth = network_depth(torch.from_numpy(moved), None, CameraTensor.from_camera(camera), out_size, mode, max_depth_m)
+    depth = network_depth(torch.from_numpy(moved), None, CameraTensor.from_camera(camera), out_size, mode, max_depth_m,
+                          encoding)
     return depth[0, 0].numpy()
 
 

@@ -27,6 +27,14 @@ inputs would be there ``b`` times. ``compose(b, rotations=1)`` builds its ``b^2`
 translation, ``n = i * b + k``, the rotation index always 0): the same distinct inputs at ``1/b`` of the cost. In
 general ``compose(b, rotations=r)`` has ``b * r * b`` inputs, ``n = i * r * b + j * b + k``.
 
+Groups (a calibpipe option, ``train.scl_groups``): ``compose(b, groups=g)`` stacks ``g`` such compositions in one
+step, each with its own ``b`` pairs, ``r`` rotations and ``b`` translations, group ``q`` after group ``q - 1``:
+``n = q * (b * r * b) + i * r * b + j * b + k`` with pair index ``q * b + i``, rotation index ``q * r + j`` and
+translation index ``q * b + k``. The labels are these global indices, so two samples of different groups never share
+a label (their parameters were drawn independently) and each group's samples are negatives of the others'. A step
+of ``b = 2`` then holds ``2 g`` distinct pairs, rotations and translations instead of 2 (the learning review's
+"2 independent targets per axis").
+
 Only what does not depend on the perturbation can be shared between the ``r * b`` compositions of a pair: the RGB
 image (so the RGB encoder runs ``b`` times, not ``b^3``, and :func:`expand_per_pair` replicates its output) and
 the ground-truth cloud. The depth input depends on ``H_n`` and is made per composed sample.
@@ -62,18 +70,30 @@ class Composition:
 
     ``pair[n]``: which of the ``b`` (image, cloud) pairs; ``rotation[n]``: which of the ``rotations`` rotations
     (``b`` in Table 1, 1 in an offsets pretraining phase); ``translation[n]``: which of the ``b`` translations;
-    ``n = pair * rotations * b + rotation * b + translation``."""
+    ``n = pair * rotations * b + rotation * b + translation`` within a group; ``groups`` such blocks one after the
+    other, their indices global (see the module docstring)."""
 
     b: int
     rotations: int
     pair: torch.Tensor
     rotation: torch.Tensor
     translation: torch.Tensor
+    groups: int = 1
 
     @property
     def size(self) -> int:
-        """Number of composed samples, ``b * rotations * b`` (``b^3`` in Table 1)."""
-        return self.b * self.rotations * self.b
+        """Number of composed samples, ``groups * b * rotations * b`` (``b^3`` in Table 1)."""
+        return self.groups * self.b * self.rotations * self.b
+
+    @property
+    def pairs(self) -> int:
+        """Distinct (image, cloud) pairs (and translations): ``groups * b``."""
+        return self.groups * self.b
+
+    @property
+    def rotation_count(self) -> int:
+        """Distinct rotations: ``groups * rotations``."""
+        return self.groups * self.rotations
 
     @property
     def rotation_labels(self) -> torch.Tensor:
@@ -92,21 +112,24 @@ def _check_b(b: int, name: str = "b") -> int:
     return b
 
 
-def compose(b: int, device: torch.device | str | None = None, *, rotations: int | None = None) -> Composition:
+def compose(b: int, device: torch.device | str | None = None, *, rotations: int | None = None,
+            groups: int = 1) -> Composition:
     """The composition of ``b`` pairs, ``rotations`` rotations (default ``b``: Table 1's ``b^3``) and ``b``
-    translations (see the module docstring for the order)."""
+    translations, ``groups`` times (see the module docstring for the order)."""
     _check_b(b)
+    _check_b(groups, "groups")
     rotations = b if rotations is None else _check_b(rotations, "rotations")
-    pair, rotation, translation = torch.meshgrid(  # last fastest
-        *(torch.arange(n, dtype=torch.long, device=device) for n in (b, rotations, b)), indexing="ij")
-    return Composition(b=b, rotations=rotations, pair=pair.reshape(-1), rotation=rotation.reshape(-1),
-                       translation=translation.reshape(-1))
+    group, pair, rotation, translation = torch.meshgrid(  # last fastest
+        *(torch.arange(n, dtype=torch.long, device=device) for n in (groups, b, rotations, b)), indexing="ij")
+    return Composition(b=b, rotations=rotations, pair=(group * b + pair).reshape(-1),
+                       rotation=(group * rotations + rotation).reshape(-1),
+                       translation=(group * b + translation).reshape(-1), groups=groups)
 
 
 def _check_composition(composition: Composition, b: int, name: str, rotations: bool = False) -> None:
-    expected, what = (composition.rotations, "rotations") if rotations else (composition.b, "b")
+    expected, what = (composition.rotation_count, "rotations") if rotations else (composition.pairs, "pairs")
     if expected != b:
-        raise ValueError(f"{name} has {b} entries along dim 0 but the composition is for {what} = {expected}")
+        raise ValueError(f"{name} has {b} entries along dim 0 but the composition has {expected} {what}")
 
 
 def compose_perturbations(
@@ -115,8 +138,8 @@ def compose_perturbations(
     """Perturbations ``H (composition.size, 4, 4)`` of the composed batch: ``H_n = Trans(translations[k]) @
     rotations[j]`` with ``j = composition.rotation[n]``, ``k = composition.translation[n]``.
 
-    ``rotations`` ``(r, 3, 3)``, ``translations`` ``(b, 3)`` metres (same dtype and device; the result has them).
-    ``composition`` defaults to ``compose(b, rotations=r)``."""
+    ``rotations`` ``(groups * r, 3, 3)``, ``translations`` ``(groups * b, 3)`` metres (same dtype and device; the
+    result has them). ``composition`` defaults to ``compose(b, rotations=r)`` (one group)."""
     if rotations.ndim != 3 or rotations.shape[1:] != (3, 3):
         raise ValueError(f"rotations must have shape (r, 3, 3), got {tuple(rotations.shape)}")
     if translations.ndim != 2 or translations.shape[1] != 3:

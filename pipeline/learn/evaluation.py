@@ -15,7 +15,8 @@ left out of a table, as LCCNet skips them (:func:`points_in_view`; for the chain
 ``skipped_min_points`` counts them per table.
 
 Chaining re-projects the cloud after each stage's correction (``p <- C_k @ p``) and renders a new depth image for the
-next stage, as LCCNet's multi-range evaluation does; the RGB image is unchanged.
+next stage, as LCCNet's multi-range evaluation does, with the interpolation and depth encoding the models were
+trained with (:func:`pipeline.core.depth.network_depth`); the RGB image is unchanged.
 """
 
 from __future__ import annotations
@@ -91,9 +92,10 @@ def summarise(errors: dict[str, np.ndarray]) -> dict:
 
 
 def chain(models: list[LCCNet], rgb: torch.Tensor, clouds: list[np.ndarray], H: np.ndarray, cameras: list,
-          out_size: tuple[int, int], mode: str, max_depth_m: float, batch_size: int,
+          out_size: tuple[int, int], mode: str, max_depth_m: float, encoding: str, batch_size: int,
           axis_masks: list[np.ndarray] | None = None) -> list[np.ndarray]:
-    """Residuals after each model of the chain (widest first): a list of ``(n, 4, 4)``, one per model.
+    """Residuals after each model of the chain (widest first): a list of ``(n, 4, 4)``, one per model; each depth
+    image rendered at ``out_size`` with interpolation ``mode``, ``max_depth_m`` and ``encoding``.
 
     ``axis_masks`` (one per model, six booleans x, y, z, roll, pitch, yaw) restricts each model's corrections to
     its axes (:func:`pipeline.core.geometry.keep_axes`); None applies every correction whole."""
@@ -103,7 +105,7 @@ def chain(models: list[LCCNet], rgb: torch.Tensor, clouds: list[np.ndarray], H: 
     for k, model in enumerate(models):
         depth = torch.stack([
             network_depth(torch.from_numpy(c.astype(np.float32)), None, CameraTensor.from_camera(cam), out_size, mode,
-                          max_depth_m)[0]
+                          max_depth_m, encoding)[0]
             for c, cam in zip(current, cameras)
         ]) if current else torch.zeros((0, 1, *out_size))
         C = corrections(model, rgb, depth, batch_size)
@@ -133,7 +135,7 @@ def evaluate_models(inputs: NetworkInputs, source: zarr.Group, stages: list[Stag
     with fewer than ``min_points`` perturbed points in view are left out (module docstring).
 
     ``stages`` and ``models`` are in chain order (widest first); ``source`` is the ingest store (native cameras) and
-    ``settings`` the precompute section (network input size, interpolation, depth range)."""
+    ``settings`` the precompute section (network input size, interpolation, depth range and encoding)."""
     rows = inputs.rows("test")
     rgb = inputs.rgb(rows)
     clouds = inputs.clouds(rows)
@@ -155,7 +157,7 @@ def evaluate_models(inputs: NetworkInputs, source: zarr.Group, stages: list[Stag
     H = H[keep]
     residuals = chain(models, rgb[torch.from_numpy(keep)], [clouds[i] for i in kept], H, [cameras[i] for i in kept],
                       (settings.input_height, settings.input_width), settings.interpolation, settings.max_depth_m,
-                      batch_size)
+                      settings.depth_encoding, batch_size)
     metrics["chain"]["baseline"] = summarise(residual_errors(H))
     for stage, E in zip(stages, residuals):
         metrics["chain"][f"after_{stage.name}"] = summarise(residual_errors(E))

@@ -3,10 +3,12 @@
 A model file is a ``torch.save`` dict (:func:`model_contents`): ``model`` (the state dict), ``stage`` (the range
 name), ``key`` (the train stage's cache key), ``max_translation_m`` and ``max_rotation_deg`` (the per-axis range it was
 trained on, metres and degrees), ``architecture`` (the ``model`` config section), ``input`` (``height``, ``width``,
-``interpolation``, ``max_depth_m`` of the network input) and ``validation`` (``{"error": {axis: value}, "baseline":
-{axis: value}}``, axes x, y, z in cm and roll, pitch, yaw in degrees, the final model beside no correction of the
-same perturbations). :func:`load_model` rebuilds the network from the file alone (``calibpipe calibrate --models
-DIR``); :func:`check_fits` refuses a file whose weights do not fit a config's network. Files are written atomically.
+``interpolation``, ``max_depth_m``, ``depth_encoding`` of the network input; a file written before
+``depth_encoding`` existed was trained on ``linear`` depth and reads as such) and ``validation`` (``{"error": {axis:
+value}, "baseline": {axis: value}}``, axes x, y, z in cm and roll, pitch, yaw in degrees, the final model beside no
+correction of the same perturbations). :func:`load_model` rebuilds the network from the file alone (``calibpipe
+calibrate --models DIR``); :func:`check_fits` refuses a file whose weights do not fit a config's network. Files are
+written atomically.
 """
 
 from __future__ import annotations
@@ -20,6 +22,7 @@ import torch
 
 from pipeline.config import Config, StageRange, config_from_dict, to_plain
 from pipeline.core.atomic_files import replacing
+from pipeline.core.depth import DEPTH_ENCODINGS
 from pipeline.errors import ConfigError, InputError
 from pipeline.learn.evaluation import AXES_R, AXES_T
 from pipeline.learn.model.lccnet import LCCNet
@@ -39,7 +42,7 @@ class TrainedModel:
     key: str  # cache key of the train stage that wrote it
     max_translation_m: float  # per-axis offset range it was trained on, metres
     max_rotation_deg: float  # per-axis angle range it was trained on, degrees
-    input: dict  # {"height", "width", "interpolation", "max_depth_m"}
+    input: dict  # {"height", "width", "interpolation", "max_depth_m", "depth_encoding"}
     validation: dict  # {"error": {axis: value}, "baseline": {axis: value}}, cm and degrees; {} if none was run
     network: LCCNet
 
@@ -69,13 +72,17 @@ def load_model(path: Path, device: torch.device) -> TrainedModel:
         architecture = config_from_dict({"model": state["architecture"]}).model
     except ConfigError as exc:
         raise ModelFileError(f"{path}: bad architecture ({exc})") from None
-    size = (int(state["input"]["height"]), int(state["input"]["width"]))
+    network_input = {"depth_encoding": "linear", **state["input"]}  # files from before the encoding: LCCNet's
+    if network_input["depth_encoding"] not in DEPTH_ENCODINGS:
+        raise ModelFileError(f"{path}: unknown depth encoding {network_input['depth_encoding']!r} (expected one of "
+                             f"{', '.join(DEPTH_ENCODINGS)})")
+    size = (int(network_input["height"]), int(network_input["width"]))
     network = LCCNet(architecture, size, feature_stride=architecture.feature_stride, load_rgb_weights=False)
     network.load_state_dict(state["model"])
     network.set_output_range(float(state["max_translation_m"]), float(state["max_rotation_deg"]))
     network.to(device).eval()
     return TrainedModel(Path(path), str(state["stage"]), str(state.get("key", "")), float(state["max_translation_m"]),
-                        float(state["max_rotation_deg"]), dict(state["input"]), dict(state["validation"]), network)
+                        float(state["max_rotation_deg"]), network_input, dict(state["validation"]), network)
 
 
 def find_model_files(folder: Path) -> list[Path]:
@@ -98,7 +105,7 @@ def model_contents(model: LCCNet, stage: StageRange, stage_key: str, config: Con
             "max_translation_m": stage.max_translation_m, "max_rotation_deg": stage.max_rotation_deg,
             "architecture": to_plain(config.model),
             "input": {"height": p.input_height, "width": p.input_width, "interpolation": p.interpolation,
-                      "max_depth_m": p.max_depth_m}}
+                      "max_depth_m": p.max_depth_m, "depth_encoding": p.depth_encoding}}
 
 
 def check_fits(path: Path, config: Config) -> dict:

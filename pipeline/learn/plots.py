@@ -1,45 +1,85 @@
-"""Training curves as a PNG, drawn with OpenCV (no plotting library): one polyline per metric against the epoch,
-each curve scaled to its own range (min and max printed in the legend), so losses of different sizes share a plot."""
+"""Training curves (``curves.png``) drawn with matplotlib's Agg canvas (no display, no pyplot state).
+
+Three panels against the epoch (1-based, as ``metrics.jsonl`` numbers it): the training losses (every ``loss*`` key)
+on a log y-axis; the validation error per offset axis in cm (``val_<axis>_cm``); the same for the angles in degrees
+(``val_<axis>_deg``). Each validation axis has its no-correction baseline (the mean absolute fixed validation
+perturbation) as a dashed line in the curve's colour. A key missing from a record, or a NaN, leaves a gap; the
+``val_mean_*`` averages are not drawn (they are the panels' means). matplotlib is imported when a plot is drawn, so
+importing this module (and ``calibpipe --help``) does not load it.
+"""
 
 from __future__ import annotations
 
+import io
+import math
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-import cv2
-import numpy as np
+from pipeline.core.atomic_files import replacing
 
-COLOURS = [(200, 60, 30), (30, 140, 30), (30, 30, 200), (160, 30, 160), (20, 140, 200), (90, 90, 90),
-           (0, 200, 200), (120, 60, 0), (0, 90, 160), (200, 0, 120), (60, 160, 120), (0, 0, 0)]  # BGR, all distinct
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
+
+SIZE = (720, 900)  # pixels of curves.png, width x height
+DPI = 100
+PANELS = (("loss", "", "training loss"), ("val_", "_cm", "validation error, cm"),
+          ("val_", "_deg", "validation error, degrees"))  # (key prefix, key suffix, y label)
 
 
-def plot_curves(
-    history: list[dict], keys: list[str], path: Path, title: str = "", size: tuple[int, int] = (720, 420)
-) -> None:
-    """Write ``path`` (PNG): ``history`` is a list of per-epoch records with an ``epoch`` field and the ``keys``."""
-    width, height = size
-    left, right, top = 60, 20, 40
-    image = np.full((height + 18 * len(keys), width, 3), 255, np.uint8)
-    plot_w, plot_h = width - left - right, height - top - 40
-    cv2.rectangle(image, (left, top), (left + plot_w, top + plot_h), (0, 0, 0), 1)
-    cv2.putText(image, title, (left, 25), cv2.FONT_HERSHEY_SIMPLEX, 0.55, (0, 0, 0), 1, cv2.LINE_AA)
-    epochs = np.array([r["epoch"] for r in history], dtype=np.float64)
-    span = max(epochs.max() - epochs.min(), 1.0) if len(epochs) else 1.0
-    for k, key in enumerate(keys):
-        values = np.array([r.get(key, np.nan) for r in history], dtype=np.float64)
-        finite = np.isfinite(values)
-        if not finite.any():
-            continue
-        lo, hi = float(values[finite].min()), float(values[finite].max())
-        scale = (hi - lo) or 1.0
-        xs = left + (epochs[finite] - epochs.min()) / span * plot_w
-        ys = top + plot_h - (values[finite] - lo) / scale * plot_h
-        colour = COLOURS[k % len(COLOURS)]
-        cv2.polylines(image, [np.stack([xs, ys], 1).round().astype(np.int32)], False, colour, 2, cv2.LINE_AA)
-        label = f"{key}: {values[finite][0]:.4g} -> {values[finite][-1]:.4g} (range {lo:.4g}..{hi:.4g})"
-        cv2.putText(
-            image, label, (left, top + plot_h + 30 + 18 * k), cv2.FONT_HERSHEY_SIMPLEX, 0.45, colour, 1, cv2.LINE_AA
-        )
-    cv2.putText(image, "epoch", (left + plot_w - 45, top + plot_h + 15), cv2.FONT_HERSHEY_SIMPLEX, 0.4, (0, 0, 0), 1)
+def _panel_keys(history: list[dict], baseline: dict[str, float], prefix: str, suffix: str) -> list[str]:
+    """The keys of one panel in the order they first appear in ``history``, then in ``baseline``."""
+    keys = dict.fromkeys(k for record in history for k in record)
+    keys.update(dict.fromkeys(baseline))
+    return [k for k in keys if k.startswith(prefix) and k.endswith(suffix) and not k.startswith("val_mean_")]
+
+
+def _value(record: dict, key: str) -> float:
+    value = record.get(key)
+    return float(value) if isinstance(value, (int, float)) else math.nan
+
+
+def curves_figure(history: list[dict], baseline: dict[str, float], title: str) -> Figure:
+    """The figure of :func:`plot_curves` (``SIZE`` pixels at ``DPI``), for tests to read its axes and lines."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+    from matplotlib.ticker import MaxNLocator
+
+    figure = Figure(figsize=(SIZE[0] / DPI, SIZE[1] / DPI), dpi=DPI, layout="constrained")
+    FigureCanvasAgg(figure)
+    axes = figure.subplots(len(PANELS), 1, sharex=True)
+    epochs = [_value(record, "epoch") for record in history]
+    for ax, (prefix, suffix, ylabel) in zip(axes, PANELS):
+        for key in _panel_keys(history, baseline, prefix, suffix):
+            label = key.removeprefix("val_").removesuffix(suffix) if prefix == "val_" else key
+            (line,) = ax.plot(epochs, [_value(record, key) for record in history], marker="o", markersize=3,
+                              label=label)
+            if math.isfinite(baseline.get(key, math.nan)):
+                ax.axhline(baseline[key], color=line.get_color(), linestyle="--", linewidth=1)
+        if prefix == "loss":
+            ax.set_yscale("log")
+        else:
+            ax.set_ylim(bottom=0)
+            ax.set_title("dashed: no correction", fontsize="small", loc="right")
+        ax.set_ylabel(ylabel)
+        ax.grid(True, which="major", alpha=0.3)
+        if ax.get_legend_handles_labels()[0]:
+            ax.legend(fontsize="small", ncol=3 if prefix == "val_" else 1)
+        else:
+            ax.text(0.5, 0.5, "no data", transform=ax.transAxes, ha="center", va="center")
+    finite = [e for e in epochs if math.isfinite(e)]
+    if finite:  # half an epoch either side, so that a single epoch is not a degenerate range
+        axes[-1].set_xlim(min(finite) - 0.5, max(finite) + 0.5)
+    axes[-1].set_xlabel("epoch")
+    axes[-1].xaxis.set_major_locator(MaxNLocator(integer=True, min_n_ticks=1))
+    figure.suptitle(title)
+    return figure
+
+
+def plot_curves(history: list[dict], baseline: dict[str, float], path: Path, title: str = "") -> None:
+    """Write ``path`` (PNG, atomically): ``history`` is ``metrics.jsonl``'s records (an ``epoch`` field, ``loss*``
+    and ``val_*`` keys), ``baseline`` the no-correction validation error per ``val_<axis>_cm|deg`` key."""
+    buffer = io.BytesIO()
+    curves_figure(history, baseline, title).savefig(buffer, format="png")
     path.parent.mkdir(parents=True, exist_ok=True)
-    if not cv2.imwrite(str(path), image):
-        raise OSError(f"{path}: could not write the plot")
+    with replacing(path) as tmp:
+        tmp.write_bytes(buffer.getvalue())

@@ -19,7 +19,10 @@ identical rotations under different labels would push apart what should not be t
 ``train.batch_size`` pairs, each with its own perturbation.
 
 After every epoch the model is scored on the stage's fixed validation perturbations (mean absolute error per axis,
-``val_*`` in ``metrics.jsonl``; the training losses and these validation curves are drawn in ``curves.png``).
+``val_*`` in ``metrics.jsonl``). ``curves.png`` (:mod:`pipeline.learn.plots`) draws, against the epoch, the training
+losses on a log axis, then the validation error per offset axis (cm) and per angle (degrees), each beside its dashed
+no-correction baseline (the mean absolute validation perturbation, :func:`validation_baseline`). With
+``train.tensorboard`` the same scalars go to ``tensorboard/`` in the stage's folder (:mod:`pipeline.learn.scalar_log`).
 
 Conventions: perturbations ``H`` act on camera-frame points (``p_mis = H @ p_cam``); the network predicts the
 correction ``C ≈ H^-1`` (:mod:`pipeline.core.geometry`). Colour jitter multiplies brightness, contrast and saturation by
@@ -46,12 +49,20 @@ from pipeline.core.progress import progress_bar
 from pipeline.data import store
 from pipeline.data.inputs import NetworkInputs
 from pipeline.learn import distributed
-from pipeline.learn.composition import compose, compose_perturbations, sample_rotations, sample_translations
+from pipeline.learn.composition import (
+    Composition,
+    compose,
+    compose_perturbations,
+    sample_rotations,
+    sample_translations,
+)
 from pipeline.learn.evaluation import AXES_R, AXES_T, corrections, residual_errors
 from pipeline.learn.losses import scl, total_loss
 from pipeline.learn.model.lccnet import LCCNet
 from pipeline.learn.model_file import MODEL_FILE, model_contents, save_torch_atomic
 from pipeline.learn.plots import plot_curves
+from pipeline.learn.projection import ProjectionHeads
+from pipeline.learn.scalar_log import log_epoch, open_scalar_log
 from pipeline.learn.schedule import make_optimizer, make_scheduler
 
 CHECKPOINT = "checkpoint.pt"
@@ -139,27 +150,82 @@ def _random_perturbations(n: int, stage: StageRange, generator: torch.Generator)
 class StepNetwork(torch.nn.Module):
     """One training forward pass as a module: encode the step's distinct images once, then run the network on every
     (image index, depth) sample. A module so that :class:`~torch.nn.parallel.DistributedDataParallel` can wrap the
-    whole pass (it synchronises gradients only for what runs inside a wrapped ``forward``)."""
+    whole pass (it synchronises gradients only for what runs inside a wrapped ``forward``).
 
-    def __init__(self, model: LCCNet) -> None:
+    The output adds ``scl_rotation`` and ``scl_translation``: the features SCL contrasts (``scl.feature_layer``),
+    through the :class:`~pipeline.learn.projection.ProjectionHeads` when ``scl.projection_dim`` > 0."""
+
+    def __init__(self, model: LCCNet, feature_layer: str = "branch", projection_dim: int = 0) -> None:
         super().__init__()
         self.model = model
+        self.feature_layer = feature_layer
+        feature_dim = model.branch_dim if feature_layer == "branch" else model.fc1_dim
+        self.projection = ProjectionHeads(feature_dim, projection_dim) if projection_dim else None
 
     def forward(self, rgb: torch.Tensor, depth: torch.Tensor, rgb_index: torch.Tensor) -> dict[str, torch.Tensor]:
-        return self.model.forward_from_rgb_features(self.model.encode_rgb(rgb), depth, rgb_index=rgb_index)
+        out = self.model.forward_from_rgb_features(self.model.encode_rgb(rgb), depth, rgb_index=rgb_index)
+        if self.feature_layer == "branch":
+            rotation, translation = out["rotation_feature"], out["translation_feature"]
+        else:
+            rotation = translation = out["fc1"]
+        out["representation_rotation"], out["representation_translation"] = rotation, translation
+        if self.projection is not None:
+            rotation, translation = self.projection(rotation, translation)
+        out["scl_rotation"], out["scl_translation"] = rotation, translation
+        return out
+
+
+def _gradient_norm(value: torch.Tensor, wrt: torch.Tensor) -> float:
+    (grad,) = torch.autograd.grad(value, wrt, retain_graph=True, allow_unused=True)
+    return 0.0 if grad is None else float(grad.norm())
+
+
+def scl_gradient_ratio(regression: torch.Tensor, contrastive: torch.Tensor, features: torch.Tensor) -> float:
+    """``|d contrastive / d features| / |d regression / d features|`` (Frobenius norms over the batch): how hard the
+    weighted SCL term pulls on the features the regression reads, against the regression itself (the learning
+    review's check: about 1 at 50 cm / 5 deg with LCCNet's settings). ``inf`` when the regression's is 0."""
+    reg = _gradient_norm(regression, features)
+    return _gradient_norm(contrastive, features) / reg if reg > 0 else math.inf
+
+
+def _scl_terms(out: dict[str, torch.Tensor], composition: Composition, stage: StageRange, config: Config,
+               regression: torch.Tensor, logs: dict[str, float], probe_gradients: bool) -> torch.Tensor:
+    """The weighted SCL terms of a composed step (the range's ``scl_weight`` and ``scl_temperature`` over the ``scl``
+    section's); their values, and with ``probe_gradients`` their :func:`scl_gradient_ratio`, go into ``logs``."""
+    weight = 1.0 if stage.scl_weight is None else stage.scl_weight
+    temperature = config.scl.temperature if stage.scl_temperature is None else stage.scl_temperature
+    device = out["scl_translation"].device
+    terms = [("translation", composition.translation_labels, config.scl.weight_translation)]
+    if stage.max_rotation_deg > 0:  # a pretraining phase has one rotation, the identity: nothing to contrast
+        terms.append(("rotation", composition.rotation_labels, config.scl.weight_rotation))
+    total = torch.zeros((), device=device)
+    for name, labels, lam in terms:
+        value = scl(F.normalize(out[f"scl_{name}"], dim=1), labels.to(device), temperature)
+        logs[f"loss_scl_{name}"] = value.item()
+        if probe_gradients:
+            logs[f"scl_gradient_ratio_{name}"] = scl_gradient_ratio(regression, weight * lam * value,
+                                                                    out[f"representation_{name}"])
+        total = total + weight * lam * value
+    return total
 
 
 def training_step(network: torch.nn.Module, frames: FrameSet, items: np.ndarray, stage: StageRange, config: Config,
-                  generator: torch.Generator, device: torch.device) -> tuple[torch.Tensor, dict[str, float]]:
+                  generator: torch.Generator, device: torch.device,
+                  probe_gradients: bool = False) -> tuple[torch.Tensor, dict[str, float]]:
     """Loss of one step on the pairs ``items`` (indices into ``frames``); ``network`` is a :class:`StepNetwork`
-    (possibly wrapped in DistributedDataParallel)."""
+    (possibly wrapped in DistributedDataParallel). With SCL on, ``len(items)`` is ``train.scl_groups`` times
+    ``b``: the step composes ``scl_groups`` b^3 groups (:func:`~pipeline.learn.composition.compose`)."""
     p, t = config.precompute, config.train
     b = len(items)
     if config.scl.enabled:
+        groups = max(1, min(t.scl_groups, b // t.scl_batch_size))  # a short last step keeps what it can
+        b = b // groups
+        items = items[: groups * b]
         rotations = b if stage.max_rotation_deg > 0 else 1
-        composition = compose(b, rotations=rotations)
-        R = sample_rotations(rotations, math.radians(stage.max_rotation_deg), generator, dtype=torch.float64)
-        T = sample_translations(b, stage.max_translation_m, generator, axes=stage.translation_axes, dtype=torch.float64)
+        composition = compose(b, rotations=rotations, groups=groups)
+        R = sample_rotations(groups * rotations, math.radians(stage.max_rotation_deg), generator, dtype=torch.float64)
+        T = sample_translations(groups * b, stage.max_translation_m, generator, axes=stage.translation_axes,
+                                dtype=torch.float64)
         H = compose_perturbations(R, T, composition)
         pair = composition.pair
     else:
@@ -172,7 +238,7 @@ def training_step(network: torch.nn.Module, frames: FrameSet, items: np.ndarray,
     sample = sample.to(device)
     moved = torch.einsum("nij,nj->ni", H_dev[sample, :3, :3], points) + H_dev[sample, :3, 3]
     depth = network_depth(moved, sample, _cameras(frames, items, pair, device), (p.input_height, p.input_width),
-                          p.interpolation, p.max_depth_m)
+                          p.interpolation, p.max_depth_m, p.depth_encoding)
     rgb = color_jitter(frames.rgb[torch.as_tensor(items)], t.color_jitter, generator).to(device)
     out = network(rgb, depth, pair.to(device))
     scale = (stage.max_translation_m, math.radians(stage.max_rotation_deg)) if t.loss == "range" else None
@@ -181,17 +247,7 @@ def training_step(network: torch.nn.Module, frames: FrameSet, items: np.ndarray,
     loss = parts["total"]
     logs = {"loss_calibration": parts["calibration"].item(), "loss_cloud": parts["cloud_distance"].item()}
     if composition is not None:
-        if config.scl.feature_layer == "branch":
-            rot_f, trans_f = out["rotation_feature"], out["translation_feature"]
-        else:
-            rot_f = trans_f = out["fc1"]
-        scl_t = scl(F.normalize(trans_f, dim=1), composition.translation_labels.to(device), config.scl.temperature)
-        loss = loss + config.scl.weight_translation * scl_t
-        logs["loss_scl_translation"] = scl_t.item()
-        if stage.max_rotation_deg > 0:  # a pretraining phase has one rotation, the identity: nothing to contrast
-            scl_r = scl(F.normalize(rot_f, dim=1), composition.rotation_labels.to(device), config.scl.temperature)
-            loss = loss + config.scl.weight_rotation * scl_r
-            logs["loss_scl_rotation"] = scl_r.item()
+        loss = loss + _scl_terms(out, composition, stage, config, parts["total"], logs, probe_gradients)
     logs["loss"] = loss.item()
     return loss, logs
 
@@ -234,14 +290,20 @@ def validation_errors(model: LCCNet, inputs_path: Path, stage: StageRange, batch
     return out
 
 
-def validation_summary(history: list[dict], inputs_path: Path, stage: StageRange) -> dict:
+def validation_baseline(inputs_path: Path, stage: StageRange) -> dict[str, float]:
+    """The no-correction error of the stage's fixed validation perturbations (their mean absolute value) per axis
+    name (x, y, z in cm; roll, pitch, yaw in degrees); ``{}`` without a validation split."""
+    _, rows, H = _validation_set(inputs_path, stage)
+    return _axis_means(residual_errors(H)) if len(rows) else {}
+
+
+def validation_summary(history: list[dict], baseline: dict[str, float]) -> dict:
     """What ``model.pt`` records of the final model's validation: ``{"error": {axis: value}, "baseline": {axis:
     value}}`` with axes ``x, y, z`` (cm) and ``roll, pitch, yaw`` (degrees), ``error`` from the last epoch and
-    ``baseline`` the no-correction error of the same perturbations; ``{}`` without a validation split."""
-    _, rows, H = _validation_set(inputs_path, stage)
-    if len(rows) == 0 or not history:
+    ``baseline`` the no-correction error of the same perturbations (:func:`validation_baseline`); ``{}`` without a
+    validation split."""
+    if not baseline or not history:
         return {}
-    baseline = _axis_means(residual_errors(H))
     last = history[-1]
     return {"error": {axis: last[_metric_key(axis)] for axis in baseline if _metric_key(axis) in last},
             "baseline": {axis: round(value, 4) for axis, value in baseline.items()}}
@@ -274,10 +336,12 @@ def train_stage(out_dir: Path, inputs_path: Path, store_path: Path, stage: Stage
     if len(train) == 0:
         raise ValueError("the train split is empty")
     model = LCCNet.from_config(config).set_output_range(stage.max_translation_m, stage.max_rotation_deg).to(device)
-    step_size = config.train.scl_batch_size if config.scl.enabled else config.train.batch_size
+    step_network = StepNetwork(model, config.scl.feature_layer, config.scl.projection_dim if config.scl.enabled else 0)
+    step_size = (config.train.scl_batch_size * config.train.scl_groups if config.scl.enabled
+                 else config.train.batch_size)
     step_size = min(step_size, max(1, len(train) // ctx.world_size))
     steps = distributed.steps_per_epoch(len(train), step_size, ctx)
-    optimizer = make_optimizer(model.parameters(), config)
+    optimizer = make_optimizer(step_network.parameters(), config)
     scheduler, per_step = make_scheduler(optimizer, stage, config, steps)
     generator = torch.Generator().manual_seed(config.train.seed)
     start_epoch = 0
@@ -286,6 +350,8 @@ def train_stage(out_dir: Path, inputs_path: Path, store_path: Path, stage: Stage
     if checkpoint_path.is_file():
         state = torch.load(checkpoint_path, weights_only=False, map_location=device)
         model.load_state_dict(state["model"])
+        if step_network.projection is not None:
+            step_network.projection.load_state_dict(state["projection"])
         optimizer.load_state_dict(state["optimizer"])
         scheduler.load_state_dict(state["scheduler"])
         generator.set_state(state["generator"].cpu())
@@ -295,10 +361,13 @@ def train_stage(out_dir: Path, inputs_path: Path, store_path: Path, stage: Stage
     elif init_weights is not None:
         model.load_state_dict(torch.load(init_weights, weights_only=False, map_location=device)["model"])
         log(f"initialised from {init_weights}")
-    network: torch.nn.Module = StepNetwork(model)
+    network: torch.nn.Module = step_network
     if ctx.enabled:
         network = DistributedDataParallel(network, device_ids=[device.index] if device.type == "cuda" else None)
     autocast = config.train.mixed_precision and device.type == "cuda"
+    baseline = validation_baseline(inputs_path, stage)
+    baseline_keys = {_metric_key(axis): value for axis, value in baseline.items()}
+    scalars = open_scalar_log(out_dir) if config.train.tensorboard and ctx.is_writer else None
     for epoch in range(start_epoch, stage.epochs):
         model.train()
         lr = optimizer.param_groups[0]["lr"]  # this epoch's (the scheduler steps after it)
@@ -310,14 +379,15 @@ def train_stage(out_dir: Path, inputs_path: Path, store_path: Path, stage: Stage
         for s in range(steps):
             items = distributed.shard(order, s, step_size, ctx)
             with torch.autocast("cuda", dtype=torch.bfloat16, enabled=autocast):
-                loss, logs = training_step(network, train, items, stage, config, sampling, device)
+                loss, logs = training_step(network, train, items, stage, config, sampling, device,
+                                           probe_gradients=s == 0)
             optimizer.zero_grad(set_to_none=True)
             loss.backward()
             optimizer.step()
             if per_step:
                 scheduler.step()
-            for k, v in logs.items():
-                totals[k] = totals.get(k, 0.0) + v / steps
+            for k, v in logs.items():  # the gradient probe runs on an epoch's first step: kept as it is
+                totals[k] = v if k.startswith("scl_gradient_ratio") else totals.get(k, 0.0) + v / steps
             bar.set_postfix(loss=f"{logs['loss']:.3f}")
             bar.update(1)
         bar.close()
@@ -340,6 +410,7 @@ def train_stage(out_dir: Path, inputs_path: Path, store_path: Path, stage: Stage
         save_torch_atomic(
             {
                 "model": model.state_dict(),
+                **({"projection": step_network.projection.state_dict()} if step_network.projection else {}),
                 "optimizer": optimizer.state_dict(),
                 "scheduler": scheduler.state_dict(),
                 "generator": generator.get_state(),
@@ -351,11 +422,14 @@ def train_stage(out_dir: Path, inputs_path: Path, store_path: Path, stage: Stage
         write_text_atomic(
             out_dir / METRICS, "".join(json.dumps(record) + "\n" for record in history)
         )  # rewritten from the checkpoint's history: never ahead of it
-        plot_curves(history, [k for k in record if k.startswith("loss") or k.startswith("val_mean")], out_dir / CURVES,
-                    title=f"training {stage.name}: losses and validation errors")
+        plot_curves(history, baseline_keys, out_dir / CURVES, title=f"train.{stage.name}")
+        if scalars is not None:
+            log_epoch(scalars, record, baseline_keys)
         log(f"{stage.name}: epoch {epoch + 1}/{stage.epochs} loss {record['loss']:.4f}")
+    if scalars is not None:
+        scalars.close()
     if not ctx.is_writer:
         return {}
-    save_torch_atomic(model_contents(model, stage, stage_key, config, validation_summary(history, inputs_path, stage)),
+    save_torch_atomic(model_contents(model, stage, stage_key, config, validation_summary(history, baseline)),
                       out_dir / MODEL_FILE)
     return {"epochs": stage.epochs, "train_frames": len(train), "processes": ctx.world_size}

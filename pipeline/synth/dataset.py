@@ -24,6 +24,17 @@ is exact. Between frames the vehicle advances ``FRAME_SPACING_M`` (faster than a
 consecutive frames then see different object layouts, which is worth more for training than realism of speed.
 Per frame the sensor height above the ground (``MOUNT_HEIGHT_M``) and the attitude vary, and the terrain slope
 varies along the path, so the ground plane alone cannot give the extrinsic away.
+
+Each sequence is its own scene (:func:`plan_sequence`). For many short sequences (``synth.compact_sequences``) the
+scene spans only the road a sequence drives plus ``COMPACT_AHEAD_M`` of view ahead and the LiDAR leads the camera by
+``COMPACT_LEAD_SCANS``, so a sequence costs about what it renders; ``synth.near_objects`` adds bushes, trees, rocks
+and poles just beside the road (:class:`~pipeline.synth.scene.SceneParams` ``n_near``). Many sequences are rendered
+in parallel one sequence per worker, few long ones a scan per worker (the bytes do not depend on it).
+
+Splits (``synth.split``): ``frames`` cuts each sequence's paired scans into contiguous train/val/test blocks
+(``SPLIT_FRACTIONS``), so test frames come from sequences trained on; ``sequences`` gives whole sequences to each
+split (the first ones to train, then val, then test; at least one each), so test frames come from unseen scenes.
+The lists name Ouster scan paths as RELLIS-3D's do, whichever LiDAR was written (the reader takes the index).
 """
 
 from __future__ import annotations
@@ -33,6 +44,7 @@ import os
 import shutil
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Literal
 
 import cv2
 import numpy as np
@@ -53,6 +65,9 @@ FRAME_SPACING_M = 4.0  # vehicle travel between consecutive scans of a dataset s
 MOUNT_HEIGHT_M = (1.3, 2.3)  # per-frame Ouster height above the ground, uniform
 ATTITUDE_JITTER_DEG = 2.0  # per-frame extra roll and pitch of the vehicle, uniform +-
 LEAD_SCANS = (3, 9)  # scans recorded before the first camera frame, uniform integer [low, high)
+COMPACT_LEAD_SCANS = (1, 3)  # the same with synth.compact_sequences
+COMPACT_AHEAD_M = 50.0  # compact_sequences: path beyond the last scan's expected station (plus the object margin)
+COMPACT_MARGIN_M = 30.0  # compact_sequences: objects this far before the path start and past its end
 IMAGE_DROP_PROBABILITY = 0.05  # a scan without a camera frame
 IMAGE_DELAY_MS = (5.0, 30.0)  # camera stamp minus scan stamp, uniform
 SCAN_PERIOD_NS = 100_000_000  # 10 Hz
@@ -76,8 +91,40 @@ class Slot:
     T_world_os1: np.ndarray
 
 
-def _schedule(rng: np.random.Generator, scene: Scene, frames: int, seq_index: int) -> list[Slot]:
-    lead = int(rng.integers(*LEAD_SCANS))
+@dataclass(frozen=True, eq=False)
+class SequencePlan:
+    """What one sequence renders: its scene, its rig, its camera and its scan times with their poses."""
+
+    scene: Scene
+    rig: Rig
+    camera: PinholeCamera
+    slots: list[Slot]
+
+
+def scene_params(synth: SynthConfig) -> SceneParams:
+    """The scene of one sequence of ``synth.frames`` camera frames: its path covers the frames driven."""
+    frames = FRAME_SPACING_M * synth.frames * (1 + 2 * IMAGE_DROP_PROBABILITY)
+    if synth.compact_sequences:
+        lead = FRAME_SPACING_M * COMPACT_LEAD_SCANS[1]
+        return SceneParams(path_length_m=10.0 + lead + frames + COMPACT_AHEAD_M, path_margin_m=COMPACT_MARGIN_M,
+                           n_near=synth.near_objects)
+    return SceneParams(path_length_m=20.0 + frames + 60.0, n_near=synth.near_objects)
+
+
+def plan_sequence(synth: SynthConfig, seq_index: int) -> SequencePlan:
+    """Sequence ``seq_index``'s scene, rig, camera and schedule, all drawn from its own seed."""
+    rng = np.random.default_rng([synth.seed, 0, seq_index])
+    scene = generate_scene(rng, scene_params(synth))
+    rig = sample_rig(rng)
+    camera = rellis_camera(synth.width, synth.height)
+    lead = COMPACT_LEAD_SCANS if synth.compact_sequences else LEAD_SCANS
+    return SequencePlan(scene, rig, camera, _schedule(rng, scene, synth.frames, seq_index, lead))
+
+
+def _schedule(
+    rng: np.random.Generator, scene: Scene, frames: int, seq_index: int, lead_scans: tuple[int, int]
+) -> list[Slot]:
+    lead = int(rng.integers(*lead_scans))
     t0 = (FIRST_STAMP_S + 3600 * seq_index) * 1_000_000_000 + int(rng.integers(0, 1_000_000_000))
     slots: list[Slot] = []
     images = 0
@@ -132,13 +179,9 @@ def write_sequence(root: Path, seq_index: int, synth: SynthConfig, jobs: int) ->
     """Render one sequence into ``root/<seq>/``; returns its ground truth and pairs."""
     seq = f"{seq_index:05d}"
     seq_dir = root / seq
-    rng = np.random.default_rng([synth.seed, 0, seq_index])
     lidars = ("os1", "vel") if synth.lidar == "both" else (synth.lidar,)
-    path_length = 20.0 + FRAME_SPACING_M * synth.frames * (1 + 2 * IMAGE_DROP_PROBABILITY) + 60.0
-    scene = generate_scene(rng, SceneParams(path_length_m=path_length))
-    rig = sample_rig(rng)
-    camera = rellis_camera(synth.width, synth.height)
-    slots = _schedule(rng, scene, synth.frames, seq_index)
+    plan = plan_sequence(synth, seq_index)
+    scene, rig, camera, slots = plan.scene, plan.rig, plan.camera, plan.slots
     dirs = IMAGE_DIRS + (OS1_DIRS if "os1" in lidars else ()) + (VEL_DIRS if "vel" in lidars else ())
     for d in dirs:
         (seq_dir / d).mkdir(parents=True, exist_ok=True)
@@ -185,13 +228,27 @@ def _write_preview(path: Path, seq_dir: Path, camera: PinholeCamera, slots: list
     cv2.imwrite(str(path), side_by_side(*panels, labels=lidars) if len(panels) == 2 else panels[0])
 
 
-def _split_lists(sequences: list[dict]) -> dict[str, list[tuple[str, str]]]:
+def sequence_splits(n_sequences: int) -> list[str]:
+    """``synth.split: sequences``: the split of each of ``n_sequences`` (>= 3) sequences, in order; val and test get
+    ``SPLIT_FRACTIONS`` of them rounded, at least one each, train the rest."""
+    n_val = max(1, int(round(SPLIT_FRACTIONS[1] * n_sequences)))
+    n_test = max(1, int(round(SPLIT_FRACTIONS[2] * n_sequences)))
+    return ["train"] * (n_sequences - n_val - n_test) + ["val"] * n_val + ["test"] * n_test
+
+
+def _frame_blocks(scans: list[int]) -> dict[str, list[int]]:
+    """``synth.split: frames``: contiguous train/val/test blocks of one sequence's paired scans."""
+    n_train = int(round(SPLIT_FRACTIONS[0] * len(scans)))
+    n_val = int(round(SPLIT_FRACTIONS[1] * len(scans)))
+    return {"train": scans[:n_train], "val": scans[n_train : n_train + n_val], "test": scans[n_train + n_val :]}
+
+
+def _split_lists(sequences: list[dict], mode: Literal["frames", "sequences"]) -> dict[str, list[tuple[str, str]]]:
     splits: dict[str, list[tuple[str, str]]] = {"train": [], "val": [], "test": []}
-    for seq in sequences:
+    whole = sequence_splits(len(sequences)) if mode == "sequences" else None
+    for i, seq in enumerate(sequences):
         scans = [scan for _, scan in seq["pairs"]]
-        n_train = int(round(SPLIT_FRACTIONS[0] * len(scans)))
-        n_val = int(round(SPLIT_FRACTIONS[1] * len(scans)))
-        blocks = {"train": scans[:n_train], "val": scans[n_train : n_train + n_val], "test": scans[n_train + n_val :]}
+        blocks = {whole[i]: scans} if whole is not None else _frame_blocks(scans)
         for split, block in blocks.items():
             for scan in block:
                 splits[split].append(
@@ -204,8 +261,11 @@ def _split_lists(sequences: list[dict]) -> dict[str, list[tuple[str, str]]]:
 def write_world(out_dir: Path, synth: SynthConfig, jobs: int) -> dict:
     """Write the whole synthetic world (dataset and drives) into ``out_dir``; returns a summary."""
     root = Path(out_dir) / "Rellis-3D"
-    sequences = [write_sequence(root, i, synth, jobs) for i in range(synth.sequences)]
-    splits = _split_lists(sequences)
+    if synth.sequences >= 4 * jobs:  # many sequences: one per worker (scene generation and previews in parallel too)
+        sequences = Parallel(n_jobs=jobs)(delayed(write_sequence)(root, i, synth, 1) for i in range(synth.sequences))
+    else:  # few long ones: their scans in parallel
+        sequences = [write_sequence(root, i, synth, jobs) for i in range(synth.sequences)]
+    splits = _split_lists(sequences, synth.split)
     for split, pairs in splits.items():
         rf.write_split_list(root / f"pt_{split}.lst", pairs)
     drives = [write_drive(Path(out_dir) / "drives", d, synth, jobs) for d in range(synth.drives)]

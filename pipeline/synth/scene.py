@@ -20,6 +20,11 @@ What is in a scene (all drawn from the ``numpy.random.Generator`` given to :func
   bushes (ellipsoids at ground level), thin poles (cylinders r 5-15 cm, some with a sign board), boxes and walls
   (boxes rotated about z), people (legs, arms: cylinders; torso: ellipsoid; head: sphere) and rocks. Each object
   is built from primitives (:data:`BOX`, :data:`CYLINDER`, :data:`ELLIPSOID`) that share its object id.
+- **Near objects** (``n_near``, none by default): bushes, trees, rocks and poles just beside the road, whose
+  road-side reach (:attr:`SceneObject.road_clearance` from their centre) ends ``0 .. near_band_m`` beyond the road
+  edge, so that the forward camera's narrow view (38 degrees across on RELLIS-3D) holds content at 3-15 m, as a
+  trail's verges do. They are placed after everything else and draw no random number when off, so a scene without
+  them is the same, primitive for primitive.
 - **Appearance**: every primitive has two albedos (linear RGB) mixed by a procedural texture (value noise, bands,
   stripes, checker, bark) in object-local coordinates with its own period (noise on boxes in face coordinates, on
   round primitives blended over the three coordinate planes so it has no seams), plus a fine multiplicative detail
@@ -36,7 +41,7 @@ What is in a scene (all drawn from the ``numpy.random.Generator`` given to :func
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from functools import cached_property
 
 import cv2
@@ -51,6 +56,7 @@ __all__ = [
     "TERRAIN_ID",
     "SKY_ID",
     "RELLIS_CLASS",
+    "NEAR_KINDS",
     "SceneParams",
     "Terrain",
     "Path",
@@ -117,6 +123,8 @@ class SceneParams:
     n_rocks: float = 16.0
     n_on_road: float = 2.0  # people and boxes standing on the road itself (kept away from sampled poses)
     n_background_trees: float = 30.0  # trees in the background band
+    n_near: float = 0.0  # bushes, trees, rocks, poles just beside the road (see near_band_m), placed last
+    near_band_m: float = 1.5  # a near object's road-side reach ends 0 .. near_band_m beyond the road edge
     # --- object sizes
     pole_radius_m: tuple[float, float] = (0.05, 0.15)  # thin poles
     pole_height_m: tuple[float, float] = (2.0, 7.0)
@@ -504,6 +512,7 @@ class SceneObject:
     radius: float  # ground footprint radius (m)
     height: float  # top above the terrain (m)
     primitives: slice  # rows of Scene.primitives
+    road_clearance: float = 0.0  # how far its low parts (footprint, a crown below 3.2 m) reach from position (m)
 
 
 @dataclass(frozen=True, eq=False)
@@ -849,7 +858,8 @@ class _Builder:
         return bool(np.all(d >= r + self.p.object_gap_m))
 
     def place(self, kind: str, zone: str) -> bool:
-        """Try to place one object of ``kind`` in ``zone`` ("corridor", "road", "background")."""
+        """Try to place one object of ``kind`` in ``zone`` ("corridor", "road", "background", "near": its road-side
+        reach ``road_clearance`` ends ``U(0, near_band_m)`` beyond the road edge)."""
         rng, p = self.rng, self.p
         shape = _SHAPES[kind](rng, p)
         for _ in range(25):
@@ -863,6 +873,8 @@ class _Builder:
                 if lo >= p.corridor_half_width_m:
                     return False
                 lat = side * (lo + (p.corridor_half_width_m - lo) * rng.uniform() ** p.near_bias)
+            elif zone == "near":
+                lat = side * (hw + shape["road_clearance"] + p.near_band_m * rng.uniform())
             else:
                 lo = p.corridor_half_width_m + shape["road_clearance"]
                 lat = side * (lo + p.background_width_m * rng.uniform())
@@ -897,6 +909,7 @@ class _Builder:
                 radius=float(shape["radius"]),
                 height=float(shape["height"]),
                 primitives=slice(start, len(self.rows)),
+                road_clearance=float(shape["road_clearance"]),
             )
         )
         self.footprints_xy.append(np.asarray(xy, dtype=np.float64))
@@ -1203,6 +1216,10 @@ _SHAPES = {
 }
 
 
+NEAR_KINDS = ("bush", "tree", "rock", "pole")  # what stands just beside the road (SceneParams.n_near) ...
+NEAR_KIND_WEIGHTS = (0.4, 0.25, 0.2, 0.15)  # ... and how often each kind
+
+
 def generate_scene(rng: np.random.Generator, params: SceneParams | None = None) -> Scene:
     """Generate a world around a freshly drawn path. Deterministic given the generator's state.
 
@@ -1230,9 +1247,8 @@ def generate_scene(rng: np.random.Generator, params: SceneParams | None = None) 
             b.place(kind, zone)
     for _ in range(int(rng.poisson(p.n_on_road * per100))):
         b.place("person" if rng.uniform() < 0.5 else "box", "road")
-    objects = tuple(
-        o if o.kind != "background_tree" else SceneObject(o.object_id, "tree", o.class_id, o.position, o.radius,
-                                                           o.height, o.primitives)
-        for o in b.objects
-    )
+    if p.n_near > 0:  # last, and drawing nothing when off: the scene without them is unchanged
+        for _ in range(int(rng.poisson(p.n_near * per100))):
+            b.place(NEAR_KINDS[int(rng.choice(len(NEAR_KINDS), p=NEAR_KIND_WEIGHTS))], "near")
+    objects = tuple(o if o.kind != "background_tree" else replace(o, kind="tree") for o in b.objects)
     return Scene(params=p, terrain=terrain, path=path, primitives=b.primitives(), objects=objects, lighting=lighting)

@@ -5,10 +5,13 @@ from __future__ import annotations
 import shutil
 from pathlib import Path
 
+import numpy as np
 import pytest
 import torch
 
 from pipeline.calibrate.chain import ModelChain
+from pipeline.core.camera import PinholeCamera
+from pipeline.core.depth import CameraTensor, network_depth
 from pipeline.errors import InputError
 from pipeline.learn.model_file import ModelFileError, load_model
 from tests.calibrate.drives import CPU, chain_of
@@ -44,3 +47,31 @@ def test_a_model_file_without_validation_figures_is_refused(models, tmp_path):
     torch.save(state, tmp_path / "old.pt")
     with pytest.raises(InputError, match=r"old\.pt: not a calibpipe model file of this version \(missing validation"):
         load_model(tmp_path / "old.pt", CPU)
+
+
+@pytest.mark.parametrize("recorded,rendered", [("near", "near"), ("linear", "linear"), (None, "linear")])
+def test_the_chain_renders_depth_with_the_encoding_of_its_model_files(models: Path, tmp_path: Path, recorded,
+                                                                       rendered) -> None:
+    """The depth the widest network is given is rendered with the encoding in the model files' input record; a file
+    written before the record had one (None) was trained on linear depth."""
+    for path in sorted(models.rglob("model.pt")):
+        state = torch.load(path, weights_only=False)
+        state["input"] = {k: v for k, v in state["input"].items() if k != "depth_encoding"}
+        if recorded is not None:
+            state["input"]["depth_encoding"] = recorded
+        (tmp_path / path.parent.name).mkdir()
+        torch.save(state, tmp_path / path.parent.name / "model.pt")
+    chain = chain_of(tmp_path)
+    assert chain.depth_encoding == rendered
+    seen = []
+    chain.widest.network.register_forward_pre_hook(lambda module, args: seen.append(args[1].clone()))
+    camera = PinholeCamera.from_intrinsics(100.0, 100.0, 80.0, 48.0, None, 160, 96)
+    rng = np.random.default_rng(7)
+    z = rng.uniform(2.0, 60.0, 4000)
+    cloud = np.stack([rng.uniform(-0.7, 0.7, 4000) * z, rng.uniform(-0.4, 0.4, 4000) * z, z], 1).astype(np.float32)
+    chain.refine([np.zeros((96, 160, 3), np.uint8)], [cloud], camera, np.eye(4), batch_size=4)
+    expected = network_depth(torch.from_numpy(cloud), None, CameraTensor.from_camera(camera), chain.input_size,
+                             "maxpool", 80.0, rendered)
+    other = network_depth(torch.from_numpy(cloud), None, CameraTensor.from_camera(camera), chain.input_size,
+                          "maxpool", 80.0, "linear" if rendered == "near" else "near")
+    assert len(seen) == 1 and torch.equal(seen[0], expected) and not torch.equal(seen[0], other)

@@ -102,6 +102,16 @@ def test_file_errors_name_the_file(tmp_path: Path) -> None:
         load_config(tmp_path / "missing.yaml")
 
 
+def test_depth_encoding_is_linear_by_default_and_checked(tmp_path: Path) -> None:
+    assert Config().precompute.depth_encoding == "linear"  # LCCNet's z / max_depth_m
+    assert load_config(None, ["precompute.depth_encoding=near"]).precompute.depth_encoding == "near"
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("precompute:\n  depth_encoding: inverse\n")
+    with pytest.raises(ConfigError, match=r'^[^\n]*bad\.yaml: precompute\.depth_encoding: expected one of "linear", '
+                                          r'"near", got "inverse"$'):
+        load_config(bad)
+
+
 def test_yaml_scalars_keep_sequence_names_and_read_exponents() -> None:
     assert parse_yaml("a: 00001\nb: 3e-4\nc: 12\nd: [00000, 00004]") == {
         "a": "00001",

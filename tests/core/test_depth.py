@@ -14,6 +14,7 @@ import torch.nn.functional as F
 import pipeline.core.depth as depth_module
 from pipeline.core.camera import PinholeCamera
 from pipeline.core.depth import (
+    DEPTH_ENCODINGS,
     INTERPOLATION_MODES,
     CameraTensor,
     depth_image,
@@ -367,3 +368,65 @@ def test_explicit_cpu_device(tiny):
     assert cam_t.device == torch.device("cpu") and cam_t.to("cpu").K.device.type == "cpu"
     out = network_depth(_t([[0.0, 0.0, 8.0]]), None, cam_t, (3, 4), "maxpool")
     assert out.device.type == "cpu" and out.max().item() == 0.1
+
+
+# ---------------------------------------------------------------------- depth encodings
+def _two_points_one_window(near_z: float, far_z: float, far_first: bool) -> torch.Tensor:
+    """On ``tiny``: a point at pixel (col 4, row 3) and one at (col 5, row 3), both in window (1, 2) of a 2x pooling
+    to 3x4 (rows 2-3, cols 4-5); the far one at col 4 or 5; and a point 120 m away alone at pixel (0, 0)."""
+    z4, z5 = (far_z, near_z) if far_first else (near_z, far_z)
+    return _t([[0.0, 0.0, z4], [z5 / 64.0, 0.0, z5], [-120.0 / 16.0, -120.0 * 3.0 / 64.0, 120.0]])
+
+
+@pytest.mark.parametrize("far_first", [False, True])
+def test_maxpool_keeps_the_farther_point_of_linear_and_the_nearer_of_near(tiny, far_first):
+    points = _two_points_one_window(20.0, 40.0, far_first)
+    cam = CameraTensor.from_camera(tiny)
+    linear = network_depth(points, None, cam, (3, 4), "maxpool", 80.0, "linear")[0, 0]
+    near = network_depth(points, None, cam, (3, 4), "maxpool", 80.0, "near")[0, 0]
+    # linear: the window keeps 40 / 80 (the farther point); the lone far point keeps 120 / 80 (no clipping)
+    assert linear.tolist() == [[1.5, 0.0, 0.0, 0.0], [0.0, 0.0, 0.5, 0.0], [0.0, 0.0, 0.0, 0.0]]
+    # near: the window keeps 1 - 20 / 80 (the nearer point); beyond max_depth_m clips to 0, like an empty window
+    assert near.tolist() == [[0.0, 0.0, 0.0, 0.0], [0.0, 0.0, 0.75, 0.0], [0.0, 0.0, 0.0, 0.0]]
+    native = depth_image(points, cam, 80.0, "near")  # before pooling: each pixel holds its own point
+    assert (native[3, 4].item(), native[3, 5].item(), native[0, 0].item()) == (
+        (0.5, 0.75, 0.0) if far_first else (0.75, 0.5, 0.0))
+
+
+def test_near_z_buffer_keeps_the_nearest_point_of_a_pixel(tiny):
+    pts = _t([[0.0, 0.0, 60.0], [0.0, 0.0, 20.0], [0.0, 0.0, 100.0]])  # one pixel; the nearest is 20 m
+    assert depth_image(pts, CameraTensor.from_camera(tiny), 80.0, "near")[3, 4].item() == 0.75
+
+
+@pytest.mark.parametrize("mode", INTERPOLATION_MODES)
+def test_near_encoding_under_every_mode(rng, mode):
+    """The module docstring's statement for each mode, on a random cloud nearer than max_depth_m (float64)."""
+    cams = _three_cameras()
+    n = 3000
+    z = rng.uniform(0.5, 79.0, n)
+    clouds = [np.stack([rng.uniform(-0.6, 0.6, n) * z, rng.uniform(-0.4, 0.4, n) * z, z], axis=1) for _ in cams]
+    points = _t(np.concatenate(clouds))
+    batch_index = torch.from_numpy(np.repeat(np.arange(3), n))
+    cams_t = CameraTensor.from_cameras(cams)
+    size = (40, 64)
+    near = network_depth(points, batch_index, cams_t, size, mode, 80.0, "near")
+    linear = network_depth(points, batch_index, cams_t, size, mode, 80.0, "linear")
+    assert near.shape == linear.shape == (3, 1, *size) and (near > 0).any()
+    if mode in ("none", "nearest"):  # one pixel copied: the same point, relabelled
+        assert torch.equal(near, torch.where(linear > 0, 1.0 - linear, 0.0))
+        return
+    native = depth_images(points, batch_index, cams_t, 80.0, "linear")
+    occupied = (native > 0).to(native.dtype)
+    if mode == "maxpool":  # the nearest point of each window: 1 - its smallest z / 80, 0 for an empty window
+        nearest = -F.adaptive_max_pool2d(-torch.where(native > 0, native, torch.inf), size)
+        assert torch.equal(near, torch.where(torch.isfinite(nearest), 1.0 - nearest, 0.0))
+        assert (near != torch.where(linear > 0, 1.0 - linear, 0.0)).any()  # not the farther point, relabelled
+    else:  # avgpool, linear: linear operators, so near = (weight of the occupied samples) - linear
+        expected = interpolate_depth(occupied, size, mode) - linear
+        assert torch.allclose(near, expected, rtol=0, atol=1e-12)
+
+
+def test_unknown_depth_encoding(tiny):
+    with pytest.raises(ValueError) as err:
+        network_depth(_t([[0.0, 0.0, 8.0]]), None, CameraTensor.from_camera(tiny), (3, 4), "maxpool", 80.0, "inverse")
+    assert all(name in str(err.value) for name in DEPTH_ENCODINGS) and "'inverse'" in str(err.value)

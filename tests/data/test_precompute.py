@@ -115,6 +115,26 @@ def test_precompute_stage_on_the_synthetic_world(tmp_path: Path) -> None:
             assert inputs[f"eval/{stage}/{split}/depth"].shape == (len(rows), 32, 48)
     depth = inputs["eval/50cm_5deg/test/depth"][:]
     assert (depth > 0).mean() > 0.05
+    assert inputs.attrs["depth_encoding"] == "linear"
+    # near: the same perturbations, their depth images rendered with the near encoding (as training renders them)
+    from pipeline.config import PrecomputeConfig, StageRange
+    from pipeline.data.inputs import write_inputs
+    from pipeline.data.store import open_store
+
+    store_path = next((tmp_path / "work" / "ingest").glob("*/store.zarr"))
+    ranges = [StageRange("50cm_5deg", 0.5, 5.0, 1), StageRange("20cm_2deg", 0.2, 2.0, 1)]
+    write_inputs(tmp_path / "near.zarr", store_path, PrecomputeConfig(input_height=32, input_width=48,
+                 subsample_rate=2, depth_encoding="near"), ranges)
+    near = zarr.open_group(str(tmp_path / "near.zarr"), mode="r")
+    assert near.attrs["depth_encoding"] == "near"
+    table = near["eval/50cm_5deg/test/perturbation"][:]
+    assert np.array_equal(table, inputs["eval/50cm_5deg/test/perturbation"][:])
+    row = int(near["splits/test"][0])
+    cloud = near["points"][int(near["offsets"][row]) : int(near["offsets"][row + 1])]
+    camera = pc.frame_camera(open_store(store_path), int(near["frames"][row]))
+    expected = pc.perturbed_depth(cloud, pc.perturbation_matrix(table[0]), camera, (32, 48), "maxpool", 80.0, "near")
+    assert np.array_equal(near["eval/50cm_5deg/test/depth"][0], expected)
+    assert not np.array_equal(expected, depth[0])
     second = run("precompute")
     assert "precompute: cached" in second.stderr and "running" not in second.stderr
     changed = run("--set", "precompute.interpolation=none", "status")
@@ -177,3 +197,22 @@ def test_precompute_key_ignores_epochs_but_not_ranges(tmp_path):
     assert longer[:2] == base[:2] and longer[2] != base[2]  # only the retrained stage changes
     assert keys([wide, {**narrow, "max_rotation_deg": 1.0}])[0] != base[0]
     assert keys([wide, {**narrow, "name": "20cm_1deg"}])[0] != base[0]
+
+
+def test_precompute_key_names_the_depth_encoding_only_away_from_linear(tmp_path):
+    """Inputs written before precompute.depth_encoding existed are linear ones and stay cached; near ones (and the
+    networks trained on them) get their own keys."""
+    from pipeline.config import load_config
+    from pipeline.workflow.runner import Pipeline
+    from stages import build_specs
+    from stages.precompute import specs
+
+    def keys(overrides):
+        config = load_config(None, overrides)
+        pipeline = Pipeline(config, tmp_path, build_specs(config))
+        return pipeline.key("precompute"), pipeline.key("train.150cm_20deg")
+
+    assert "depth_encoding" not in specs(load_config(None))[0].config["precompute"]
+    assert keys(["precompute.depth_encoding=linear"]) == keys([])
+    near = keys(["precompute.depth_encoding=near"])
+    assert near[0] != keys([])[0] and near[1] != keys([])[1]

@@ -166,16 +166,43 @@ def test_expand_per_pair_shapes_and_gradient():
 
 def test_mismatched_b_raises():
     c = compose(2)
-    with pytest.raises(ValueError, match="tensor has 3 entries along dim 0 but the composition is for b = 2"):
+    with pytest.raises(ValueError, match="tensor has 3 entries along dim 0 but the composition has 2 pairs"):
         expand_per_pair(torch.zeros(3, 4), c)
-    with pytest.raises(ValueError, match="rotations has 3 entries along dim 0 but .* for rotations = 2"):
+    with pytest.raises(ValueError, match="rotations has 3 entries along dim 0 but the composition has 2 rotations"):
         compose_perturbations(torch.eye(3).repeat(3, 1, 1), torch.zeros(2, 3), c)
-    with pytest.raises(ValueError, match="translations has 3 entries along dim 0 but the composition is for b = 2"):
+    with pytest.raises(ValueError, match="translations has 3 entries along dim 0 but the composition has 2 pairs"):
         compose_perturbations(torch.eye(3).repeat(2, 1, 1), torch.zeros(3, 3), c)
     with pytest.raises(ValueError, match="b must be a positive integer, got 0"):
         compose(0)
     with pytest.raises(ValueError, match="rotations must be a positive integer, got 0"):
         compose(2, rotations=0)
+    with pytest.raises(ValueError, match="groups must be a positive integer, got 0"):
+        compose(2, groups=0)
+
+
+def test_groups_stack_independent_compositions_with_global_labels():
+    b, r, g = 2, 2, 3
+    c = compose(b, rotations=r, groups=g)
+    one = compose(b, rotations=r)
+    assert c.size == g * b * r * b == 24 and c.pairs == 6 and c.rotation_count == 6
+    block = one.size
+    for q in range(g):
+        rows = slice(q * block, (q + 1) * block)
+        assert torch.equal(c.pair[rows], one.pair + q * b)
+        assert torch.equal(c.rotation_labels[rows], one.rotation_labels + q * r)
+        assert torch.equal(c.translation_labels[rows], one.translation_labels + q * b)
+    # no label is shared across groups
+    group_of = torch.arange(c.size) // block
+    for labels in (c.rotation_labels, c.translation_labels):
+        same = labels[:, None] == labels[None, :]
+        assert not (same & (group_of[:, None] != group_of[None, :])).any()
+    # perturbations: sample n gets rotation c.rotation[n] and translation c.translation[n] of the stacked draws
+    R = torch.stack([torch.eye(3, dtype=torch.float64) * (k + 1) for k in range(g * r)])
+    T = torch.arange(g * b * 3, dtype=torch.float64).reshape(g * b, 3)
+    H = compose_perturbations(R, T, c)
+    for n in range(c.size):
+        assert torch.equal(H[n, :3, :3], R[c.rotation[n]]) and torch.equal(H[n, :3, 3], T[c.translation[n]])
+    assert expand_per_pair(torch.arange(g * b), c).tolist() == c.pair.tolist()
 
 
 def test_one_rotation_composes_every_pair_with_every_translation():

@@ -291,28 +291,48 @@ def test_the_train_key_leaves_out_the_scl_settings_when_scl_is_off() -> None:
     assert on == material({"enabled": True}, {"threads": 3})  # threads never change what is trained
 
 
-def test_an_scl_step_composes_b3_inputs_in_a_range_and_b2_in_a_phase() -> None:
-    from pipeline.config import StageRange, load_config
-    from pipeline.learn.model.lccnet import LCCNet
-    from pipeline.learn.training import FrameSet, StepNetwork, training_step
+def _small_frames(n: int):
+    from pipeline.learn.training import FrameSet
     from pipeline.synth.rig import rellis_camera
 
-    config = load_config(Path(__file__).resolve().parents[2] / "configs" / "tiny.yaml",
-                         ["precompute.input_height=32", "precompute.input_width=48", "train.scl_batch_size=2"])
-    seen = []
+    rng = np.random.default_rng(0)
+    camera = rellis_camera(96, 60)
+    return FrameSet(rgb=torch.rand(n, 3, 32, 48, generator=torch.Generator().manual_seed(0)),
+                    points=torch.from_numpy(rng.uniform([-5, -1, 2], [5, 1, 20], (n * 500, 3)).astype(np.float32)),
+                    offsets=np.arange(n + 1) * 500, K=torch.from_numpy(np.repeat(camera.K[None], n, 0)),
+                    D=torch.from_numpy(np.repeat(camera.D[None], n, 0)), native_size=(96, 60), rows=np.arange(n))
+
+
+def _small_config(*overrides: str):
+    from pipeline.config import load_config
+
+    return load_config(Path(__file__).resolve().parents[2] / "configs" / "tiny.yaml",
+                       ["precompute.input_height=32", "precompute.input_width=48", "train.scl_batch_size=2",
+                        *overrides])
+
+
+def _recording_network(config, seen: list):
+    from pipeline.learn.model.lccnet import LCCNet
+    from pipeline.learn.training import StepNetwork
 
     class Recording(StepNetwork):
         def forward(self, rgb, depth, rgb_index):
             seen.append((rgb.shape[0], depth.shape[0], rgb_index.tolist()))
             return super().forward(rgb, depth, rgb_index)
 
-    rng = np.random.default_rng(0)
-    camera = rellis_camera(96, 60)
-    frames = FrameSet(rgb=torch.rand(3, 3, 32, 48, generator=torch.Generator().manual_seed(0)),
-                      points=torch.from_numpy(rng.uniform([-5, -1, 2], [5, 1, 20], (3 * 500, 3)).astype(np.float32)),
-                      offsets=np.arange(4) * 500, K=torch.from_numpy(np.repeat(camera.K[None], 3, 0)),
-                      D=torch.from_numpy(np.repeat(camera.D[None], 3, 0)), native_size=(96, 60), rows=np.arange(3))
-    network = Recording(LCCNet.from_config(config, load_rgb_weights=False))
+    torch.manual_seed(0)
+    return Recording(LCCNet.from_config(config, load_rgb_weights=False), config.scl.feature_layer,
+                     config.scl.projection_dim)
+
+
+def test_an_scl_step_composes_b3_inputs_in_a_range_and_b2_in_a_phase() -> None:
+    from pipeline.config import StageRange
+    from pipeline.learn.training import training_step
+
+    config = _small_config()
+    seen = []
+    frames = _small_frames(3)
+    network = _recording_network(config, seen)
     phase = StageRange("phase", 1.5, 0.0, 1)
     _, phase_logs = training_step(network, frames, np.array([0, 2]), phase, config, torch.Generator().manual_seed(1),
                                   torch.device("cpu"))
@@ -333,3 +353,78 @@ def test_a_phase_trained_with_scl_has_its_own_code_version() -> None:
 
     assert versions(True) == {"train.p": SCL_PHASE_VERSION, "train.r": VERSION} and SCL_PHASE_VERSION != VERSION
     assert versions(False) == {"train.p": VERSION, "train.r": VERSION}
+
+
+def test_an_scl_step_stacks_its_groups_each_with_its_own_pairs() -> None:
+    from pipeline.learn.training import training_step
+
+    config = _small_config("train.scl_groups=3")
+    seen = []
+    network = _recording_network(config, seen)
+    # 7 pairs for 3 groups of b = 2: the short step keeps 6, two per group, each encoded once
+    _, logs = training_step(network, _small_frames(7), np.arange(7), config.stages[0], config,
+                            torch.Generator().manual_seed(1), torch.device("cpu"))
+    assert seen == [(6, 24, [q * 2 + i for q in range(3) for i in (0, 1) for _ in range(4)])]
+    assert {"loss_scl_rotation", "loss_scl_translation"} <= set(logs)
+
+
+def test_the_projection_heads_feed_scl_and_a_range_scales_its_weight() -> None:
+    import dataclasses
+
+    from pipeline.learn.training import training_step
+
+    config = _small_config("scl.projection_dim=8")
+    seen = []
+    network = _recording_network(config, seen)
+    assert network.projection is not None and network.projection.translation[-1].out_features == 8
+    frames = _small_frames(2)
+    stage = config.stages[0]
+
+    def step(weight):
+        return training_step(network, frames, np.arange(2), dataclasses.replace(stage, scl_weight=weight), config,
+                             torch.Generator().manual_seed(1), torch.device("cpu"))
+
+    loss_off, logs_off = step(0.0)
+    loss_on, logs_on = step(2.0)
+    assert loss_off.item() == pytest.approx(logs_off["loss_calibration"] * 0.5 + logs_off["loss_cloud"] * 0.5, rel=1e-5)
+    scl_part = 2.0 * (config.scl.weight_rotation * logs_on["loss_scl_rotation"]
+                      + config.scl.weight_translation * logs_on["loss_scl_translation"])
+    assert loss_on.item() - loss_off.item() == pytest.approx(scl_part, rel=1e-4)
+    loss_on.backward()  # the heads learn from SCL
+    assert network.projection.rotation[0].weight.grad.abs().sum() > 0
+
+
+def test_the_gradient_probe_reports_scl_against_the_regression() -> None:
+    from pipeline.learn.training import scl_gradient_ratio, training_step
+
+    features = torch.tensor([[1.0, 2.0], [3.0, 4.0]], requires_grad=True)
+    regression = (features ** 2).sum()  # gradient 2 f: norm 2 * sqrt(30)
+    contrastive = 3.0 * features.sum()  # gradient 3 everywhere: norm 6
+    assert scl_gradient_ratio(regression, contrastive, features) == pytest.approx(6.0 / (2.0 * 30 ** 0.5), rel=1e-6)
+    assert scl_gradient_ratio(features.detach().sum() * 0 + 1.0 + 0 * features.sum(), contrastive, features) == \
+        float("inf")
+
+    config = _small_config()
+    network = _recording_network(config, [])
+    _, logs = training_step(network, _small_frames(2), np.arange(2), config.stages[0], config,
+                            torch.Generator().manual_seed(1), torch.device("cpu"), probe_gradients=True)
+    assert logs["scl_gradient_ratio_rotation"] > 0 and logs["scl_gradient_ratio_translation"] > 0
+    _, quiet = training_step(network, _small_frames(2), np.arange(2), config.stages[0], config,
+                             torch.Generator().manual_seed(1), torch.device("cpu"))
+    assert not any(k.startswith("scl_gradient_ratio") for k in quiet)
+
+
+def test_the_new_scl_options_join_the_train_key_only_when_set() -> None:
+    from pipeline.config import config_from_dict
+    from stages.train import specs
+
+    def key_material(**sections) -> dict:
+        return specs(config_from_dict({"stages": [{"name": "r"}], **sections}))[0].config
+
+    base = key_material()
+    assert "scl_groups" not in base["train"] and "projection_dim" not in base["scl"]
+    assert "scl_weight" not in base["stage"] and "scl_temperature" not in base["stage"]
+    assert key_material(train={"scl_groups": 4})["train"]["scl_groups"] == 4
+    assert key_material(scl={"projection_dim": 64})["scl"]["projection_dim"] == 64
+    assert key_material(stages=[{"name": "r", "scl_weight": 0.5}])["stage"]["scl_weight"] == 0.5
+    assert "scl_groups" not in key_material(scl={"enabled": False}, train={"scl_groups": 4})["train"]

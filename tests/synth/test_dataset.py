@@ -6,6 +6,7 @@ import hashlib
 import json
 import subprocess
 import sys
+from collections import Counter
 from pathlib import Path
 
 import cv2
@@ -15,14 +16,25 @@ from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
 
 from pipeline.calibrate.label_agreement import label_agreement
-from pipeline.config import SynthConfig
+from pipeline.config import SynthConfig, config_from_dict
 from pipeline.core.camera import PinholeCamera
 from pipeline.core.geometry import invert_transform
+from pipeline.data.rellis3d import index_rellis3d
+from pipeline.errors import ConfigError
 from pipeline.io import rellis_files as rf
 from pipeline.io.pointcloud2 import cloud_to_array
 from pipeline.io.ros2_schemas import ns_from_time_msg
 from pipeline.io.ros2_transforms import rigid_from_tf_message
-from pipeline.synth.dataset import write_world
+from pipeline.synth.dataset import (
+    COMPACT_AHEAD_M,
+    FRAME_SPACING_M,
+    plan_sequence,
+    scene_params,
+    sequence_splits,
+    write_world,
+)
+from pipeline.synth.scene import SceneParams
+from stages.synth import synth_key
 
 TINY = SynthConfig(sequences=2, frames=4, drives=1, drive_frames=3, lidar="both", width=240, height=150)
 
@@ -160,22 +172,22 @@ def test_geometry_both_ways_points_land_on_their_own_class(world: tuple[Path, di
         assert wrong < 0.6 * right
 
 
+def _digest(out: Path) -> str:
+    h = hashlib.sha256()
+    for path in sorted(p for p in out.rglob("*") if p.is_file()):
+        h.update(path.relative_to(out).as_posix().encode())
+        h.update(path.read_bytes())
+    return h.hexdigest()
+
+
 def test_same_seed_same_bytes_other_seed_other_world(tmp_path: Path) -> None:
     config = SynthConfig(sequences=1, frames=2, drives=1, drive_frames=2, lidar="vel", width=64, height=40)
-
-    def digest(out: Path) -> str:
-        h = hashlib.sha256()
-        for path in sorted(p for p in out.rglob("*") if p.is_file()):
-            h.update(path.relative_to(out).as_posix().encode())
-            h.update(path.read_bytes())
-        return h.hexdigest()
-
     one, two, other = tmp_path / "one", tmp_path / "two", tmp_path / "other"
     write_world(one, config, jobs=1)
     write_world(two, config, jobs=2)
     write_world(other, SynthConfig(**{**config.__dict__, "seed": 1}), jobs=1)
-    assert digest(one) == digest(two)
-    assert digest(one) != digest(other)
+    assert _digest(one) == _digest(two)
+    assert _digest(one) != _digest(other)
 
 
 def test_drive_opens_in_mcap_and_every_message_decodes(world: tuple[Path, dict]) -> None:
@@ -271,3 +283,74 @@ def test_synth_stage_through_the_cache(tmp_path: Path) -> None:
     assert "synth: cached" in second.stderr and "nothing to do" in second.stderr
     status = _calibpipe("--workdir", "work", *small[:-2], "--set", "synth.lidar=both", "status", cwd=tmp_path)
     assert status.stdout.split()[:3] == ["synth", "stale", "(synth.lidar)"]
+
+
+def test_the_scene_spans_the_frames_asked_for() -> None:
+    """Today's scene: 80 m plus 4.4 m per frame, 60 m margins. Compact: the lead scans, 4.4 m per frame and
+    COMPACT_AHEAD_M, 30 m margins; the frames driven stay well inside it with the view ahead still filled."""
+    assert scene_params(SynthConfig(frames=200)) == SceneParams(path_length_m=20.0 + 4.4 * 200 + 60.0)
+    for frames in (3, 30):
+        compact = SynthConfig(frames=frames, compact_sequences=True, near_objects=20.0)
+        params = scene_params(compact)
+        assert params.path_length_m == pytest.approx(10.0 + 4 * 3 + 4.4 * frames + COMPACT_AHEAD_M)
+        assert (params.path_margin_m, params.n_near) == (30.0, 20.0)
+        for seq in range(3):
+            plan = plan_sequence(compact, seq)
+            path = plan.scene.path
+            stations = [float((s.T_world_os1[:2, 3] - path.origin) @ path.u) for s in plan.slots]
+            assert 5.0 < stations[0] and stations[-1] + 70.0 < params.path_length_m + params.path_margin_m
+            lead = next(i for i, s in enumerate(plan.slots) if s.image_index is not None)
+            assert lead in (1, 2)  # scans before the first image
+            assert stations[-1] - stations[0] < FRAME_SPACING_M * (len(plan.slots) + 2)
+
+
+def test_split_by_sequence_counts() -> None:
+    assert sequence_splits(3) == ["train", "val", "test"]
+    assert Counter(sequence_splits(10)) == {"train": 6, "val": 2, "test": 2}
+    assert Counter(sequence_splits(600)) == {"train": 420, "val": 90, "test": 90}
+    assert sequence_splits(600) == sorted(sequence_splits(600), key=["train", "val", "test"].index)
+    with pytest.raises(ConfigError, match=r"synth.split: sequences needs synth.sequences >= 3 .* got 2"):
+        config_from_dict({"synth": {"split": "sequences", "sequences": 2}})
+
+
+def test_new_options_join_the_key_only_when_set() -> None:
+    key = synth_key(config_from_dict({}))
+    assert not {"near_objects", "compact_sequences", "split"} & set(key)
+    key = synth_key(config_from_dict({"synth": {"near_objects": 40, "compact_sequences": True, "split": "sequences"}}))
+    assert (key["near_objects"], key["compact_sequences"], key["split"]) == (40.0, True, "sequences")
+
+
+def test_a_velodyne_world_split_by_sequence_lists_whole_sequences_and_only_its_scans(tmp_path: Path) -> None:
+    """Short compact sequences with near objects, the Velodyne alone, split by sequence: the lists give whole
+    sequences to train/val/test and name only indices whose Velodyne scan was written. One sequence per worker or
+    one scan per worker writes the same bytes."""
+    config = SynthConfig(sequences=4, frames=1, drives=0, lidar="vel", width=64, height=40, near_objects=40.0,
+                         compact_sequences=True, split="sequences")
+    by_sequence, by_scan = tmp_path / "by_sequence", tmp_path / "by_scan"
+    summary = write_world(by_sequence, config, jobs=1)  # 4 sequences >= 4 x 1 job: a sequence per task
+    write_world(by_scan, config, jobs=2)  # 4 < 4 x 2 jobs: a scan per task
+    assert _digest(by_sequence) == _digest(by_scan)
+    assert summary["splits"] == {"train": 2, "val": 1, "test": 1}
+    root = by_sequence / "Rellis-3D"
+    assert not list(root.glob("*/os1_cloud_node_*"))
+    members = {}
+    for split in ("train", "val", "test"):
+        for scan_path, label_path in rf.read_split_list(root / f"pt_{split}.lst"):
+            seq, _, name = scan_path.split("/")
+            assert (root / seq / "vel_cloud_node_kitti_bin" / name).is_file()
+            assert (root / seq / "vel_cloud_node_semantickitti_label_id" / label_path.split("/")[2]).is_file()
+            members.setdefault(split, set()).add(seq)
+    assert members == {"train": {"00000", "00001"}, "val": {"00002"}, "test": {"00003"}}
+    assert sum(len(seqs) for seqs in members.values()) == 4 and len(set().union(*members.values())) == 4
+
+
+@pytest.mark.xfail(strict=True, reason="a Velodyne-only tree has no os1_cloud_node_color_ply names (the scan stamps), "
+                   "so ingest pairs images and scans by index, which the synthetic counters do not share")
+def test_a_velodyne_only_world_ingests_with_its_true_pairs(tmp_path: Path) -> None:
+    config = SynthConfig(sequences=3, frames=2, drives=0, lidar="vel", width=64, height=40, compact_sequences=True,
+                         split="sequences")
+    write_world(tmp_path, config, jobs=1)
+    index = index_rellis3d(tmp_path / "Rellis-3D", "vel", rf.RELLIS_DISTORTION)
+    truth = {(seq["sequence"], scan) for seq in _truth(tmp_path)["sequences"] for _, scan in seq["pairs"]}
+    assert {(f.sequence, int(f.scan_path.stem)) for f in index.frames} == truth
+    assert index.split_source == "official lists" and not index.warnings
