@@ -75,7 +75,9 @@ def _runner(stage_range: StageRange, previous: str | None, first: bool):
 
 
 def specs(config: Config) -> list[StageSpec]:
-    unused = {"threads"} if config.scl.enabled else {"threads", "scl_batch_size", "scl_groups"}
+    unused = {"threads", "overlap_rendering"}  # how fast, never what is trained
+    if not config.scl.enabled:
+        unused |= {"scl_batch_size", "scl_groups"}
     train = {k: v for k, v in keyed_plain(config.train, TRAIN_KEYED_WHEN_SET).items() if k not in unused}
     scl = keyed_plain(config.scl, SCL_KEYED_WHEN_SET) if config.scl.enabled else {"enabled": False}
     model = keyed_plain(config.model, MODEL_KEYED_WHEN_SET)

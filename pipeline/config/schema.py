@@ -204,8 +204,8 @@ PAPER_STAGES = (
 class ModelConfig:
     width_multiplier: float = _field(1.0, POSITIVE, help="scales every encoder/decoder channel count (1.0 = LCCNet)")
     max_displacement: int = _field(4, Range(1, 8), help="correlation search radius; (2d+1)^2 channels (LCCNet: 4)")
-    feature_stride: Literal[16, 32] = _field(32,
-        help="correlate layer4 (stride 32, LCCNet) or layer3 (16, for small inputs)")
+    feature_stride: Literal[8, 16, 32] = _field(32,
+        help="correlate layer4 (stride 32, LCCNet), layer3 (16, for small inputs) or layer2 (8: finer image shifts)")
     decoder_context: Literal["none", "lidar", "both"] = _field("none",
         help="encoder feature maps concatenated to the correlation at the decoder input (PWC-Net style); none = LCCNet")
     rgb_weights: str | None = _field(None,
@@ -255,6 +255,8 @@ class TrainConfig:
     pretrain: tuple[PretrainPhase, ...] = _field((),
         help="offsets-only networks trained in order before the first range, each from the one before; () = none")
     seed: int = _field(0, NON_NEGATIVE, help="seed of weights, sampling and perturbations")
+    overlap_rendering: bool = _field(False,
+        help="render the next step's depth images on a worker thread during this step's pass (same draws)")
     threads: int = _field(0, NON_NEGATIVE,
         help="torch CPU threads (0 = torch's default); 1 is robust on a shared machine")
     device: Literal["auto", "cpu", "cuda"] = _field("auto", help="auto = CUDA when available")

@@ -34,6 +34,8 @@ from __future__ import annotations
 import json
 import math
 import time
+from collections.abc import Callable, Iterator
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -209,12 +211,25 @@ def _scl_terms(out: dict[str, torch.Tensor], composition: Composition, stage: St
     return total
 
 
-def training_step(network: torch.nn.Module, frames: FrameSet, items: np.ndarray, stage: StageRange, config: Config,
-                  generator: torch.Generator, device: torch.device,
-                  probe_gradients: bool = False) -> tuple[torch.Tensor, dict[str, float]]:
-    """Loss of one step on the pairs ``items`` (indices into ``frames``); ``network`` is a :class:`StepNetwork`
-    (possibly wrapped in DistributedDataParallel). With SCL on, ``len(items)`` is ``train.scl_groups`` times
-    ``b``: the step composes ``scl_groups`` b^3 groups (:func:`~pipeline.learn.composition.compose`)."""
+@dataclass
+class StepInputs:
+    """Everything a step's forward pass needs, made before it (:func:`prepare_step`): on ``device``."""
+
+    H: torch.Tensor  # (N, 4, 4) float32 the N samples' perturbations, p_mis = H @ p_cam
+    points: torch.Tensor  # (Q, 3) float32 ground-truth camera-frame points of the samples, flat
+    sample: torch.Tensor  # (Q,) int64 the sample of each point
+    depth: torch.Tensor  # (N, 1, h, w) network-input depth of the perturbed clouds
+    rgb: torch.Tensor  # (P, 3, h, w) the step's distinct images, colour-jittered
+    pair: torch.Tensor  # (N,) int64 the image (row of rgb) of each sample
+    composition: Composition | None  # the b^3 groups with SCL on, else None
+
+
+def prepare_step(frames: FrameSet, items: np.ndarray, stage: StageRange, config: Config, generator: torch.Generator,
+                 device: torch.device) -> StepInputs:
+    """Draw a step's perturbations and render its depth images (no network): the part of a step that
+    :class:`StepPrefetcher` runs beside the previous step's forward and backward pass. With SCL on, ``len(items)`` is
+    ``train.scl_groups`` times ``b``: the step composes ``scl_groups`` b^3 groups
+    (:func:`~pipeline.learn.composition.compose`)."""
     p, t = config.precompute, config.train
     b = len(items)
     if config.scl.enabled:
@@ -240,24 +255,67 @@ def training_step(network: torch.nn.Module, frames: FrameSet, items: np.ndarray,
     depth = network_depth(moved, sample, _cameras(frames, items, pair, device), (p.input_height, p.input_width),
                           p.interpolation, p.max_depth_m, p.depth_encoding)
     rgb = color_jitter(frames.rgb[torch.as_tensor(items)], t.color_jitter, generator).to(device)
-    out = network(rgb, depth, pair.to(device))
+    return StepInputs(H_dev, points, sample, depth, rgb, pair.to(device), composition)
+
+
+def prepared_steps(batches: list[np.ndarray], prepare: Callable[[np.ndarray], StepInputs],
+                   overlap: bool) -> Iterator[tuple[np.ndarray, StepInputs]]:
+    """``(items, prepare(items))`` for each step's pairs in order. With ``overlap`` the next step is prepared on a
+    worker thread while the caller computes the current one (torch releases the GIL in its kernels); one worker
+    prepares the steps in order, so the random draws are those of a sequential run."""
+    if not overlap:
+        for items in batches:
+            yield items, prepare(items)
+        return
+    with ThreadPoolExecutor(max_workers=1, thread_name_prefix="calibpipe-render") as pool:
+        pending = pool.submit(prepare, batches[0]) if batches else None
+        for k, items in enumerate(batches):
+            inputs = pending.result()
+            pending = pool.submit(prepare, batches[k + 1]) if k + 1 < len(batches) else None
+            yield items, inputs
+
+
+def training_step(network: torch.nn.Module, frames: FrameSet, items: np.ndarray, stage: StageRange, config: Config,
+                  generator: torch.Generator, device: torch.device, probe_gradients: bool = False,
+                  inputs: StepInputs | None = None) -> tuple[torch.Tensor, dict[str, float]]:
+    """Loss of one step on the pairs ``items`` (indices into ``frames``); ``network`` is a :class:`StepNetwork`
+    (possibly wrapped in DistributedDataParallel); ``inputs`` when :func:`prepare_step` already ran (else it runs
+    here). With ``probe_gradients`` the logs add :func:`scl_gradient_ratio` of each SCL term."""
+    t = config.train
+    if inputs is None:
+        inputs = prepare_step(frames, items, stage, config, generator, device)
+    out = network(inputs.rgb, inputs.depth, inputs.pair)
     scale = (stage.max_translation_m, math.radians(stage.max_rotation_deg)) if t.loss == "range" else None
-    parts = total_loss(out["translation"], out["quaternion_xyzw"], H_dev, points, sample,
+    parts = total_loss(out["translation"], out["quaternion_xyzw"], inputs.H, inputs.points, inputs.sample,
                        t.weight_translation, t.weight_rotation, t.weight_point_cloud, scale)
     loss = parts["total"]
     logs = {"loss_calibration": parts["calibration"].item(), "loss_cloud": parts["cloud_distance"].item()}
-    if composition is not None:
-        loss = loss + _scl_terms(out, composition, stage, config, parts["total"], logs, probe_gradients)
+    if inputs.composition is not None:
+        loss = loss + _scl_terms(out, inputs.composition, stage, config, parts["total"], logs, probe_gradients)
     logs["loss"] = loss.item()
     return loss, logs
 
 
-def _validation_set(inputs_path: Path, stage: StageRange) -> tuple[NetworkInputs, np.ndarray, np.ndarray]:
-    """``(inputs, rows, H)``: the validation rows of ``inputs.zarr`` and the stage's fixed perturbations of them."""
+@dataclass
+class ValidationSet:
+    """The stage's validation frames under their fixed perturbations, read from ``inputs.zarr`` once per stage."""
+
+    rgb: torch.Tensor  # (n, 3, h, w) float32 in [0, 1]
+    depth: torch.Tensor  # (n, 1, h, w) network-input depth under the perturbations
+    H: np.ndarray  # (n, 4, 4) the perturbations, p_mis = H @ p_cam
+
+    def __len__(self) -> int:
+        return len(self.H)
+
+
+def load_validation(inputs_path: Path, stage: StageRange) -> ValidationSet:
+    """The validation split of ``inputs.zarr`` with ``stage``'s fixed perturbations (empty without a split)."""
     inputs = NetworkInputs(inputs_path)
     rows = inputs.rows("val")
-    H = inputs.perturbation_matrices(stage.name, "val") if len(rows) else np.zeros((0, 4, 4))
-    return inputs, rows, H
+    if len(rows) == 0:
+        return ValidationSet(torch.zeros(0), torch.zeros(0), np.zeros((0, 4, 4)))
+    return ValidationSet(inputs.rgb(rows), inputs.depth(stage.name, "val"),
+                         inputs.perturbation_matrices(stage.name, "val"))
 
 
 def _axis_means(errors: dict[str, np.ndarray]) -> dict[str, float]:
@@ -272,17 +330,12 @@ def _metric_key(axis: str) -> str:
     return f"val_{axis}_{'cm' if axis in AXES_T else 'deg'}"
 
 
-def validation_errors(model: LCCNet, inputs_path: Path, stage: StageRange, batch_size: int) -> dict[str, float]:
+def validation_errors(model: LCCNet, validation: ValidationSet, batch_size: int) -> dict[str, float]:
     """Mean absolute per-axis errors on the stage's fixed validation perturbations (precomputed depth images)."""
-    inputs, rows, H = _validation_set(inputs_path, stage)
-    if len(rows) == 0:
+    if len(validation) == 0:
         return {}
-    rgb = inputs.rgb(rows)
-    depth = inputs.depth(stage.name, "val")
-    device = next(model.parameters()).device
-    errors = residual_errors(
-        np.einsum("nij,njk->nik", corrections(model, rgb.to(device), depth.to(device), batch_size), H)
-    )
+    errors = residual_errors(  # corrections moves each batch to the model's device
+        np.einsum("nij,njk->nik", corrections(model, validation.rgb, validation.depth, batch_size), validation.H))
     model.train()
     out = {_metric_key(axis): value for axis, value in _axis_means(errors).items()}
     out["val_mean_translation_cm"] = float(errors["translation_cm"].mean())
@@ -290,11 +343,10 @@ def validation_errors(model: LCCNet, inputs_path: Path, stage: StageRange, batch
     return out
 
 
-def validation_baseline(inputs_path: Path, stage: StageRange) -> dict[str, float]:
+def validation_baseline(validation: ValidationSet) -> dict[str, float]:
     """The no-correction error of the stage's fixed validation perturbations (their mean absolute value) per axis
     name (x, y, z in cm; roll, pitch, yaw in degrees); ``{}`` without a validation split."""
-    _, rows, H = _validation_set(inputs_path, stage)
-    return _axis_means(residual_errors(H)) if len(rows) else {}
+    return _axis_means(residual_errors(validation.H)) if len(validation) else {}
 
 
 def validation_summary(history: list[dict], baseline: dict[str, float]) -> dict:
@@ -365,7 +417,8 @@ def train_stage(out_dir: Path, inputs_path: Path, store_path: Path, stage: Stage
     if ctx.enabled:
         network = DistributedDataParallel(network, device_ids=[device.index] if device.type == "cuda" else None)
     autocast = config.train.mixed_precision and device.type == "cuda"
-    baseline = validation_baseline(inputs_path, stage)
+    validation = load_validation(inputs_path, stage) if ctx.is_writer else None
+    baseline = validation_baseline(validation) if validation is not None else {}
     baseline_keys = {_metric_key(axis): value for axis, value in baseline.items()}
     scalars = open_scalar_log(out_dir) if config.train.tensorboard and ctx.is_writer else None
     for epoch in range(start_epoch, stage.epochs):
@@ -376,11 +429,14 @@ def train_stage(out_dir: Path, inputs_path: Path, store_path: Path, stage: Stage
         totals: dict[str, float] = {}
         bar = progress_bar(steps, desc=f"{stage.name} epoch {epoch + 1}/{stage.epochs}", disable=not ctx.is_writer)
         t0 = time.perf_counter()
-        for s in range(steps):
-            items = distributed.shard(order, s, step_size, ctx)
+        batches = [distributed.shard(order, s, step_size, ctx) for s in range(steps)]
+        steps_inputs = prepared_steps(
+            batches, lambda items: prepare_step(train, items, stage, config, sampling, device),
+            config.train.overlap_rendering)
+        for s, (items, inputs) in enumerate(steps_inputs):
             with torch.autocast("cuda", dtype=torch.bfloat16, enabled=autocast):
                 loss, logs = training_step(network, train, items, stage, config, sampling, device,
-                                           probe_gradients=s == 0)
+                                           probe_gradients=s == 0, inputs=inputs)
             optimizer.zero_grad(set_to_none=True)
             loss.backward()
             optimizer.step()
@@ -403,7 +459,7 @@ def train_stage(out_dir: Path, inputs_path: Path, store_path: Path, stage: Stage
             **{k: round(v, 6) for k, v in totals.items()},
             **{
                 k: round(v, 4)
-                for k, v in validation_errors(model, inputs_path, stage, config.evaluate.batch_size).items()
+                for k, v in validation_errors(model, validation, config.evaluate.batch_size).items()
             },
         }
         history.append(record)

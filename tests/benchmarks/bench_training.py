@@ -15,6 +15,7 @@ Prints samples/s (median of the timed steps, after ``--warmup`` steps) and, on C
 
     .venv/bin/python tests/benchmarks/bench_training.py [--sizes tiny,default] [--steps 20] [--device cpu|cuda]
         [--mixed-precision]  # CUDA autocast (bfloat16) for the forward pass
+        [--overlap]  # each row also with the depth rendering overlapped (train.overlap_rendering), 1 and 2 threads
 """
 
 from __future__ import annotations
@@ -29,7 +30,7 @@ import torch
 
 from pipeline.config import load_config
 from pipeline.learn.model.lccnet import LCCNet
-from pipeline.learn.training import FrameSet, StepNetwork, training_step
+from pipeline.learn.training import FrameSet, StepNetwork, prepare_step, prepared_steps, training_step
 from pipeline.synth.rig import rellis_camera
 
 REPO = Path(__file__).resolve().parents[2]
@@ -52,8 +53,10 @@ def frames(config, native: tuple[int, int], n: int, rng: np.random.Generator) ->
     )
 
 
-def bench(size: str, mode: str, args, device: torch.device) -> None:
-    """One row: ``mode`` is ``b^3`` (a range with SCL), ``b^2`` (an offsets pretraining phase with SCL) or ``none``."""
+def bench(size: str, mode: str, args, device: torch.device, overlap: bool = False) -> float:
+    """One row: ``mode`` is ``b^3`` (a range with SCL), ``b^2`` (an offsets pretraining phase with SCL) or ``none``;
+    ``overlap``: the next step's depth images rendered on a worker thread (``train.overlap_rendering``). Returns
+    samples/s: the timed steps' wall time (with the overlap a step's own time is not separable)."""
     name = "tiny.yaml" if size == "tiny" else "default.yaml"
     config = load_config(REPO / "configs" / name)
     batch = config.train.batch_size if size == "tiny" else args.default_batch
@@ -65,7 +68,7 @@ def bench(size: str, mode: str, args, device: torch.device) -> None:
     rng = np.random.default_rng(0)
     data = frames(config, NATIVE[size], max(pairs, 4), rng)
     model = LCCNet.from_config(config).to(device)
-    network = StepNetwork(model)
+    network = StepNetwork(model, config.scl.feature_layer, config.scl.projection_dim)
     optimizer = torch.optim.Adam(model.parameters(), lr=config.train.lr)
     generator = torch.Generator().manual_seed(0)
     stage = config.stages[0]
@@ -73,28 +76,29 @@ def bench(size: str, mode: str, args, device: torch.device) -> None:
         stage = replace(stage, name="phase", max_rotation_deg=0.0)
     if device.type == "cuda":
         torch.cuda.reset_peak_memory_stats(device)
-    times = []
-    for step in range(args.warmup + args.steps):
-        items = rng.choice(len(data), size=pairs, replace=False)
-        if device.type == "cuda":
-            torch.cuda.synchronize(device)
-        t0 = time.perf_counter()
+    batches = [rng.choice(len(data), size=pairs, replace=False) for _ in range(args.warmup + args.steps)]
+    steps = prepared_steps(batches, lambda items: prepare_step(data, items, stage, config, generator, device), overlap)
+    for step, (items, inputs) in enumerate(steps):
+        if step == args.warmup:
+            if device.type == "cuda":
+                torch.cuda.synchronize(device)
+            t0 = time.perf_counter()
         with torch.autocast("cuda", dtype=torch.bfloat16, enabled=args.mixed_precision and device.type == "cuda"):
-            loss, _ = training_step(network, data, items, stage, config, generator, device)
+            loss, _ = training_step(network, data, items, stage, config, generator, device, inputs=inputs)
         optimizer.zero_grad(set_to_none=True)
         loss.backward()
         optimizer.step()
-        if device.type == "cuda":
-            torch.cuda.synchronize(device)
-        if step >= args.warmup:
-            times.append(time.perf_counter() - t0)
-    sec = float(np.median(times))
+    if device.type == "cuda":
+        torch.cuda.synchronize(device)
+    sec = (time.perf_counter() - t0) / args.steps
     memory = (
         f", peak GPU memory {torch.cuda.max_memory_allocated(device) / 2**20:.0f} MiB" if device.type == "cuda" else ""
     )
     label = {"b^3": f"b^3, b={b}", "b^2": f"phase b^2, b={b}", "none": f"batch {batch}, no SCL"}[mode]
-    print(f"  {size:7s} {label:18s} {per_step:4d} samples/step  {1e3 * sec:8.1f} ms/step  "
+    label += ", overlapped" if overlap else ""
+    print(f"  {size:7s} {label:30s} {per_step:4d} samples/step  {1e3 * sec:8.1f} ms/step  "
           f"{per_step / sec:8.1f} samples/s{memory}", flush=True)
+    return per_step / sec
 
 
 def main() -> None:
@@ -106,6 +110,8 @@ def main() -> None:
     parser.add_argument("--device", default="cpu")
     parser.add_argument("--threads", type=int, default=1, help="torch CPU threads (1: robust on a shared machine)")
     parser.add_argument("--mixed-precision", action="store_true")
+    parser.add_argument("--overlap", action="store_true",
+                        help="also each row with train.overlap_rendering, and the ratio (tiny: at 1 and 2 threads)")
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
     device = torch.device(args.device)
@@ -113,8 +119,13 @@ def main() -> None:
     print(f"training steps on {device} ({torch.get_num_threads()} CPU threads)")
     for size in args.sizes.split(","):
         args.steps = steps if steps is not None else (20 if size == "tiny" or device.type == "cuda" else 3)
-        for mode in ("b^3", "b^2", "none"):
-            bench(size, mode, args, device)
+        for threads in sorted({args.threads, 2} if args.overlap and device.type == "cpu" else {args.threads}):
+            torch.set_num_threads(threads)
+            print(f" {threads} CPU thread(s)")
+            for mode in ("b^3", "b^2", "none"):
+                plain = bench(size, mode, args, device)
+                if args.overlap:
+                    print(f"    overlapped / plain: {bench(size, mode, args, device, overlap=True) / plain:.2f}")
 
 
 if __name__ == "__main__":

@@ -389,7 +389,7 @@ def _inputs(batch: int, size=TINY, seed: int = 0):
     return rgb, depth
 
 
-@pytest.mark.parametrize("stride, fmap", [(16, (6, 10)), (32, (3, 5))])
+@pytest.mark.parametrize("stride, fmap", [(8, (12, 20)), (16, (6, 10)), (32, (3, 5))])
 def test_lccnet_tiny_shapes(stride, fmap):
     torch.manual_seed(0)
     model = LCCNet(ModelConfig(width_multiplier=0.25), TINY, feature_stride=stride)
@@ -405,7 +405,7 @@ def test_lccnet_tiny_shapes(stride, fmap):
     assert out["translation_feature"].shape == (3, 64)
     assert out["fc1"].shape == (3, 128)
     torch.testing.assert_close(out["quaternion_xyzw"].norm(dim=1), torch.ones(3), atol=1e-6, rtol=0)
-    assert model.rgb_encoder(torch.zeros(1, 3, *TINY)).shape == (1, 64 if stride == 16 else 128, *fmap)
+    assert model.rgb_encoder(torch.zeros(1, 3, *TINY)).shape == (1, {8: 32, 16: 64, 32: 128}[stride], *fmap)
 
 
 @pytest.mark.parametrize("context, extra", [("none", 0), ("lidar", 64), ("both", 128)])
@@ -503,7 +503,7 @@ def test_lccnet_checks_inputs_and_options():
     with pytest.raises(ValueError, match="depth must be"):
         model(torch.rand(1, 3, *TINY), torch.rand(1, 2, *TINY))
     with pytest.raises(ValueError, match="feature_stride"):
-        LCCNet(ModelConfig(width_multiplier=0.25), TINY, feature_stride=8)
+        LCCNet(ModelConfig(width_multiplier=0.25), TINY, feature_stride=4)
     small_d = LCCNet(ModelConfig(width_multiplier=0.25, max_displacement=2), TINY, feature_stride=16)
     assert small_d.decoder.convs[0].in_channels == 25
     assert small_d(*_inputs(1))["translation"].shape == (1, 3)

@@ -25,6 +25,8 @@ SMALL = [
     "--set",
     "synth.sequences=1",
     "--set",
+    "synth.split=frames",
+    "--set",
     "synth.frames=10",
     "--set",
     "synth.drives=0",
@@ -42,6 +44,8 @@ SMALL = [
     "train.schedule=milestones",
     "--set",
     "train.warmup_steps=0",
+    "--set",
+    "train.lr=3e-4",
 ]
 
 
@@ -428,3 +432,34 @@ def test_the_new_scl_options_join_the_train_key_only_when_set() -> None:
     assert key_material(scl={"projection_dim": 64})["scl"]["projection_dim"] == 64
     assert key_material(stages=[{"name": "r", "scl_weight": 0.5}])["stage"]["scl_weight"] == 0.5
     assert "scl_groups" not in key_material(scl={"enabled": False}, train={"scl_groups": 4})["train"]
+
+
+def test_overlapped_rendering_prepares_the_same_steps_on_a_worker_thread() -> None:
+    import threading
+
+    from pipeline.learn.training import prepare_step, prepared_steps
+
+    config = _small_config("train.scl_groups=2")
+    frames = _small_frames(6)
+    batches = [np.array([0, 1, 2, 3]), np.array([4, 5, 0, 1]), np.array([2, 3])]
+
+    def run(overlap: bool):
+        generator = torch.Generator().manual_seed(3)
+        threads = []
+
+        def prepare(items):
+            threads.append(threading.current_thread().name)
+            return prepare_step(frames, items, config.stages[0], config, generator, torch.device("cpu"))
+
+        return list(prepared_steps(batches, prepare, overlap)), threads, generator.get_state()
+
+    sequential, seq_threads, seq_state = run(False)
+    overlapped, ovl_threads, ovl_state = run(True)
+    assert len(overlapped) == 3 and torch.equal(seq_state, ovl_state)
+    for (items_a, a), (items_b, b) in zip(sequential, overlapped, strict=True):
+        assert np.array_equal(items_a, items_b)
+        for name in ("H", "depth", "rgb", "pair", "points"):
+            assert torch.equal(getattr(a, name), getattr(b, name)), name
+    assert overlapped[0][1].composition.groups == 2 and overlapped[2][1].composition.groups == 1
+    assert set(seq_threads) == {threading.current_thread().name}
+    assert all(name.startswith("calibpipe-render") for name in ovl_threads)

@@ -16,7 +16,8 @@ Every channel / feature count except the 3 and 1 input channels, the ``(2d+1)^2`
 3 / 4 outputs is :func:`~pipeline.learn.model.resnet.scaled_channels` ``(base, width_multiplier)``.
 ``feature_stride=16``
 takes the features after ``layer3`` instead (``layer4`` is then not built in either encoder; the fc1 input grows
-4x at the same input size).
+4x at the same input size), ``feature_stride=8`` those after ``layer2`` (neither ``layer3`` nor ``layer4`` built; a
+one-pixel image shift is then an eighth of a feature cell instead of a sixteenth).
 
 Output head (``model.head``): ``lccnet`` (LCCNet's) reads the final layers as metres and an unnormalised
 quaternion; with PyTorch's default initialisation an untrained network proposes an arbitrary rotation. ``identity``
@@ -53,7 +54,7 @@ Deviations from LCCNet's released code (``models/LCCNet.py``), all deliberate:
 - No unused duplicate RGB branch (LCCNet builds one, ~11 M dead parameters), no PWC coarse-to-fine path (unused by
   LCCNet's ``Res_f1`` default), and the correlation is pure PyTorch (:mod:`pipeline.learn.model.correlation`), not the
   FlowNet2 CUDA extension; same definition and normalisation.
-- ``width_multiplier`` and ``feature_stride=16`` are calibpipe options (1.0 and 32 are LCCNet).
+- ``width_multiplier`` and ``feature_stride`` 16 and 8 are calibpipe options (1.0 and 32 are LCCNet).
 - ``decoder_context`` (default ``none``, LCCNet) is a calibpipe option: ``lidar`` concatenates the LiDAR feature map
   to the correlation before the decoder (``both`` the RGB one too), as PWC-Net's flow estimator sees the features
   beside its cost volume. The correlation alone says how far each cell moved but not how deep it is, and a sideways
@@ -90,7 +91,7 @@ IMAGENET_STD = (0.229, 0.224, 0.225)
 DECODER_CHANNELS = (128, 128, 96, 64, 32)  # LCCNet's level-6 dense block at width 1.0
 FC1_FEATURES = 512
 BRANCH_FEATURES = 256
-FEATURE_STRIDES = (16, 32)
+FEATURE_STRIDES = (8, 16, 32)
 DECODER_CONTEXTS = ("none", "lidar", "both")  # index = how many encoder feature maps join the correlation
 HEADS = ("lccnet", "identity")  # output layers (module docstring)
 IDENTITY_INIT = 1e-3  # the identity head's final layers: weights uniform in +-this, biases 0
@@ -130,7 +131,7 @@ class LCCNet(nn.Module):
     Args:
         config: :class:`~pipeline.config.ModelConfig` (width_multiplier, max_displacement, rgb_weights, dropout).
         input_size: ``(height, width)`` of both inputs (``PrecomputeConfig.input_height/width``; LCCNet 256 x 512).
-        feature_stride: 32 (LCCNet, ``layer4``) or 16 (``layer3``). Will move into ``ModelConfig`` (lead).
+        feature_stride: 32 (LCCNet, ``layer4``), 16 (``layer3``) or 8 (``layer2``).
         load_rgb_weights: load ``config.rgb_weights`` when set (False when a checkpoint will be loaded anyway).
     """
 
@@ -154,7 +155,7 @@ class LCCNet(nn.Module):
         self.input_size = (height, width)
         self.feature_stride = int(feature_stride)
         self.max_displacement = int(config.max_displacement)
-        num_stages = 4 if feature_stride == 32 else 3
+        num_stages = int(round(math.log2(feature_stride))) - 1  # 32: layer4, 16: layer3, 8: layer2
 
         self.register_buffer("rgb_mean", torch.tensor(IMAGENET_MEAN).view(1, 3, 1, 1), persistent=False)
         self.register_buffer("rgb_std", torch.tensor(IMAGENET_STD).view(1, 3, 1, 1), persistent=False)

@@ -11,7 +11,8 @@ uses the feature map. Sub-module names follow torchvision, so at width 1.0 the `
 - :class:`ResNetEncoder` -- the RGB encoder (3-channel input, stem ``conv(bias=False) - BN - ReLU``).
 - :class:`LidarResNetEncoder` -- LCCNet's depth encoder: the same stages behind a 1-channel stem
   ``conv 7x7 / 2 (bias=True)`` **without BatchNorm**, LeakyReLU(0.1), the same maxpool.
-- ``num_stages`` = 4 (stride 32, LCCNet's ``layer4`` features) or 3 (stride 16: ``layer4`` is not built at all).
+- ``num_stages`` = 4 (stride 32, LCCNet's ``layer4`` features), 3 (stride 16: ``layer4`` is not built at all) or 2
+  (stride 8: ``layer2``'s features, neither ``layer3`` nor ``layer4`` built).
 - Width: every channel count is :func:`scaled_channels` ``(base, width_multiplier)`` (a multiple of 8, at least 8);
   1.0 reproduces ResNet-18 exactly.
 
@@ -107,8 +108,8 @@ class _ResNetTrunk(nn.Module):
 
     def __init__(self, in_channels: int, width_multiplier: float, num_stages: int) -> None:
         super().__init__()
-        if num_stages not in (3, 4):
-            raise ValueError(f"num_stages must be 3 (stride 16) or 4 (stride 32), got {num_stages}")
+        if num_stages not in (2, 3, 4):
+            raise ValueError(f"num_stages must be 2 (stride 8), 3 (stride 16) or 4 (stride 32), got {num_stages}")
         self.in_channels = int(in_channels)
         self.width_multiplier = float(width_multiplier)
         self.num_stages = int(num_stages)
