@@ -201,3 +201,10 @@ def test_regression_check_passes_fails_and_names_missing_metrics(tmp_path: Path)
         check_thresholds(pipeline, [{**check, "metric": "chain.median.x", "max": 1}])
     with pytest.raises(InputError, match="stage b has no cached output"):
         check_thresholds(pipeline, [{**check, "stage": "b", "max": 1}])
+    relative = {**check, "metric": "axes.0", "relative_to": "axes.1"}  # 1 / 2
+    assert check_thresholds(pipeline, [{**relative, "max": 0.5}]) == []
+    assert check_thresholds(pipeline, [{**relative, "max": 0.4}]) == ["a/metrics.json:axes.0 / axes.1 = 0.5 > max 0.4"]
+    with pytest.raises(InputError, match="no metric axes.5"):
+        check_thresholds(pipeline, [{**relative, "relative_to": "axes.5", "max": 1}])
+    with pytest.raises(InputError, match="metric chain.mean is not a number"):
+        check_thresholds(pipeline, [{**relative, "relative_to": "chain.mean", "max": 1}])

@@ -65,8 +65,8 @@ def test_equal_samples_divide_range_epochs_by_b_squared_and_phase_epochs_by_b():
     assert sum(s.epochs for s in scaled.stages) * 4 == sum(s.epochs for s in config.stages)  # 140 epochs -> 35
     late = load_config(CONFIGS / "cpu-offsets.yaml", ["train.scl_batch_size=2", "stages.2.lr_milestones=[38, 39]"])
     assert "stages.2.lr_milestones=[9, 9]" in equal_sample_overrides(late)  # kept below the 10 epochs, so both fire
-    tiny = load_config(CONFIGS / "tiny.yaml")  # 3 epochs at b = 2: at least one epoch is left
-    assert equal_sample_overrides(tiny) == ("train.lr_milestones=[]", "stages.0.epochs=1", "stages.0.lr_milestones=[]",
+    tiny = load_config(CONFIGS / "tiny.yaml", ["stages.1.epochs=3"])  # 3 epochs at b = 2: at least one epoch is left
+    assert equal_sample_overrides(tiny) == ("train.lr_milestones=[]", "stages.0.epochs=4", "stages.0.lr_milestones=[]",
                                             "stages.1.epochs=1", "stages.1.lr_milestones=[]")
 
 
@@ -75,7 +75,7 @@ def test_dry_run_with_equal_samples_scales_only_the_scl_variant(tmp_path, capsys
     err = capsys.readouterr().err
     assert "scl: MP (precompute.interpolation=maxpool, scl.enabled=false)\n" in err
     assert ("scl: MPSCL, equal samples (precompute.interpolation=maxpool, scl.enabled=true, train.lr_milestones=[], "
-            "stages.0.epochs=1, stages.0.lr_milestones=[], stages.1.epochs=1, stages.1.lr_milestones=[])") in err
+            "stages.0.epochs=4, stages.0.lr_milestones=[], stages.1.epochs=2, stages.1.lr_milestones=[])") in err
 
 
 def test_equal_samples_needs_a_variant_with_scl(tmp_path, capsys):
