@@ -6,9 +6,17 @@
 # Keys not given here are tiny's (its images, network input and network size). Measured figures: docs/results.md.
 base: tiny
 
-synth:
+synth:  # tiny's world before issue 17 (the figures in results.md are of this one; cpu-learn has the new world)
   sequences: 10  # 600 frames: 420 train, 90 val, 90 test
   frames: 60
+  width: 384
+  height: 240
+  near_objects: 0
+  compact_sequences: false
+  split: frames
+
+precompute:
+  depth_encoding: linear  # tiny's near encoding is not measured on this benchmark yet
 
 stages:
   - {name: 100cm_10deg, max_translation_m: 1.0, max_rotation_deg: 10.0, epochs: 30}
@@ -17,11 +25,16 @@ stages:
 
 model:
   head: lccnet  # tiny's identity head is not measured on this benchmark yet; its figures are LCCNet's head
+  feature_stride: 16  # as are tiny's stride 8 and LiDAR decoder context
+  decoder_context: none
 
 train:
   optimizer: adam  # tiny's AdamW, cosine and warm-up are not measured on this benchmark yet: LCCNet's schedule
   schedule: milestones
   warmup_steps: 0
+  scl_groups: 1  # and tiny's groups, range loss and overlapped rendering
+  loss: lccnet
+  overlap_rendering: false
   lr: 1.0e-3
   lr_milestones: [20]
   lr_gamma: 0.3

@@ -23,7 +23,7 @@ def write(path: Path, text: str) -> Path:
 def test_a_file_gives_only_what_differs_from_its_base(tmp_path: Path) -> None:
     child = write(tmp_path / "child.yaml", "base: tiny\nsynth: {frames: 7}\ntrain: {lr: 2.0e-3}\n")
     tiny, config = load_config(find_config("tiny")), load_config(child)
-    assert config.synth.frames == 7 and config.synth.width == tiny.synth.width == 384
+    assert config.synth.frames == 7 and config.synth.width == tiny.synth.width == 320
     assert config.train.lr == 2e-3 and config.train.batch_size == tiny.train.batch_size == 16
     assert config.stages == tiny.stages
 
@@ -40,7 +40,7 @@ def test_a_list_is_replaced_whole_and_bases_chain(tmp_path: Path) -> None:
 
 def test_the_shipped_presets_inherit() -> None:
     offsets, bench, tiny = (load_config(find_config(name)) for name in ("cpu-offsets", "cpu-bench", "tiny"))
-    assert offsets.synth == bench.synth and bench.synth.sequences == 10 and bench.synth.width == tiny.synth.width
+    assert offsets.synth == bench.synth and bench.synth.sequences == 10 and bench.synth.width == 384 != tiny.synth.width
     assert offsets.model.width_multiplier == tiny.model.width_multiplier and offsets.model.decoder_context == "lidar"
     assert (offsets.train.lr_gamma, bench.train.lr_gamma, offsets.train.scl_batch_size) == (0.5, 0.3, 4)
     assert "regression" not in preset_names() and {"default", "tiny", "cpu-bench", "cpu-offsets"} <= set(preset_names())
@@ -49,7 +49,7 @@ def test_the_shipped_presets_inherit() -> None:
 def test_an_unknown_base_and_a_cycle_are_one_line_errors(tmp_path: Path) -> None:
     unknown = write(tmp_path / "unknown.yaml", "base: no-such-preset\n")
     with pytest.raises(ConfigError, match=r"unknown.yaml: base: no-such-preset: no such file \(built-in configs: "
-                                          r"cpu-bench, cpu-offsets, default, kitti, tiny\)$"):
+                                          r"cpu-bench, cpu-learn, cpu-offsets, default, gpu, kitti, tiny\)$"):
         load_config(unknown)
     write(tmp_path / "a.yaml", "base: b.yaml\n")
     write(tmp_path / "b.yaml", "base: a.yaml\n")
@@ -66,7 +66,7 @@ def test_the_cli_prints_the_base_error_in_one_line(tmp_path: Path) -> None:
                           capture_output=True, text=True, timeout=60)
     assert done.returncode == 2 and done.stdout == ""
     assert done.stderr.splitlines() == ["error: x.yaml: base: nowhere: no such file (built-in configs: cpu-bench, "
-                                        "cpu-offsets, default, kitti, tiny)"]
+                                        "cpu-learn, cpu-offsets, default, gpu, kitti, tiny)"]
 
 
 def test_sources_name_default_base_file_and_set(tmp_path: Path) -> None:
@@ -117,4 +117,4 @@ def test_config_lookup_prefers_a_path_then_the_working_directory_then_the_preset
     write(tmp_path / "configs" / "tiny.yaml", "synth: {frames: 5}\n")
     assert find_config("tiny") == Path("configs") / "tiny.yaml"  # the working directory's, as before
     child = write(tmp_path / "child.yaml", "base: tiny\n")
-    assert load_config(child).synth.frames == 40  # a base is the preset, wherever one runs from
+    assert load_config(child).synth.frames == 5  # a base is the preset, wherever one runs from

@@ -92,9 +92,9 @@ def test_perturbed_depth_undone_by_the_inverse_is_the_true_depth(rng: np.random.
 
 
 def test_precompute_stage_on_the_synthetic_world(tmp_path: Path) -> None:
-    overrides = ["synth.sequences=1", "synth.frames=8", "synth.drives=0", "synth.width=96", "synth.height=60",
-                 "synth.lidar=both", "precompute.input_height=32", "precompute.input_width=48",
-                 "precompute.subsample_rate=2"]
+    overrides = ["synth.sequences=1", "synth.split=frames", "synth.frames=8", "synth.drives=0", "synth.width=96",
+                 "synth.height=60", "synth.lidar=both", "precompute.input_height=32", "precompute.input_width=48",
+                 "precompute.subsample_rate=2", "precompute.depth_encoding=linear"]
     small = [arg for override in overrides for arg in ("--set", override)]
 
     def run(*args: str) -> subprocess.CompletedProcess:
