@@ -26,7 +26,7 @@ precompute:
   depth_encoding: near
 
 stages:
-  - {name: 50cm_5deg, max_translation_m: 0.5, max_rotation_deg: 5.0, epochs: 16}  # 16 x 2100 = 33,600 samples
+  - {name: 50cm_5deg, max_translation_m: 0.5, max_rotation_deg: 5.0, epochs: 12}  # 25,200 samples, 8-10 min here
 
 model:
   feature_stride: 16  # stride 8 was no better (results.md)
