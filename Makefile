@@ -1,5 +1,6 @@
 # The two commands of the README: `make demo` (the whole pipeline on the tiny synthetic config) and
-# `make test` (ruff, then the test suite). Both create .venv when it is missing.
+# `make test` (ruff, the nightly workflow's schema check and security audit, then the test suite). Both create .venv
+# when it is missing.
 
 PYTHON ?= python3
 VENV ?= .venv
@@ -21,6 +22,8 @@ demo: $(VENV)/.installed
 
 test: $(VENV)/.installed
 	$(BIN)/ruff check .
+	$(BIN)/check-jsonschema --builtin-schema vendor.github-workflows workflows/nightly.yml
+	$(BIN)/zizmor --offline --quiet workflows/nightly.yml
 	$(BIN)/python -m pytest $(PYTEST_ARGS)
 
 bench: $(VENV)/.installed

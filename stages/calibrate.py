@@ -2,12 +2,12 @@
 demo``, nightly CI). ``calibpipe calibrate DRIVE...`` on a user's own drives is a command, not a stage
 (:mod:`pipeline.cli.calibrate`); it finds the models through :func:`trained_model_files`.
 
-The stage (``<workdir>/calibrate/<key>/``) reads ``calibrate`` (except ``jobs``, ``backend``, ``threads``, which do
-not change results) and its upstream ``synth`` and every ``train.<range>``. It calibrates every drive of the
-synthetic world into ``reports/`` (:func:`pipeline.calibrate.batch.calibrate_batch`) and, since those drives come with
-their truth, writes ``truth.json``: per drive the initial and final errors against the true extrinsic
-(:func:`pipeline.calibrate.truth.truth_row`); ``metrics.json`` (also the manifest summary) holds their means over the
-drives (mean absolute error over the three axes, initial and final).
+The stage (``<workdir>/calibrate/<key>/``) reads ``calibrate`` (except ``jobs``, ``backend``, ``scheduler``,
+``threads``, which do not change results) and its upstream ``synth`` and every ``train.<range>``. It calibrates
+every drive of the synthetic world into ``reports/`` (:func:`pipeline.calibrate.batch.calibrate_batch`) and, since
+those drives come with their truth, writes ``truth.json``: per drive the initial and final errors against the true
+extrinsic (:func:`pipeline.calibrate.truth.truth_row`); ``metrics.json`` (also the manifest summary) holds their means
+over the drives (mean absolute error over the three axes, initial and final).
 """
 
 from __future__ import annotations
@@ -24,9 +24,9 @@ from pipeline.learn.model_file import MODEL_FILE
 from pipeline.workflow.runner import Pipeline, StageRun, StageSpec
 from stages.train import stage_name
 
-VERSION = 5  # 2: held axes named, spread check skips them; 3: thin overlays, edge views; 4: cross-validated gate;
-# 5: the refinement on the drive (calibrate.refine)
-UNHASHED = ("jobs", "backend", "threads")
+VERSION = 6  # 2: held axes named, spread check skips them; 3: thin overlays, edge views; 4: cross-validated gate;
+# 5: the refinement on the drive (calibrate.refine); 6: the report's ros section carries the tf edge's matrices
+UNHASHED = ("jobs", "backend", "scheduler", "threads")
 
 
 def trained_model_files(pipeline: Pipeline, config: Config) -> list[Path]:

@@ -8,6 +8,9 @@ on:
     - cron: "17 3 * * *"   # every night at 03:17 UTC
   workflow_dispatch: {}     # and on demand
 
+permissions:
+  contents: read            # the job reads the repository and writes nothing back
+
 jobs:
   pipeline:
     runs-on: ubuntu-latest
@@ -16,9 +19,13 @@ jobs:
       CALIBPIPE_QUIET: "1"
       WORKDIR: calibpipe-work
     steps:
-      - uses: actions/checkout@v4
+      - uses: actions/checkout@692973e3d937129bcbf40652eb9f2f61becf3332 # v4.1.7
+        with:
+          persist-credentials: false  # no token left in .git/config, which the artifacts could carry
 
-      - uses: actions/setup-python@v5
+      # Kept at its tag: no stored copy of actions/setup-python establishes a v5 release's commit (its package.json
+      # says 5.0.0 in every v5 release); pin it once the SHA of a tag can be checked.
+      - uses: actions/setup-python@v5 # zizmor: ignore[unpinned-uses]
         with:
           python-version: "3.11"
           cache: pip
@@ -30,7 +37,7 @@ jobs:
         run: .venv/bin/calibpipe --config configs/tiny.yaml --workdir "$WORKDIR" status --keys | tee stage-keys.txt
 
       - name: Restore the pipeline work directory
-        uses: actions/cache@v4
+        uses: actions/cache@5a3ec84eff668545956fd18022155c47e93e2684 # v4.2.3
         with:
           path: calibpipe-work
           key: calibpipe-work-${{ hashFiles('stage-keys.txt') }}
@@ -56,7 +63,7 @@ jobs:
                -o -name 'manifest.json' -o -name '*overlay*.png' -o -name '*edges*.png' -o -name '*.png' -path '*train*' \) \
                -exec cp --parents {} artifacts/ \; || true
 
-      - uses: actions/upload-artifact@v4
+      - uses: actions/upload-artifact@ea165f8d65b6e75b540449e92b4886f43607fa02 # v4.6.2
         if: always()
         with:
           name: nightly-results

@@ -1,10 +1,10 @@
 """Batch calibration: many drives in parallel with joblib, one report per drive and a ``summary.json`` across them.
 
 Drives are given as files, folders (every ``*.mcap`` inside, sorted) or glob patterns (:func:`expand_drives`). Each
-drive is calibrated in its own joblib task (``calibrate.jobs`` workers on ``calibrate.backend``: ``loky`` processes by
-default; any registered backend, e.g. dask's or ray's, runs it unchanged) into ``OUT/<drive stem>/report.json`` with its
-overlays beside it. A drive that fails records its one-line error in the summary and never stops the others.
-Each task loads the model files itself, so nothing large is pickled to the workers.
+drive is calibrated in its own task (``calibrate.jobs`` workers on ``calibrate.backend``, :mod:`.executors`: loky
+processes by default, or a dask cluster) into ``OUT/<drive stem>/report.json`` with its overlays beside it, written by
+the caller from what the task returns. A drive that fails, or whose worker process dies, records its one-line error
+in the summary and never stops the others.
 
 ``summary.json``: ``schema_version``, ``drives`` (total), ``succeeded``, ``failed``, ``accepted`` (results that
 improved on the initial guess) and ``results``, one entry per drive in the order given: ``drive``, ``status``
@@ -15,20 +15,22 @@ improved on the initial guess) and ``results``, one entry per drive in the order
 from __future__ import annotations
 
 import glob
-import traceback
+import json
+from collections.abc import Callable
+from dataclasses import replace
 from pathlib import Path
 
 import torch
-from joblib import Parallel, delayed
 
 from pipeline.calibrate.chain import ModelChain
 from pipeline.calibrate.drive import calibrate_drive
+from pipeline.calibrate.executors import DriveTask, ModelBytes, run_drive_task, run_tasks, write_outputs
 from pipeline.calibrate.report import SCHEMA_VERSION
+from pipeline.calibrate.tf_result import write_tf_result
 from pipeline.calibrate.user_inputs import CalibrationError, DriveOptions
 from pipeline.config import CalibrateConfig
 from pipeline.core.atomic_files import write_json_atomic
 from pipeline.core.device import device_for
-from pipeline.errors import CalibpipeError
 from pipeline.learn.model_file import load_model
 
 __all__ = ["expand_drives", "report_paths", "calibrate_one", "calibrate_batch"]
@@ -64,43 +66,50 @@ def report_paths(drives: list[Path], out_dir: Path) -> list[Path]:
     return paths
 
 
-def calibrate_one(drive: Path, report_path: Path, model_files: list[Path], settings: CalibrateConfig,
+def calibrate_one(drive: Path, report_path: Path, model_files: list[Path | ModelBytes], settings: CalibrateConfig,
                   options: DriveOptions) -> dict:
-    """Calibrate one drive (in a worker); the report, raising :class:`CalibpipeError` for a user error. No
-    ``model_files``: the refinement alone (``--no-chain``)."""
+    """Calibrate one drive (in a worker); the report, raising :class:`CalibpipeError` for a user error. Models by path
+    or by value; none: the refinement alone (``--no-chain``)."""
     if settings.threads:
         torch.set_num_threads(settings.threads)
     device = device_for(settings.device, "calibrate.device")
-    chain = (ModelChain([load_model(path, device) for path in model_files], settings.min_axis_gain,
+    chain = (ModelChain([_load(model, device) for model in model_files], settings.min_axis_gain,
                         settings.start_stage) if model_files else None)
     report_path.parent.mkdir(parents=True, exist_ok=True)
     return calibrate_drive(drive, report_path, chain, settings, options, device)
 
 
-def _task(drive: Path, report_path: Path, model_files: list[Path], settings: CalibrateConfig,
-          options: DriveOptions) -> dict:
-    try:
-        report = calibrate_one(drive, report_path, model_files, settings, options)
-    except CalibpipeError as exc:
-        return {"drive": str(drive), "status": "failed", "error": str(exc)}
-    except Exception as exc:  # a bug must not stop the other drives either; keep its traceback for -v
-        return {"drive": str(drive), "status": "failed", "error": f"internal error: {type(exc).__name__}: {exc}",
-                "traceback": traceback.format_exc()}
-    return {"drive": str(drive), "status": "ok", "report": str(report_path), "accepted": report["quality"]["accepted"],
-            "correction": report["correction"], "uncertainty": report["uncertainty"],
-            "warnings": len(report["warnings"])}
+def _load(model: Path | ModelBytes, device: torch.device):
+    if isinstance(model, ModelBytes):
+        return load_model(model.name, device, model.data)
+    return load_model(model, device)
+
+
+def _absolute(options: DriveOptions) -> DriveOptions:
+    """The options with their files as absolute paths: a worker's working directory need not be the caller's."""
+    return replace(options, **{name: Path(value).absolute() for name in ("initial", "intrinsics")
+                               if (value := getattr(options, name)) is not None})
 
 
 def calibrate_batch(drives: list[Path], out_dir: Path, model_files: list[Path], settings: CalibrateConfig,
-                    options: DriveOptions) -> dict:
-    """Calibrate every drive into ``out_dir``; writes and returns the summary."""
+                    options: DriveOptions, run: Callable[[DriveTask], dict] = run_drive_task,
+                    write_tf: str | None = None, tf_with_initial: bool = False) -> dict:
+    """Calibrate every drive into ``out_dir`` on ``settings.backend``; writes and returns the summary. ``run`` is the
+    per-drive function (:func:`~pipeline.calibrate.executors.run_drive_task`); ``write_tf`` a file name: each drive's
+    folder gets its corrected tf edge as an MCAP of that name (:mod:`.tf_result`)."""
     paths = report_paths(drives, out_dir)
-    rows = Parallel(n_jobs=min(settings.jobs, len(drives)) or 1, backend=settings.backend)(
-        delayed(_task)(drive, path, model_files, settings, options) for drive, path in zip(drives, paths)
-    )
-    for row in rows:
-        if "report" in row:
-            row["report"] = str(Path(row["report"]).relative_to(out_dir))
+    models = tuple(Path(m).absolute() for m in model_files)
+    tasks = [DriveTask(str(Path(drive).absolute()), path.name, models, settings, _absolute(options))
+             for drive, path in zip(drives, paths)]
+    rows = run_tasks(tasks, settings, run)
+    for drive, path, row in zip(drives, paths, rows):
+        row["drive"] = str(drive)
+        files = row.pop("files", None)
+        if files is not None:
+            write_outputs(path.parent, files)
+            row["report"] = str(path.relative_to(out_dir))
+            if write_tf is not None:
+                write_tf_result(json.loads(files[path.name]), path.parent / write_tf, tf_with_initial)
     summary = {
         "schema_version": SCHEMA_VERSION,
         "drives": len(rows),

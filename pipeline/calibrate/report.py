@@ -58,8 +58,10 @@ def _number(value: float) -> str:
     return f"{value:.9f}".rstrip("0").rstrip(".") if value != 0 else "0"
 
 
-def ros_snippets(T_parent_child: np.ndarray, parent: str, child: str) -> dict:
-    """A ``static_transform_publisher`` command line and a URDF ``<joint>`` publishing ``T_parent_child``."""
+def ros_snippets(T_parent_child: np.ndarray, parent: str, child: str,
+                 T_parent_child_initial: np.ndarray | None = None) -> dict:
+    """A ``static_transform_publisher`` command line and a URDF ``<joint>`` publishing ``T_parent_child``, and the
+    matrices themselves (the result's and, when given, the initial guess's edge of the same pair)."""
     t = T_parent_child[:3, 3]
     q = matrix_to_quaternion_xyzw(T_parent_child[:3, :3])
     rpy = matrix_to_euler_xyz(T_parent_child[:3, :3])
@@ -72,7 +74,11 @@ def ros_snippets(T_parent_child: np.ndarray, parent: str, child: str) -> dict:
              f'  <child link="{child}"/>\n'
              f'  <origin xyz="{x} {y} {z}" rpy="{" ".join(_number(v) for v in rpy)}"/>\n'
              f'</joint>')
-    return {"parent_frame": parent, "child_frame": child, "static_transform_publisher": command, "urdf_joint": joint}
+    snippets = {"parent_frame": parent, "child_frame": child, "static_transform_publisher": command,
+                "urdf_joint": joint, "T_parent_child": np.asarray(T_parent_child, dtype=float).tolist()}
+    if T_parent_child_initial is not None:
+        snippets["T_parent_child_initial"] = np.asarray(T_parent_child_initial, dtype=float).tolist()
+    return snippets
 
 
 def _finite(value: float) -> float | int | None:
@@ -212,7 +218,8 @@ def build_report(drive: Path, s: DriveSelection, chain: ModelChain | None, chain
         },
         "refinement": refinement_section(refinement),
         "models": chain.describe() if chain is not None else [],
-        "ros": ros_snippets(s.T_parent_lidar @ invert_transform(T_result), s.parent, s.camera_frame),
+        "ros": ros_snippets(s.T_parent_lidar @ invert_transform(T_result), s.parent, s.camera_frame,
+                            s.T_parent_lidar @ invert_transform(s.T_initial)),
         "overlays": overlays,
         "warnings": warnings,
         "runtime_s": runtime_s,

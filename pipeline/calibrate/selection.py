@@ -99,7 +99,9 @@ def _initial(reader: DriveReader, options: DriveOptions, camera_frame: str, lida
     T = lookup(edges, camera_frame, lidar_frame, warnings)
     parents = {normalise_frame(child): normalise_frame(parent) for parent, child, _ in edges}
     parent = parents.get(normalise_frame(camera_frame), lidar_frame)
-    return T, {"source": f"/tf_static ({lidar_frame} -> {camera_frame})"}, parent, lookup(edges, parent, lidar_frame)
+    source = {"source": f"/tf_static ({lidar_frame} -> {camera_frame})",
+              "tf_static_logged_ns": reader.last_static_log_time_ns()}
+    return T, source, parent, lookup(edges, parent, lidar_frame)
 
 
 def _points_in_view(camera: PinholeCamera, T: np.ndarray, xyz: np.ndarray) -> int:

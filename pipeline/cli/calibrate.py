@@ -64,31 +64,47 @@ def _print_summary(summary: dict, out_dir: Path) -> None:
 @click.option("--image-topic", help="Image or CompressedImage topic, when the drive has several.")
 @click.option("--camera-info-topic", help="CameraInfo topic, when the drive has several.")
 @click.option("--jobs", type=click.IntRange(min=1), help="Drives calibrated in parallel (calibrate.jobs).")
-@click.option("--backend", help="joblib backend of the batch (calibrate.backend), e.g. loky, threading, dask.")
+@click.option("--backend", type=click.Choice(["loky", "threading", "dask", "ray"]),
+              help="Where the drives run (calibrate.backend): loky processes here, threads, a dask or a Ray cluster.")
+@click.option("--scheduler", metavar="ADDRESS",
+              help="Cluster address (calibrate.scheduler): a dask scheduler tcp://host:8786 (the default backend with "
+                   "it), or with --backend ray ray://host:10001; none: a local cluster.")
 @click.option(
     "--start-stage",
     metavar="NAME",
     help="Start the chain at this range's model (calibrate.start_stage), for an initial guess known to be closer.",
 )
+@click.option("--write-tf", metavar="FILE",
+              help="Also write the corrected tf edge as an MCAP /tf_static (one per drive in a batch, in its folder) "
+                   "to open after the drive in Foxglove.")
+@click.option("--tf-initial", is_flag=True,
+              help="With --write-tf: the initial guess too, under the child frame <camera frame>_initial.")
 @click.option("--no-chain", is_flag=True,
               help="No trained models: refine the initial guess on the drive alone (calibrate.refine).")
 @click.pass_obj
 def calibrate_command(session: Session, drives: tuple[str, ...], out: Path | None, out_dir: Path | None,
                       models: Path | None, initial: Path | None, intrinsics: Path | None, lidar_topic: str | None,
                       image_topic: str | None, camera_info_topic: str | None, jobs: int | None, backend: str | None,
-                      start_stage: str | None, no_chain: bool) -> None:
+                      scheduler: str | None, start_stage: str | None, write_tf: str | None, tf_initial: bool,
+                      no_chain: bool) -> None:
     """Calibrate logged MCAP drives (files, folders or glob patterns) into reports."""
     import torch
 
     from pipeline.calibrate.batch import calibrate_batch, calibrate_one, expand_drives
     from pipeline.calibrate.chain import ModelChain
+    from pipeline.calibrate.tf_result import write_tf_result
     from pipeline.calibrate.user_inputs import CalibrationError, DriveOptions
     from pipeline.learn.model_file import find_model_files, load_model
     from stages.calibrate import trained_model_files
 
     config = session.config
     settings = config.calibrate
-    overrides = {k: v for k, v in (("jobs", jobs), ("backend", backend), ("start_stage", start_stage)) if v is not None}
+    if scheduler is not None and backend not in (None, "dask", "ray"):
+        raise click.UsageError(f"--scheduler is a dask or Ray cluster's address, but --backend is {backend}")
+    if scheduler is not None and backend is None:
+        backend = "dask"
+    overrides = {k: v for k, v in (("jobs", jobs), ("backend", backend), ("scheduler", scheduler),
+                                   ("start_stage", start_stage)) if v is not None}
     if overrides:
         settings = replace(settings, **overrides)
     paths = expand_drives(list(drives))
@@ -113,10 +129,20 @@ def calibrate_command(session: Session, drives: tuple[str, ...], out: Path | Non
             [load_model(p, torch.device("cpu")) for p in model_files], settings.min_axis_gain, settings.start_stage
         )
     options = DriveOptions(lidar_topic, image_topic, camera_info_topic, initial, intrinsics)
+    if tf_initial and write_tf is None:
+        raise click.UsageError("--tf-initial adds the initial guess to --write-tf FILE: give --write-tf too")
     if out is not None:
-        _print_report(calibrate_one(paths[0], out, model_files, settings, options), out)
+        report = calibrate_one(paths[0], out, model_files, settings, options)
+        if write_tf is not None:
+            write_tf_result(report, Path(write_tf), tf_initial)
+        _print_report(report, out)
+        if write_tf is not None:
+            click.echo(f"tf: {write_tf}")
         return
-    summary = calibrate_batch(paths, out_dir, model_files, settings, options)
+    if write_tf is not None and Path(write_tf).name != write_tf:
+        raise click.UsageError(f"--write-tf {write_tf}: in a batch it is a file name, written in each drive's folder")
+    summary = calibrate_batch(paths, out_dir, model_files, settings, options, write_tf=write_tf,
+                              tf_with_initial=tf_initial)
     _print_summary(summary, out_dir)
     if summary["failed"]:
         raise CalibrationError(

@@ -328,8 +328,12 @@ class CalibrateConfig:
     start_stage: str | None = _field(None,
         help="range whose model starts the chain (wider ones left out); null = the widest")
     jobs: int = _field(1, POSITIVE, help="drives calibrated in parallel (--jobs)")
-    backend: str = _field("loky",
-        help="joblib backend of the batch (loky, multiprocessing, threading, or a registered dask/ray one)")
+    backend: Literal["loky", "threading", "dask", "ray"] = _field("loky",
+        help="where the batch's drives run: loky processes here, threads, a dask.distributed or a Ray cluster "
+             "(docs/scaling.md)")
+    scheduler: str | None = _field(None,
+        help="cluster address of calibrate.backend dask (tcp://host:port) or ray (ray://host:10001, auto); null = a "
+             "local cluster of calibrate.jobs worker processes")
     threads: int = _field(0, NON_NEGATIVE, help="torch CPU threads per drive (0 = torch's default)")
     device: Literal["auto", "cpu", "cuda"] = _field("auto", help="where the chain runs; auto = CUDA when available")
 

@@ -427,6 +427,12 @@ class DriveReader:
             if info.kind == "transforms" and (info.schema.startswith("foxglove.") or info.topic == "/tf_static")
         ]
 
+    def last_static_log_time_ns(self) -> int | None:
+        """Log time of the last static transform message (every topic :meth:`static_transforms` reads); None when
+        there is none."""
+        times = [item[2].log_time for name in self._static_topics() for item in self._messages(name)]
+        return max(times) if times else None
+
     def static_transforms(self, topic: str | None = None) -> list[tuple[str, str, np.ndarray]]:
         """``(parent, child, T_parent_child)`` of the static transforms, one per child frame (a message logged later
         replaces an earlier one for the same child, as tf2 does), in log-time order of first appearance.

@@ -14,6 +14,7 @@ written atomically.
 from __future__ import annotations
 
 import hashlib
+import io
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -54,10 +55,11 @@ class TrainedModel:
                          for axis in AXES])
 
 
-def load_model(path: Path, device: torch.device) -> TrainedModel:
-    """A trained network from ``model.pt``; :class:`ModelFileError` naming the file and what is missing."""
+def load_model(path: Path | str, device: torch.device, data: bytes | None = None) -> TrainedModel:
+    """A trained network from ``model.pt`` (or from its bytes ``data``, ``path`` then only names it);
+    :class:`ModelFileError` naming the file and what is missing."""
     try:
-        state = torch.load(path, map_location="cpu", weights_only=False)
+        state = torch.load(io.BytesIO(data) if data is not None else path, map_location="cpu", weights_only=False)
     except FileNotFoundError:
         raise ModelFileError(f"{path}: no such model file") from None
     except Exception as exc:  # torch raises several types for a file that is not a checkpoint

@@ -1,0 +1,287 @@
+"""Running a batch's drive tasks on a backend (``calibrate.backend``), one drive per task, where a worker process
+that dies fails its own drive and no other.
+
+Backends:
+
+- ``loky`` (the default): joblib's loky process pool on this machine, ``calibrate.jobs`` workers (one drive runs in
+  this process when ``jobs`` is 1). A worker that dies (the kernel's OOM killer, a crash in a native library) breaks
+  the whole pool, and every unfinished drive fails with it. Tasks start in the order given, so the drives running at
+  that moment are among the first ``jobs`` unfinished ones: each of those is run again alone in a fresh one-worker
+  pool, where a second death fails that drive ("worker process died"), and the other unfinished drives go on in a new
+  pool. joblib's ``Parallel`` would abort the batch instead (``TerminatedWorkerError``).
+- ``dask``: :mod:`dask.distributed` futures (``client.submit`` without retries, ``as_completed``) on the scheduler at
+  ``calibrate.scheduler`` (``--scheduler tcp://host:port``), or on a local cluster of ``jobs`` single-threaded worker
+  processes when none is given. The scheduler reschedules a task whose worker died until its
+  ``distributed.scheduler.allowed-failures`` (1 on the local cluster; the scheduler's own setting on a remote one),
+  then the future fails with ``KilledWorker``: that drive is failed, the others go on. A worker holds one task at a
+  time (``worker-saturation`` 1.0 on the local cluster; set it so on a remote scheduler), so that a drive waiting
+  behind a dying one on the same worker is not counted among the deaths.
+- ``ray``: Ray tasks (``max_retries=0``, one CPU each) on the cluster at ``calibrate.scheduler`` (``ray://host:10001``
+  or ``auto``), or on a local Ray of ``jobs`` CPUs; a task whose worker dies fails with ``WorkerCrashedError``: that
+  drive is failed, the others go on. Ray is the ``ray`` extra.
+- ``threading``: threads of this process (a crash of the process ends the batch).
+
+Data: a task gets the drive as an absolute path (a remote worker must see the drives at the same path, e.g. on a
+shared mount) and the models by value (bytes, sent once to every dask worker or put once in Ray's object store); it
+writes its report and overlays into a temporary folder of its own and returns them as bytes, which the caller writes
+under OUT (:func:`write_outputs`): no worker needs the caller's working directory or output folder.
+"""
+
+from __future__ import annotations
+
+import logging
+import tempfile
+import traceback
+from collections.abc import Callable, Sequence
+from concurrent.futures import ThreadPoolExecutor
+from concurrent.futures import as_completed as futures_completed
+from dataclasses import dataclass, replace
+from pathlib import Path
+
+import torch
+
+from pipeline.calibrate.user_inputs import CalibrationError, DriveOptions
+from pipeline.config import CalibrateConfig
+from pipeline.core.atomic_files import write_bytes_atomic
+from pipeline.errors import CalibpipeError
+
+__all__ = ["BACKENDS", "DriveTask", "ModelBytes", "SCHEDULER_TIMEOUT_S", "run_drive_task", "run_tasks",
+           "write_outputs"]
+
+BACKENDS = ("loky", "threading", "dask", "ray")
+SCHEDULER_TIMEOUT_S = 4.0  # a dask scheduler that does not answer within this is an error
+# The local dask cluster's scheduler: a task survives one worker death (rescheduled once), and a worker holds one task
+# at a time, so that a drive queued behind a dying one on the same worker is never counted among its victims.
+LOCAL_DASK_CONFIG = {"distributed.scheduler.allowed-failures": 1, "distributed.scheduler.worker-saturation": 1.0}
+
+log = logging.getLogger("calibpipe")
+
+
+@dataclass(frozen=True)
+class ModelBytes:
+    """One ``model.pt`` by value: its file name (for messages) and contents."""
+
+    name: str
+    data: bytes
+
+
+@dataclass(frozen=True)
+class DriveTask:
+    """One drive of a batch: ``drive`` absolute, ``report_name`` the report's file name (overlays are named after it),
+    ``models`` the chain's model files widest first, by path or by value (empty: the refinement alone)."""
+
+    drive: str
+    report_name: str
+    models: tuple[Path | ModelBytes, ...]
+    settings: CalibrateConfig
+    options: DriveOptions
+
+
+def run_drive_task(task: DriveTask) -> dict:
+    """Calibrate one drive in a temporary folder (in a worker); its summary row, with ``files``: the report and
+    overlays by name and bytes, the report last. A user error or a bug fails the row, never the batch."""
+    from pipeline.calibrate.batch import calibrate_one  # the batch module imports this one
+
+    with tempfile.TemporaryDirectory(prefix="calibpipe-drive-") as folder:
+        report_path = Path(folder) / task.report_name
+        try:
+            report = calibrate_one(Path(task.drive), report_path, list(task.models), task.settings, task.options)
+        except CalibpipeError as exc:
+            return {"drive": task.drive, "status": "failed", "error": str(exc)}
+        except Exception as exc:  # a bug must not stop the other drives either; keep its traceback for -v
+            return {"drive": task.drive, "status": "failed", "error": f"internal error: {type(exc).__name__}: {exc}",
+                    "traceback": traceback.format_exc()}
+        names = sorted(p.name for p in Path(folder).iterdir() if p.name != task.report_name)
+        files = {name: (Path(folder) / name).read_bytes() for name in [*names, task.report_name]}
+    return {"drive": task.drive, "status": "ok", "accepted": report["quality"]["accepted"],
+            "correction": report["correction"], "uncertainty": report["uncertainty"],
+            "warnings": len(report["warnings"]), "files": files}
+
+
+def write_outputs(folder: Path, files: dict[str, bytes]) -> None:
+    """Write a task's files into ``folder`` atomically, in the order given (the report last: a report that exists is
+    complete)."""
+    folder.mkdir(parents=True, exist_ok=True)
+    for name, data in files.items():
+        write_bytes_atomic(folder / name, data)
+
+
+def run_tasks(tasks: Sequence[DriveTask], settings: CalibrateConfig,
+              run: Callable[[DriveTask], dict] = run_drive_task) -> list[dict]:
+    """Every task's row, in the order given. ``run`` is the per-drive function (module-level, so that workers import
+    it)."""
+    jobs = max(1, min(settings.jobs, len(tasks)))
+    if settings.backend == "dask":
+        return _run_dask(tasks, jobs, settings.scheduler, run)
+    if settings.backend == "ray":
+        return _run_ray(tasks, jobs, settings.scheduler, run)
+    if settings.backend == "threading":
+        with ThreadPoolExecutor(max_workers=jobs, thread_name_prefix="calibpipe-drive") as pool:
+            return list(pool.map(run, tasks))
+    if settings.backend != "loky":
+        raise CalibrationError(f"calibrate.backend: {settings.backend!r} is not a backend (expected one of "
+                               f"{', '.join(BACKENDS)})")
+    if jobs == 1:
+        return [run(task) for task in tasks]
+    return _run_loky(tasks, jobs, run)
+
+
+def _died(task: DriveTask, exc: BaseException) -> dict:
+    why = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+    return {"drive": task.drive, "status": "failed",
+            "error": f"{task.drive}: the worker process died while calibrating this drive ({type(exc).__name__}: "
+                     f"{why})"}
+
+
+def _thread_limits(jobs: int) -> dict[str, str]:
+    """The OpenMP/BLAS thread counts of a worker, the cores shared out among ``jobs`` (as joblib does)."""
+    from joblib import cpu_count
+
+    threads = str(max(1, cpu_count() // jobs))
+    return {name: threads for name in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS")}
+
+
+def _run_loky(tasks: Sequence[DriveTask], jobs: int, run: Callable[[DriveTask], dict]) -> list[dict]:
+    from joblib.externals.loky.process_executor import BrokenProcessPool, ProcessPoolExecutor
+
+    rows: dict[int, dict] = {}
+    pending = list(range(len(tasks)))
+    while pending:
+        with ProcessPoolExecutor(max_workers=min(jobs, len(pending)), env=_thread_limits(jobs)) as pool:
+            futures = {pool.submit(run, tasks[i]): i for i in pending}
+            for future in futures_completed(futures):
+                try:
+                    rows[futures[future]] = future.result()
+                except BrokenProcessPool:
+                    pass  # this drive or one beside it killed its worker; sorted out below
+        unfinished = [i for i in pending if i not in rows]
+        suspects, pending = unfinished[:jobs], unfinished[jobs:]
+        if unfinished:
+            log.warning("calibrate: a worker process died; %d drive(s) that may have killed it run again alone",
+                        len(suspects))
+        for i in suspects:
+            with ProcessPoolExecutor(max_workers=1, env=_thread_limits(jobs)) as alone:
+                try:
+                    rows[i] = alone.submit(run, tasks[i]).result()
+                except BrokenProcessPool as exc:
+                    rows[i] = _died(tasks[i], exc)
+    return [rows[i] for i in range(len(tasks))]
+
+
+def _dask_client(scheduler: str | None, jobs: int):
+    import dask
+    from distributed import Client, LocalCluster
+
+    if scheduler is None:
+        with dask.config.set(LOCAL_DASK_CONFIG):
+            cluster = LocalCluster(n_workers=jobs, threads_per_worker=1, processes=True, dashboard_address=":0",
+                                   silence_logs=logging.ERROR)
+        return Client(cluster), cluster
+    _probe_scheduler(scheduler)
+    return Client(scheduler, timeout=SCHEDULER_TIMEOUT_S), None
+
+
+def _probe_scheduler(address: str) -> None:
+    """Ask the scheduler who it is, within :data:`SCHEDULER_TIMEOUT_S`; a one-line error otherwise. (``Client``'s own
+    timeout does not cover a port that accepts and never answers: it waits forever.)"""
+    import asyncio
+
+    from distributed.core import rpc
+
+    async def identity() -> dict:
+        async with rpc(address) as scheduler:
+            return await scheduler.identity()
+
+    try:
+        answer = asyncio.run(asyncio.wait_for(identity(), SCHEDULER_TIMEOUT_S))
+    except (OSError, TimeoutError, ValueError) as exc:
+        why = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        raise CalibrationError(f"calibrate.scheduler {address}: no dask scheduler answered within "
+                               f"{SCHEDULER_TIMEOUT_S:g} s ({why})") from None
+    if not isinstance(answer, dict) or answer.get("type") != "Scheduler":
+        raise CalibrationError(f"calibrate.scheduler {address}: answered, but is not a dask scheduler "
+                               f"({answer.get('type') if isinstance(answer, dict) else type(answer).__name__})")
+
+
+def _run_dask(tasks: Sequence[DriveTask], jobs: int, scheduler: str | None,
+              run: Callable[[DriveTask], dict]) -> list[dict]:
+    from distributed import as_completed
+
+    client, cluster = _dask_client(scheduler, jobs)
+    try:
+        shared = _scatter_models(client, tasks)
+        futures = {client.submit(_with_models, run, task, shared[task.models], pure=False, retries=0,
+                                 key=f"calibrate-{i}-{Path(task.drive).stem}"): i
+                   for i, task in enumerate(tasks)}
+        rows: dict[int, dict] = {}
+        for future in as_completed(futures):
+            i = futures[future]
+            if future.status == "finished":
+                rows[i] = future.result()
+            else:
+                rows[i] = _died(tasks[i], future.exception())
+        return [rows[i] for i in range(len(tasks))]
+    finally:
+        client.close()
+        if cluster is not None:
+            cluster.close()
+
+
+def _scatter_models(client, tasks: Sequence[DriveTask]) -> dict:
+    """Each distinct model list sent once to every worker, as :class:`ModelBytes`."""
+    return _shared_models(tasks, lambda payload: client.scatter(payload, broadcast=True))
+
+
+def _shared_models(tasks: Sequence[DriveTask], share: Callable[[tuple[ModelBytes, ...]], object]) -> dict:
+    """Each distinct model list of the tasks as bytes, passed once through ``share`` (an empty list as it is)."""
+    shared = {}
+    for task in tasks:
+        if task.models not in shared:
+            payload = tuple(_as_bytes(model) for model in task.models)
+            shared[task.models] = share(payload) if payload else payload
+    return shared
+
+
+def _run_ray(tasks: Sequence[DriveTask], jobs: int, address: str | None,
+             run: Callable[[DriveTask], dict]) -> list[dict]:
+    try:
+        import ray
+    except ImportError:
+        raise CalibrationError("calibrate.backend ray: ray is not installed (pip install 'calibpipe[ray]')") from None
+    started = not ray.is_initialized()
+    if started:
+        try:
+            ray.init(address=address, num_cpus=None if address else jobs, include_dashboard=False,
+                     log_to_driver=False, logging_level=logging.ERROR)
+        except (ConnectionError, RuntimeError, ValueError) as exc:
+            why = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+            raise CalibrationError(f"calibrate.scheduler {address}: cannot join the Ray cluster ({why})") from None
+    try:
+        shared = _shared_models(tasks, ray.put)
+        remote = ray.remote(num_cpus=1, max_retries=0)(_with_models)
+        refs = {remote.remote(run, task, shared[task.models]): i for i, task in enumerate(tasks)}
+        rows: dict[int, dict] = {}
+        waiting = list(refs)
+        while waiting:
+            done, waiting = ray.wait(waiting, num_returns=1)
+            i = refs[done[0]]
+            try:
+                rows[i] = ray.get(done[0])
+            except (ray.exceptions.WorkerCrashedError, ray.exceptions.NodeDiedError,
+                    ray.exceptions.LocalRayletDiedError) as exc:
+                rows[i] = _died(tasks[i], exc)
+        return [rows[i] for i in range(len(tasks))]
+    finally:
+        if started:
+            ray.shutdown()
+
+
+def _as_bytes(model: Path | ModelBytes) -> ModelBytes:
+    return model if isinstance(model, ModelBytes) else ModelBytes(str(model), Path(model).read_bytes())
+
+
+def _with_models(run: Callable[[DriveTask], dict], task: DriveTask, models: tuple[ModelBytes, ...]) -> dict:
+    """On a dask worker: the task with its models by value, torch pinned to the task's threads (1 by default)."""
+    torch.set_num_threads(task.settings.threads or 1)
+    return run(replace(task, models=tuple(models), settings=replace(task.settings, threads=task.settings.threads or 1)))
+

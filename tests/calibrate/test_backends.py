@@ -1,0 +1,177 @@
+"""Batches on loky and on a real dask ``LocalCluster``: the same reports, a worker that dies fails only its drive, a
+worker in another working directory, a scheduler that answers nothing."""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import socket
+import subprocess
+import sys
+import time
+from dataclasses import replace
+from pathlib import Path
+
+import pytest
+
+from pipeline.calibrate.batch import calibrate_batch
+from pipeline.calibrate.executors import LOCAL_DASK_CONFIG
+from pipeline.calibrate.user_inputs import CalibrationError, DriveOptions
+from pipeline.synth.drive import write_drive
+from tests.calibrate.drives import REFINING, SETTINGS, SYNTH
+from tests.calibrate.faults import die_on_marked_drive, working_directory
+
+distributed = pytest.importorskip("distributed")
+
+VOLATILE = {"runtime_s", "created", "host", "time"}  # fields that differ between two runs of the same drive
+
+
+@pytest.fixture(scope="module")
+def drives(tmp_path_factory) -> list[Path]:
+    out = tmp_path_factory.mktemp("batch")
+    for i in range(3):
+        write_drive(out, i, replace(SYNTH, drive_frames=5), jobs=1)
+    return sorted(out.glob("*.mcap"))
+
+
+@pytest.fixture(scope="module")
+def cluster():
+    import dask
+
+    with dask.config.set(LOCAL_DASK_CONFIG):  # the scheduler calibrate starts itself when no address is given
+        local = distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=":0",
+                                         silence_logs=40)
+    with local:
+        yield local
+
+
+def _report(path: Path) -> dict:
+    return json.loads(path.read_text())
+
+
+def _assert_same(a, b, where: str = "") -> None:
+    if isinstance(a, dict):
+        assert set(a) == set(b), where
+        for key in a:
+            if key not in VOLATILE:
+                _assert_same(a[key], b[key], f"{where}.{key}")
+    elif isinstance(a, list):
+        assert len(a) == len(b), where
+        for i, (x, y) in enumerate(zip(a, b)):
+            _assert_same(x, y, f"{where}[{i}]")
+    elif isinstance(a, float):
+        assert b == pytest.approx(a, abs=1e-9), where
+    else:
+        assert a == b, where
+
+
+@pytest.mark.slow
+def test_dask_gives_the_reports_of_loky(drives, models, cluster, tmp_path):
+    files = sorted(models.rglob("model.pt"))
+    loky = calibrate_batch(drives, tmp_path / "loky", files, replace(SETTINGS, jobs=2), DriveOptions())
+    dask = calibrate_batch(drives, tmp_path / "dask", files,
+                           replace(SETTINGS, jobs=2, backend="dask", scheduler=cluster.scheduler_address),
+                           DriveOptions())
+    assert loky["succeeded"] == dask["succeeded"] == 3
+    assert [r["drive"] for r in dask["results"]] == [str(d) for d in drives]  # the order given
+    for a, b in zip(loky["results"], dask["results"]):
+        assert a["report"] == b["report"]
+        _assert_same(_report(tmp_path / "loky" / a["report"]), _report(tmp_path / "dask" / b["report"]), a["report"])
+        folder_a, folder_b = (tmp_path / "loky" / a["report"]).parent, (tmp_path / "dask" / b["report"]).parent
+        assert sorted(p.name for p in folder_a.iterdir()) == sorted(p.name for p in folder_b.iterdir())
+        assert len(list(folder_b.glob("*_overlay_*.png"))) == 3
+
+
+def _with_a_dying_drive(drives: list[Path], folder: Path) -> list[Path]:
+    folder.mkdir()
+    dying = folder / "drive_die.mcap"
+    shutil.copy(drives[0], dying)
+    return [drives[0], dying, drives[1], drives[2]]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("backend", ["loky", "dask"])
+def test_a_worker_that_dies_fails_only_its_drive(backend, drives, cluster, tmp_path):
+    batch = _with_a_dying_drive(drives, tmp_path / "in")
+    settings = replace(REFINING, jobs=2, backend=backend,
+                       scheduler=cluster.scheduler_address if backend == "dask" else None)
+    summary = calibrate_batch(batch, tmp_path / "out", [], settings, DriveOptions(), run=die_on_marked_drive)
+    assert [r["status"] for r in summary["results"]] == ["ok", "failed", "ok", "ok"]
+    assert "the worker process died while calibrating this drive" in summary["results"][1]["error"]
+    assert str(batch[1].absolute()) in summary["results"][1]["error"]
+    assert not (tmp_path / "out" / "drive_die").exists()  # nothing that looks like a result
+    on_disk = json.loads((tmp_path / "out" / "summary.json").read_text())
+    assert (on_disk["succeeded"], on_disk["failed"]) == (3, 1)
+
+
+@pytest.mark.slow
+def test_a_worker_in_another_directory_gets_its_inputs_and_the_caller_writes_the_outputs(drives, cluster, tmp_path,
+                                                                                      monkeypatch):
+    elsewhere = tmp_path / "worker-home"
+    elsewhere.mkdir()
+    with distributed.Client(cluster.scheduler_address) as client:
+        before = client.run(os.getcwd)
+        client.run(os.chdir, str(elsewhere))
+        try:
+            caller = tmp_path / "caller"
+            caller.mkdir()
+            shutil.copy(drives[0], caller / "mine.mcap")
+            monkeypatch.chdir(caller)
+            settings = replace(REFINING, jobs=2, backend="dask", scheduler=cluster.scheduler_address)
+            summary = calibrate_batch([Path("mine.mcap")], Path("out"), [], settings, DriveOptions(),
+                                      run=working_directory)
+        finally:
+            for address, cwd in before.items():
+                client.run(os.chdir, cwd, workers=[address])
+    row = summary["results"][0]
+    assert row["status"] == "ok" and row["cwd"] == str(elsewhere) and row["drive"] == "mine.mcap"
+    assert (caller / "out" / "mine" / "report.json").is_file()
+    assert not list(elsewhere.iterdir())  # the worker wrote nothing where it runs
+
+
+@pytest.mark.slow
+@pytest.mark.ray
+def test_ray_gives_the_reports_of_loky_and_survives_a_dying_worker(drives, tmp_path):
+    pytest.importorskip("ray", reason="the ray extra is not installed")
+    batch = _with_a_dying_drive(drives, tmp_path / "in")
+    loky = calibrate_batch(drives, tmp_path / "loky", [], replace(REFINING, jobs=2), DriveOptions())
+    ray = calibrate_batch(batch, tmp_path / "ray", [], replace(REFINING, jobs=2, backend="ray"), DriveOptions(),
+                          run=die_on_marked_drive)
+    assert [r["status"] for r in ray["results"]] == ["ok", "failed", "ok", "ok"]
+    assert "the worker process died while calibrating this drive" in ray["results"][1]["error"]
+    for a, b in zip(loky["results"], [ray["results"][i] for i in (0, 2, 3)]):
+        _assert_same(_report(tmp_path / "loky" / a["report"]), _report(tmp_path / "ray" / b["report"]), a["report"])
+
+
+def _silent_port() -> socket.socket:
+    """A TCP port that accepts connections and never answers."""
+    listener = socket.socket()
+    listener.bind(("127.0.0.1", 0))
+    listener.listen(8)
+    return listener
+
+
+def test_a_scheduler_that_answers_nothing_is_an_error(drives, tmp_path):
+    with _silent_port() as listener:
+        address = f"tcp://127.0.0.1:{listener.getsockname()[1]}"
+        settings = replace(REFINING, backend="dask", scheduler=address)
+        started = time.monotonic()
+        with pytest.raises(CalibrationError, match=rf"calibrate.scheduler {address}: no dask scheduler answered "
+                                                   r"within 4 s"):
+            calibrate_batch(drives[:1], tmp_path / "out", [], settings, DriveOptions())
+        assert time.monotonic() - started < 30  # a bounded wait, not a hang (the bound itself is SCHEDULER_TIMEOUT_S)
+    assert not (tmp_path / "out").exists()
+
+
+def test_the_cli_says_so_in_one_line(drives, tmp_path):
+    with _silent_port() as listener:
+        address = f"tcp://127.0.0.1:{listener.getsockname()[1]}"
+        done = subprocess.run([sys.executable, "-m", "pipeline", "calibrate", str(drives[0]), str(drives[1]),
+                               "--out-dir", "out", "--no-chain", "--scheduler", address], cwd=tmp_path,
+                              capture_output=True, text=True, timeout=120, env={**os.environ, "CALIBPIPE_QUIET": "1"})
+    assert done.returncode == 1
+    lines = done.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith(f"error: calibrate.scheduler {address}: no dask scheduler "
+                                                   "answered within 4 s (")
+    assert "Traceback" not in done.stderr and not (tmp_path / "out").exists()
