@@ -24,7 +24,7 @@ from tests.calibrate.faults import die_on_marked_drive, working_directory
 
 distributed = pytest.importorskip("distributed")
 
-VOLATILE = {"runtime_s", "created", "host", "time"}  # fields that differ between two runs of the same drive
+VOLATILE = {"runtime_s", "seconds", "created", "host", "time"}  # fields that differ between two runs of the same drive
 
 
 @pytest.fixture(scope="module")
