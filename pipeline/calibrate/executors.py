@@ -126,8 +126,13 @@ def run_tasks(tasks: Sequence[DriveTask], settings: CalibrateConfig,
     return _run_loky(tasks, jobs, run)
 
 
+def _first_line(exc: BaseException) -> str:
+    text = str(exc).strip()
+    return text.splitlines()[0] if text else type(exc).__name__
+
+
 def _died(task: DriveTask, exc: BaseException) -> dict:
-    why = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+    why = _first_line(exc)
     return {"drive": task.drive, "status": "failed",
             "error": f"{task.drive}: the worker process died while calibrating this drive ({type(exc).__name__}: "
                      f"{why})"}
@@ -195,9 +200,8 @@ def _probe_scheduler(address: str) -> None:
     try:
         answer = asyncio.run(asyncio.wait_for(identity(), SCHEDULER_TIMEOUT_S))
     except (OSError, TimeoutError, ValueError) as exc:
-        why = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
         raise CalibrationError(f"calibrate.scheduler {address}: no dask scheduler answered within "
-                               f"{SCHEDULER_TIMEOUT_S:g} s ({why})") from None
+                               f"{SCHEDULER_TIMEOUT_S:g} s ({_first_line(exc)})") from None
     if not isinstance(answer, dict) or answer.get("type") != "Scheduler":
         raise CalibrationError(f"calibrate.scheduler {address}: answered, but is not a dask scheduler "
                                f"({answer.get('type') if isinstance(answer, dict) else type(answer).__name__})")
@@ -254,8 +258,8 @@ def _run_ray(tasks: Sequence[DriveTask], jobs: int, address: str | None,
             ray.init(address=address, num_cpus=None if address else jobs, include_dashboard=False,
                      log_to_driver=False, logging_level=logging.ERROR)
         except (ConnectionError, RuntimeError, ValueError) as exc:
-            why = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
-            raise CalibrationError(f"calibrate.scheduler {address}: cannot join the Ray cluster ({why})") from None
+            raise CalibrationError(f"calibrate.scheduler {address}: cannot join the Ray cluster "
+                                   f"({_first_line(exc)})") from None
     try:
         shared = _shared_models(tasks, ray.put)
         remote = ray.remote(num_cpus=1, max_retries=0)(_with_models)
