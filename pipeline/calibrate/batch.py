@@ -101,15 +101,18 @@ def calibrate_batch(drives: list[Path], out_dir: Path, model_files: list[Path], 
     models = tuple(Path(m).absolute() for m in model_files)
     tasks = [DriveTask(str(Path(drive).absolute()), path.name, models, settings, _absolute(options))
              for drive, path in zip(drives, paths)]
-    rows = run_tasks(tasks, settings, run)
-    for drive, path, row in zip(drives, paths, rows):
-        row["drive"] = str(drive)
+
+    def deliver(i: int, row: dict) -> dict:
+        row["drive"] = str(drives[i])
         files = row.pop("files", None)
         if files is not None:
-            write_outputs(path.parent, files)
-            row["report"] = str(path.relative_to(out_dir))
+            write_outputs(paths[i].parent, files)
+            row["report"] = str(paths[i].relative_to(out_dir))
             if write_tf is not None:
-                write_tf_result(json.loads(files[path.name]), path.parent / write_tf, tf_with_initial)
+                write_tf_result(json.loads(files[paths[i].name]), paths[i].parent / write_tf, tf_with_initial)
+        return row
+
+    rows = run_tasks(tasks, settings, deliver, run)
     summary = {
         "schema_version": SCHEMA_VERSION,
         "drives": len(rows),

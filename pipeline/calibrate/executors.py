@@ -24,7 +24,8 @@ Backends:
 Data: a task gets the drive as an absolute path (a remote worker must see the drives at the same path, e.g. on a
 shared mount) and the models by value (bytes, sent once to every dask worker or put once in Ray's object store); it
 writes its report and overlays into a temporary folder of its own and returns them as bytes, which the caller writes
-under OUT (:func:`write_outputs`): no worker needs the caller's working directory or output folder.
+under OUT as soon as that drive ends (:func:`write_outputs`): no worker needs the caller's working directory or output
+folder, and a batch never holds every drive's images at once.
 """
 
 from __future__ import annotations
@@ -106,24 +107,31 @@ def write_outputs(folder: Path, files: dict[str, bytes]) -> None:
         write_bytes_atomic(folder / name, data)
 
 
-def run_tasks(tasks: Sequence[DriveTask], settings: CalibrateConfig,
+Deliver = Callable[[int, dict], dict]  # (task index, row as the task returned it) -> the row to keep
+
+
+def run_tasks(tasks: Sequence[DriveTask], settings: CalibrateConfig, deliver: Deliver,
               run: Callable[[DriveTask], dict] = run_drive_task) -> list[dict]:
-    """Every task's row, in the order given. ``run`` is the per-drive function (module-level, so that workers import
-    it)."""
+    """Every task's row, in the order given. Each row goes through ``deliver`` as soon as its task ends (the caller
+    writes the files and drops their bytes there, so a batch never holds them all). ``run`` is the per-drive function
+    (module-level, so that workers import it)."""
     jobs = max(1, min(settings.jobs, len(tasks)))
     if settings.backend == "dask":
-        return _run_dask(tasks, jobs, settings.scheduler, run)
-    if settings.backend == "ray":
-        return _run_ray(tasks, jobs, settings.scheduler, run)
-    if settings.backend == "threading":
+        rows = _run_dask(tasks, jobs, settings.scheduler, run, deliver)
+    elif settings.backend == "ray":
+        rows = _run_ray(tasks, jobs, settings.scheduler, run, deliver)
+    elif settings.backend == "threading":
         with ThreadPoolExecutor(max_workers=jobs, thread_name_prefix="calibpipe-drive") as pool:
-            return list(pool.map(run, tasks))
-    if settings.backend != "loky":
+            futures = {pool.submit(run, task): i for i, task in enumerate(tasks)}
+            rows = {futures[f]: deliver(futures[f], f.result()) for f in futures_completed(futures)}
+    elif settings.backend != "loky":
         raise CalibrationError(f"calibrate.backend: {settings.backend!r} is not a backend (expected one of "
                                f"{', '.join(BACKENDS)})")
-    if jobs == 1:
-        return [run(task) for task in tasks]
-    return _run_loky(tasks, jobs, run)
+    elif jobs == 1:
+        rows = {i: deliver(i, run(task)) for i, task in enumerate(tasks)}
+    else:
+        rows = _run_loky(tasks, jobs, run, deliver)
+    return [rows[i] for i in range(len(tasks))]
 
 
 def _first_line(exc: BaseException) -> str:
@@ -146,7 +154,8 @@ def _thread_limits(jobs: int) -> dict[str, str]:
     return {name: threads for name in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS")}
 
 
-def _run_loky(tasks: Sequence[DriveTask], jobs: int, run: Callable[[DriveTask], dict]) -> list[dict]:
+def _run_loky(tasks: Sequence[DriveTask], jobs: int, run: Callable[[DriveTask], dict],
+              deliver: Deliver) -> dict[int, dict]:
     from joblib.externals.loky.process_executor import BrokenProcessPool, ProcessPoolExecutor
 
     rows: dict[int, dict] = {}
@@ -156,7 +165,7 @@ def _run_loky(tasks: Sequence[DriveTask], jobs: int, run: Callable[[DriveTask], 
             futures = {pool.submit(run, tasks[i]): i for i in pending}
             for future in futures_completed(futures):
                 try:
-                    rows[futures[future]] = future.result()
+                    rows[futures[future]] = deliver(futures[future], future.result())
                 except BrokenProcessPool:
                     pass  # this drive or one beside it killed its worker; sorted out below
         unfinished = [i for i in pending if i not in rows]
@@ -167,10 +176,10 @@ def _run_loky(tasks: Sequence[DriveTask], jobs: int, run: Callable[[DriveTask], 
         for i in suspects:
             with ProcessPoolExecutor(max_workers=1, env=_thread_limits(jobs)) as alone:
                 try:
-                    rows[i] = alone.submit(run, tasks[i]).result()
+                    rows[i] = deliver(i, alone.submit(run, tasks[i]).result())
                 except BrokenProcessPool as exc:
-                    rows[i] = _died(tasks[i], exc)
-    return [rows[i] for i in range(len(tasks))]
+                    rows[i] = deliver(i, _died(tasks[i], exc))
+    return rows
 
 
 def _dask_client(scheduler: str | None, jobs: int):
@@ -207,8 +216,8 @@ def _probe_scheduler(address: str) -> None:
                                f"({answer.get('type') if isinstance(answer, dict) else type(answer).__name__})")
 
 
-def _run_dask(tasks: Sequence[DriveTask], jobs: int, scheduler: str | None,
-              run: Callable[[DriveTask], dict]) -> list[dict]:
+def _run_dask(tasks: Sequence[DriveTask], jobs: int, scheduler: str | None, run: Callable[[DriveTask], dict],
+              deliver: Deliver) -> dict[int, dict]:
     from distributed import as_completed
 
     client, cluster = _dask_client(scheduler, jobs)
@@ -220,11 +229,9 @@ def _run_dask(tasks: Sequence[DriveTask], jobs: int, scheduler: str | None,
         rows: dict[int, dict] = {}
         for future in as_completed(futures):
             i = futures[future]
-            if future.status == "finished":
-                rows[i] = future.result()
-            else:
-                rows[i] = _died(tasks[i], future.exception())
-        return [rows[i] for i in range(len(tasks))]
+            rows[i] = deliver(i, future.result() if future.status == "finished"
+                              else _died(tasks[i], future.exception()))
+        return rows
     finally:
         client.close()
         if cluster is not None:
@@ -246,8 +253,8 @@ def _shared_models(tasks: Sequence[DriveTask], share: Callable[[tuple[ModelBytes
     return shared
 
 
-def _run_ray(tasks: Sequence[DriveTask], jobs: int, address: str | None,
-             run: Callable[[DriveTask], dict]) -> list[dict]:
+def _run_ray(tasks: Sequence[DriveTask], jobs: int, address: str | None, run: Callable[[DriveTask], dict],
+             deliver: Deliver) -> dict[int, dict]:
     try:
         import ray
     except ImportError:
@@ -270,11 +277,12 @@ def _run_ray(tasks: Sequence[DriveTask], jobs: int, address: str | None,
             done, waiting = ray.wait(waiting, num_returns=1)
             i = refs[done[0]]
             try:
-                rows[i] = ray.get(done[0])
+                row = ray.get(done[0])
             except (ray.exceptions.WorkerCrashedError, ray.exceptions.NodeDiedError,
                     ray.exceptions.LocalRayletDiedError) as exc:
-                rows[i] = _died(tasks[i], exc)
-        return [rows[i] for i in range(len(tasks))]
+                row = _died(tasks[i], exc)
+            rows[i] = deliver(i, row)
+        return rows
     finally:
         if started:
             ray.shutdown()

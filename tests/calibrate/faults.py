@@ -19,3 +19,8 @@ def die_on_marked_drive(task: DriveTask) -> dict:
 def working_directory(task: DriveTask) -> dict:
     """The worker's working directory, beside the drive's row."""
     return {**run_drive_task(task), "cwd": os.getcwd()}
+
+
+def echo(task: DriveTask) -> dict:
+    """A row naming the task's drive, without calibrating it (the dispatch tests)."""
+    return {"drive": task.drive, "status": "ok", "files": {}}

@@ -16,11 +16,11 @@ from pathlib import Path
 import pytest
 
 from pipeline.calibrate.batch import calibrate_batch
-from pipeline.calibrate.executors import LOCAL_DASK_CONFIG
+from pipeline.calibrate.executors import LOCAL_DASK_CONFIG, DriveTask, run_tasks
 from pipeline.calibrate.user_inputs import CalibrationError, DriveOptions
 from pipeline.synth.drive import write_drive
 from tests.calibrate.drives import REFINING, SETTINGS, SYNTH
-from tests.calibrate.faults import die_on_marked_drive, working_directory
+from tests.calibrate.faults import die_on_marked_drive, echo, working_directory
 
 distributed = pytest.importorskip("distributed")
 
@@ -81,6 +81,21 @@ def test_dask_gives_the_reports_of_loky(drives, models, cluster, tmp_path):
         folder_a, folder_b = (tmp_path / "loky" / a["report"]).parent, (tmp_path / "dask" / b["report"]).parent
         assert sorted(p.name for p in folder_a.iterdir()) == sorted(p.name for p in folder_b.iterdir())
         assert len(list(folder_b.glob("*_overlay_*.png"))) == 3
+
+
+@pytest.mark.parametrize(("backend", "jobs"), [("loky", 1), ("threading", 2), ("loky", 2)])
+def test_every_row_is_delivered_once_as_its_drive_ends_and_returned_in_order(backend, jobs):
+    tasks = [DriveTask(f"/drives/d{i}.mcap", "report.json", (), SETTINGS, DriveOptions()) for i in range(5)]
+    delivered = []
+
+    def deliver(i: int, row: dict) -> dict:
+        assert row["drive"] == tasks[i].drive
+        delivered.append(i)
+        return {**row, "delivered": True}
+
+    rows = run_tasks(tasks, replace(SETTINGS, backend=backend, jobs=jobs), deliver, run=echo)
+    assert sorted(delivered) == [0, 1, 2, 3, 4]
+    assert [r["drive"] for r in rows] == [t.drive for t in tasks] and all(r["delivered"] for r in rows)
 
 
 def _with_a_dying_drive(drives: list[Path], folder: Path) -> list[Path]:
