@@ -227,7 +227,7 @@ class StepInputs:
 def prepare_step(frames: FrameSet, items: np.ndarray, stage: StageRange, config: Config, generator: torch.Generator,
                  device: torch.device) -> StepInputs:
     """Draw a step's perturbations and render its depth images (no network): the part of a step that
-    :class:`StepPrefetcher` runs beside the previous step's forward and backward pass. With SCL on, ``len(items)`` is
+    :func:`prepared_steps` runs beside the previous step's forward and backward pass. With SCL on, ``len(items)`` is
     ``train.scl_groups`` times ``b``: the step composes ``scl_groups`` b^3 groups
     (:func:`~pipeline.learn.composition.compose`)."""
     p, t = config.precompute, config.train
