@@ -55,19 +55,24 @@ def evaluate_command(session: Session, names: tuple[str, ...], chain: bool, forc
 
 
 @cli.command("experiment")
-@click.argument("name", type=click.Choice(sorted(EXPERIMENTS)))
+@click.argument("name", type=click.Choice(list(EXPERIMENTS)))
+@click.option("--seeds", type=click.IntRange(min=1), default=1, show_default=True,
+              help="Train every variant with this many seeds (train.seed, +1, ...); the table gives mean and spread.")
 @click.option("--equal-samples", is_flag=True,
               help="Train the SCL variants on as many samples as the SCL-off ones (epochs and LR milestones / b^2, "
                    "/ b in a pretraining phase).")
 @click.option("--dry-run", is_flag=True, help="Print what each variant would run; change nothing.")
 @click.pass_obj
-def experiment_command(session: Session, name: str, equal_samples: bool, dry_run: bool) -> None:
-    """Run a paper experiment (Table 3: interpolation, 4: scl, 5: subsample) and write its table."""
+def experiment_command(session: Session, name: str, seeds: int, equal_samples: bool, dry_run: bool) -> None:
+    """Run one of the paper's result tables and write it beside the paper's figures.
+
+    NAME is the table: channels (Table 2: 64 against 32 beams), interpolation (3), scl (4), chain (5: the chain,
+    MPSCL against LCCNet), subsample (6). The table goes to experiments/NAME.md, its numbers to NAME.json."""
     from pipeline.workflow.experiment_runs import run_experiment
     from stages import build_specs
 
     table = run_experiment(name, session.config_path, session.overrides, session.workdir, equal_samples, dry_run,
-                           build_specs, announce=lambda line: click.echo(line, err=True))
+                           build_specs, seeds=seeds, announce=lambda line: click.echo(line, err=True))
     if table is not None:
         click.echo(table.read_text(), nl=False)
         click.echo(f"experiment: {table}")

@@ -1,69 +1,101 @@
-"""Running a paper experiment (:mod:`pipeline.workflow.experiments`) through the stage cache, and its table.
+"""Running a paper experiment (:mod:`pipeline.workflow.experiments`) through the stage cache, over seeds.
 
-Every variant is the ordinary pipeline under the current config plus the row's overrides, so variants share every
-cached stage they can, and an interrupted experiment resumes where it stopped.
+Every variant is the ordinary pipeline under the current config plus the row's overrides (and, with ``seeds`` > 1,
+``train.seed`` = the config's seed + 0, 1, ...), so variants share every cached stage they can, and an interrupted
+experiment resumes where it stopped. A ``widest``-scope experiment (Table 3) trains the config's widest range alone.
 """
 
 from __future__ import annotations
 
+import datetime as dt
 import json
 from collections.abc import Callable
+from dataclasses import replace
 from pathlib import Path
 
 from pipeline.config import Config, load_config
 from pipeline.core.atomic_files import write_json_atomic, write_text_atomic
 from pipeline.errors import ConfigError
-from pipeline.learn.tables import HEADER, table_row
-from pipeline.workflow.experiments import EXPERIMENTS, Row, equal_sample_overrides, rows_of
+from pipeline.workflow.cache import read_manifest
+from pipeline.workflow.experiment_tables import Variant, comparisons, render_experiment, section_figures, sections_of
+from pipeline.workflow.experiments import EXPERIMENTS, equal_sample_overrides
+from pipeline.workflow.paper_figures import paper_table
 from pipeline.workflow.runner import Pipeline, StageSpec
 
+__all__ = ["run_experiment"]
 
-def experiment_table(name: str, results: list[tuple[str, Config, dict]]) -> str:
-    """The Markdown table of experiment ``name`` from ``(label, config, metrics.json)`` per variant."""
-    kind = EXPERIMENTS[name][1]
-    lines = [f"# Experiment {name}", ""]
-    if kind == "chain":
-        lines += [f"Chain from the {results[0][1].stages[0].name} perturbations, after the last range.", "", HEADER]
-        lines.append(table_row("no correction", results[0][2]["chain"]["baseline"]))
-        for label, config, metrics in results:
-            lines.append(table_row(label, metrics["chain"][f"after_{config.stages[-1].name}"]))
-    else:
-        ranges = [results[0][1].stages[0].name] if kind == "single" else [s.name for s in results[0][1].stages]
-        for stage in ranges:
-            lines += [f"## {stage}", "", HEADER, table_row("no correction", results[0][2]["single"][stage]["baseline"])]
-            lines += [table_row(label, metrics["single"][stage]["model"]) for label, _, metrics in results]
-            lines.append("")
-    return "\n".join(lines).rstrip() + "\n"
+
+def _config(config_path: Path | None, overrides: tuple[str, ...], scope: str) -> Config:
+    config = load_config(config_path, overrides)
+    return replace(config, stages=config.stages[:1]) if scope == "widest" else config
+
+
+def training_seconds(outputs: dict[str, Path]) -> float:
+    """Seconds the train stages among ``outputs`` took when they were computed (from their manifests)."""
+    total = 0.0
+    for name, entry in outputs.items():
+        manifest = read_manifest(entry) if name.startswith("train.") else None
+        if manifest is not None:
+            total += (dt.datetime.fromisoformat(manifest["ended"])
+                      - dt.datetime.fromisoformat(manifest["started"])).total_seconds()
+    return total
 
 
 def run_experiment(name: str, config_path: Path | None, overrides: tuple[str, ...], workdir: Path, equal_samples: bool,
-                   dry_run: bool, build_specs: Callable[[Config], list[StageSpec]],
+                   dry_run: bool, build_specs: Callable[[Config], list[StageSpec]], seeds: int = 1,
                    announce: Callable[[str], None] = print) -> Path | None:
-    """Run every variant of experiment ``name`` through the cache under ``workdir`` and write its table to
-    ``<workdir>/experiments/NAME.md`` and its numbers to ``NAME.json`` (``NAME-equal-samples.*`` with
-    ``equal_samples``); returns the table's path (``None`` for a dry run). ``build_specs`` gives a config's stages;
-    ``announce`` is told each variant before it runs."""
-    configs = [load_config(config_path, (*overrides, *row.overrides)) for row in rows_of(name)]
+    """Run every variant of experiment ``name``, each with ``seeds`` seeds, through the cache under ``workdir`` and
+    write its table to ``<workdir>/experiments/NAME.md`` and its numbers to ``NAME.json`` (``NAME-equal-samples.*``
+    with ``equal_samples``); returns the table's path (``None`` for a dry run). ``build_specs`` gives a config's
+    stages; ``announce`` is told each run before it starts."""
+    if seeds < 1:
+        raise ConfigError(f"--seeds: expected at least 1, got {seeds}")
+    experiment = EXPERIMENTS[name]
+    base_seed = load_config(config_path, overrides).train.seed
+    configs = [load_config(config_path, (*overrides, *row.overrides)) for row in experiment.rows]
     if equal_samples and not any(config.scl.enabled for config in configs):
         raise ConfigError(f"--equal-samples: no variant of {name!r} trains with SCL")
-    results, rows = [], []
-    for row, config in zip(rows_of(name), configs):
+    variants: list[Variant] = []
+    for row, config in zip(experiment.rows, configs):
+        variant = Variant(row, row.label, row.overrides, [base_seed + k for k in range(seeds)], [], [])
         if equal_samples and config.scl.enabled:
-            row = Row(f"{row.label}, equal samples", row.overrides + equal_sample_overrides(config))
-            config = load_config(config_path, (*overrides, *row.overrides))
-        rows.append(row)
-        pipeline = Pipeline(config, workdir, build_specs(config))
-        announce(f"{name}: {row.label} ({', '.join(row.overrides)})")
-        outputs = pipeline.run(["evaluate"], dry_run=dry_run)
-        if not dry_run:
-            results.append((row.label, config, json.loads((outputs["evaluate"] / "metrics.json").read_text())))
+            variant.label = f"{row.label}, equal samples"
+            variant.overrides = row.overrides + equal_sample_overrides(config)
+        for seed in variant.seeds:
+            seed_overrides = (f"train.seed={seed}",) if seeds > 1 else ()
+            config = _config(config_path, (*overrides, *variant.overrides, *seed_overrides), experiment.scope)
+            announce(f"{name}: {variant.label}" + (f", seed {seed}" if seeds > 1 else "")
+                     + f" ({', '.join(variant.overrides)})")
+            outputs = Pipeline(config, workdir, build_specs(config)).run(["evaluate"], dry_run=dry_run)
+            if not dry_run:
+                variant.metrics.append(json.loads((outputs["evaluate"] / "metrics.json").read_text()))
+                variant.training_s.append(training_seconds(outputs))
+        variants.append(variant)
     if dry_run:
         return None
+    first = _config(config_path, (*overrides, *variants[0].overrides), experiment.scope)
     out = workdir / "experiments"
     out.mkdir(parents=True, exist_ok=True)
     stem = f"{name}-equal-samples" if equal_samples else name
-    write_text_atomic(out / f"{stem}.md", experiment_table(name, results))
-    write_json_atomic(out / f"{stem}.json", {"experiment": name, "equal_samples": equal_samples, "rows": [
-        {"label": label, "overrides": list(row.overrides), "metrics": metrics}
-        for (label, _, metrics), row in zip(results, rows)]})
+    write_text_atomic(out / f"{stem}.md", render_experiment(experiment, first, variants, equal_samples))
+    write_json_atomic(out / f"{stem}.json", _record(name, first, variants, equal_samples, seeds))
     return out / f"{stem}.md"
+
+
+def _record(name: str, config: Config, variants: list[Variant], equal_samples: bool, seeds: int) -> dict:
+    experiment = EXPERIMENTS[name]
+    figures = {s.title: section_figures(variants, s) for s in sections_of(experiment, config)}
+
+    def plain(aggregated: dict) -> dict:
+        return {c: None if f is None else {"mean": f[0], "spread": f[1]} for c, f in aggregated.items()}
+
+    return {
+        "experiment": name, "table": experiment.table, "equal_samples": equal_samples, "seeds": variants[0].seeds,
+        "rows": [{"label": v.label, "overrides": list(v.overrides), "paper_row": v.row.paper_row, "rate": v.row.rate,
+                  "runs": [{"seed": seed, "training_s": round(t, 1), "metrics": m}
+                           for seed, t, m in zip(v.seeds, v.training_s, v.metrics)],
+                  "figures": {title: plain(section[v.row.label]) for title, section in figures.items()}}
+                 for v in variants],
+        "differences": {title: comparisons(experiment, section, seeds) for title, section in figures.items()},
+        "paper": [{"row": r.row, "range": r.range, "rate": r.rate, **r.figures} for r in paper_table(name).rows],
+    }

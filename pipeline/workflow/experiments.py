@@ -1,16 +1,23 @@
-"""The paper's experiments as config variants run through the stage cache: Tables 3, 4 and 5 of the MPSCL paper.
+"""The paper's experiments as config variants run through the stage cache: Tables 2 to 6 of the MPSCL paper.
 
-An experiment is a list of rows; each row is a label and ``--set`` overrides applied on top of the current config.
-Every variant runs ``evaluate`` (and whatever it needs) through the normal cache, so stages a variant shares with
-another (the synthetic world, the ingest, a precompute with the same interpolation) are computed once, and an
-interrupted experiment resumes where it stopped. The tables give, like the paper, mean absolute x, y, z (cm) and
-roll, pitch, yaw (degrees) and their averages, always beside the no-correction baseline of the same perturbations.
+An experiment is a list of rows; each row is a label and ``--set`` overrides applied on top of the current config,
+and the paper's row it is printed beside (``paper_tables.yaml``). Every variant runs ``evaluate`` (and whatever it
+needs) through the normal cache, so stages a variant shares with another (the synthetic world, the ingest, a
+precompute with the same interpolation, a range trained with the same settings, in this experiment or another) are
+computed once, and an interrupted experiment resumes where it stopped. The tables give, like the paper, mean absolute
+x, y, z (cm) and roll, pitch, yaw (degrees) and their averages, always beside the no-correction baseline of the same
+perturbations. "original" is LCCNet's input (``precompute.interpolation: none``) with SCL off, trained with the
+config's recipe.
 
-- ``interpolation`` (Table 3): depth interpolation ``none``, ``linear``, ``avgpool``, ``maxpool``, ``nearest``, SCL off,
-  each model on the widest range of the config (the paper's 150 cm / 20 deg in the default config).
-- ``scl`` (Table 4): "original" (``interpolation: none``, SCL off), "MP" (max-pooling, SCL off) and "MPSCL"
-  (max-pooling, SCL on), each model on its own range, every range of the config.
-- ``subsample`` (Table 5): the chain from the widest range at subsampling rates 1, 2, 4 and 8 (MPSCL).
+- ``channels`` (Table 2): the original model's chain on the 64-beam Ouster against the 32-beam Velodyne.
+- ``interpolation`` (Table 3): depth interpolation ``none`` (original), ``linear``, ``avgpool``, ``maxpool``,
+  ``nearest``, SCL off, each a single-stage model on the widest range of the config alone.
+- ``scl`` (Table 4): original, MP (max-pooling, SCL off) and MPSCL (max-pooling, SCL on), each model on its own range,
+  every range of the config.
+- ``chain`` (Table 5): the chain from the widest range, the original LCCNet recipe against MPSCL (the paper's other
+  references, RegNet and CalibDNN, are printed from the paper only: they are not implemented here).
+- ``subsample`` (Table 6): the chain from the widest range at subsampling rates 1, 2, 4 and 8, LCCNet and MPSCL (rate
+  1 is the chain experiment's pair, so it comes from the cache when that ran).
 
 ``--equal-samples`` (:func:`equal_sample_overrides`) trains the SCL variants on as many distinct samples as the
 SCL-off ones. A ``b^3`` step has ``b^2`` samples per training pair (``b = train.scl_batch_size``), so at the same
@@ -18,57 +25,71 @@ epochs MPSCL sees ``b^2`` times the samples of MP (the paper's comparison). With
 milestones are divided by ``b^2`` instead (by ``b`` in an offsets pretraining phase, whose step composes ``b``
 translations per pair, no rotation), which tells what the composition adds from what more samples add.
 
-Deviation: the paper trains Table 3 only at 150/20; here its "widest range" follows the config (the tiny config's
-widest is 50 cm / 5 deg), and every variant trains every range of the config (the chain and the SCL table need them).
+Deviations: the paper's ranges are 150/20 to 10/1; here they are the config's (the paper's in ``default``, 100/10 to
+20/2 in ``cpu-bench``), so Table 3 trains at the config's widest range and Tables 2, 5 and 6 chain from it.
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Literal
 
 from pipeline.config import Config
 
-__all__ = ["EXPERIMENTS", "Row", "equal_sample_overrides", "rows_of"]
+__all__ = ["EXPERIMENTS", "Experiment", "Row", "equal_sample_overrides"]
 
 
 @dataclass(frozen=True)
 class Row:
     label: str  # the table's row label
     overrides: tuple[str, ...]  # --set assignments on top of the current config
+    paper_row: str  # the paper's label of the row printed beside this one (paper_tables.yaml)
+    rate: int | None = None  # the subsampling rate, for the paper's Table 6 rows
 
 
-INTERPOLATIONS = ("none", "linear", "avgpool", "maxpool", "nearest")
+@dataclass(frozen=True)
+class Experiment:
+    name: str  # the command's NAME
+    table: int  # the paper's table number
+    scope: Literal["widest", "every", "chain"]  # what is scored: the widest range trained alone, each range alone,
+    # or the chain from the widest range after the last
+    rows: tuple[Row, ...]
+    comparisons: tuple[tuple[str, str], ...]  # (row, against row): the differences the paper's table claims
+
+
+ORIGINAL = ("precompute.interpolation=none", "scl.enabled=false")  # LCCNet's input, SCL off
+MP = ("precompute.interpolation=maxpool", "scl.enabled=false")
+MPSCL = ("precompute.interpolation=maxpool", "scl.enabled=true")
+INTERPOLATIONS = (("original", "none", "original"), ("linear", "linear", "linear"),
+                  ("avgpool", "avgpool", "average pooling"), ("maxpool", "maxpool", "max pooling"),
+                  ("nearest", "nearest", "nearest neighbour"))  # (our label, precompute.interpolation, paper's row)
 SUBSAMPLE_RATES = (1, 2, 4, 8)
 
 
-def _interpolation() -> list[Row]:
-    return [Row(mode, (f"precompute.interpolation={mode}", "scl.enabled=false")) for mode in INTERPOLATIONS]
+def _subsample_rows() -> tuple[Row, ...]:
+    return tuple(Row(f"{method}, rate {rate}", (f"precompute.subsample_rate={rate}", *overrides), method, rate)
+                 for rate in SUBSAMPLE_RATES for method, overrides in (("LCCNet", ORIGINAL), ("MPSCL", MPSCL)))
 
 
-def _scl() -> list[Row]:
-    return [
-        Row("original", ("precompute.interpolation=none", "scl.enabled=false")),
-        Row("MP", ("precompute.interpolation=maxpool", "scl.enabled=false")),
-        Row("MPSCL", ("precompute.interpolation=maxpool", "scl.enabled=true")),
-    ]
-
-
-def _subsample() -> list[Row]:
-    return [Row(f"rate {rate}", (f"precompute.subsample_rate={rate}", "precompute.interpolation=maxpool",
-                                 "scl.enabled=true")) for rate in SUBSAMPLE_RATES]
-
-
-EXPERIMENTS = {
-    "interpolation": (_interpolation, "single"),  # (rows, which metrics: single-stage at the widest range)
-    "scl": (_scl, "every"),  # single-stage, every range
-    "subsample": (_subsample, "chain"),  # the chain from the widest range
-}
-
-
-def rows_of(name: str) -> list[Row]:
-    """The variants of experiment ``name`` (a key of :data:`EXPERIMENTS`)."""
-    return EXPERIMENTS[name][0]()
+EXPERIMENTS = {e.name: e for e in (
+    Experiment("channels", 2, "chain",
+               (Row("64 (Ouster)", ("dataset.lidar=os1", *ORIGINAL), "64"),
+                Row("32 (Velodyne)", ("dataset.lidar=vel", *ORIGINAL), "32")),
+               (("32 (Velodyne)", "64 (Ouster)"),)),
+    Experiment("interpolation", 3, "widest",
+               tuple(Row(label, (f"precompute.interpolation={mode}", "scl.enabled=false"), paper)
+                     for label, mode, paper in INTERPOLATIONS),
+               tuple(("maxpool", label) for label, _, _ in INTERPOLATIONS if label != "maxpool")),
+    Experiment("scl", 4, "every",
+               (Row("original", ORIGINAL, "original"), Row("MP", MP, "MP"), Row("MPSCL", MPSCL, "MPSCL")),
+               (("MP", "original"), ("MPSCL", "MP"))),
+    Experiment("chain", 5, "chain",
+               (Row("LCCNet", ORIGINAL, "LCCNet"), Row("MPSCL", MPSCL, "MPSCL")),
+               (("MPSCL", "LCCNet"),)),
+    Experiment("subsample", 6, "chain", _subsample_rows(),
+               tuple((f"MPSCL, rate {rate}", f"LCCNet, rate {rate}") for rate in SUBSAMPLE_RATES)),
+)}
 
 
 def equal_sample_overrides(config: Config) -> tuple[str, ...]:
