@@ -54,3 +54,7 @@ def test_a_wheel_installed_outside_the_checkout_has_the_presets(tmp_path: Path) 
     where = subprocess.run([str(python), "-c", "import pipeline; print(pipeline.__file__)"], cwd=empty,
                            capture_output=True, text=True, check=True).stdout
     assert where.startswith(str(site))  # the wheel's package, not the checkout's
+    table = subprocess.run([str(python), "-c", "from pipeline.workflow.paper_figures import paper_table; "
+                            "print(paper_table('chain').find('MPSCL').figures['x'])"], cwd=empty,
+                           capture_output=True, text=True, timeout=120)
+    assert table.stdout.strip() == "0.23", table.stderr  # the paper's figures ship with the wheel

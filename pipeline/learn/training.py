@@ -19,7 +19,8 @@ identical rotations under different labels would push apart what should not be t
 ``train.batch_size`` pairs, each with its own perturbation.
 
 After every epoch the model is scored on the stage's fixed validation perturbations (mean absolute error per axis,
-``val_*`` in ``metrics.jsonl``). ``curves.png`` (:mod:`pipeline.learn.plots`) draws, against the epoch, the training
+``val_*`` in ``metrics.jsonl``, beside the epoch's training ``seconds``, its network inputs ``samples``, every process
+together, and ``samples_per_s``). ``curves.png`` (:mod:`pipeline.learn.plots`) draws, against the epoch, the training
 losses on a log axis, then the validation error per offset axis (cm) and per angle (degrees), each beside its dashed
 no-correction baseline (the mean absolute validation perturbation, :func:`validation_baseline`). With
 ``train.tensorboard`` the same scalars go to ``tensorboard/`` in the stage's folder (:mod:`pipeline.learn.scalar_log`).
@@ -428,7 +429,7 @@ def train_stage(out_dir: Path, inputs_path: Path, store_path: Path, stage: Stage
         sampling = _epoch_generator(config.train.seed, epoch, ctx, generator)
         totals: dict[str, float] = {}
         bar = progress_bar(steps, desc=f"{stage.name} epoch {epoch + 1}/{stage.epochs}", disable=not ctx.is_writer)
-        t0 = time.perf_counter()
+        t0, samples = time.perf_counter(), 0
         batches = [distributed.shard(order, s, step_size, ctx) for s in range(steps)]
         steps_inputs = prepared_steps(
             batches, lambda items: prepare_step(train, items, stage, config, sampling, device),
@@ -440,6 +441,7 @@ def train_stage(out_dir: Path, inputs_path: Path, store_path: Path, stage: Stage
             optimizer.zero_grad(set_to_none=True)
             loss.backward()
             optimizer.step()
+            samples += inputs.depth.shape[0]
             if per_step:
                 scheduler.step()
             for k, v in logs.items():  # the gradient probe runs on an epoch's first step: kept as it is
@@ -447,15 +449,19 @@ def train_stage(out_dir: Path, inputs_path: Path, store_path: Path, stage: Stage
             bar.set_postfix(loss=f"{logs['loss']:.3f}")
             bar.update(1)
         bar.close()
+        seconds = time.perf_counter() - t0
         if not per_step:
             scheduler.step()
         totals = {k: distributed.average(v, ctx) for k, v in totals.items()}
+        samples = round(distributed.average(float(samples), ctx) * ctx.world_size)  # network inputs, every process
         if not ctx.is_writer:
             continue
         record = {
             "epoch": epoch + 1,
             "lr": lr,
-            "seconds": round(time.perf_counter() - t0, 2),
+            "seconds": round(seconds, 2),
+            "samples": samples,
+            "samples_per_s": round(samples / seconds, 1),
             **{k: round(v, 6) for k, v in totals.items()},
             **{
                 k: round(v, 4)

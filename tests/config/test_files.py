@@ -49,7 +49,8 @@ def test_the_shipped_presets_inherit() -> None:
 def test_an_unknown_base_and_a_cycle_are_one_line_errors(tmp_path: Path) -> None:
     unknown = write(tmp_path / "unknown.yaml", "base: no-such-preset\n")
     with pytest.raises(ConfigError, match=r"unknown.yaml: base: no-such-preset: no such file \(built-in configs: "
-                                          r"cpu-bench, cpu-learn, cpu-offsets, default, gpu, kitti, tiny\)$"):
+                                          r"cpu-bench, cpu-bench-learn, cpu-learn, cpu-offsets, default, gpu, kitti, "
+                                          r"tiny\)$"):
         load_config(unknown)
     write(tmp_path / "a.yaml", "base: b.yaml\n")
     write(tmp_path / "b.yaml", "base: a.yaml\n")
@@ -66,7 +67,7 @@ def test_the_cli_prints_the_base_error_in_one_line(tmp_path: Path) -> None:
                           capture_output=True, text=True, timeout=60)
     assert done.returncode == 2 and done.stdout == ""
     assert done.stderr.splitlines() == ["error: x.yaml: base: nowhere: no such file (built-in configs: cpu-bench, "
-                                        "cpu-learn, cpu-offsets, default, gpu, kitti, tiny)"]
+                                        "cpu-bench-learn, cpu-learn, cpu-offsets, default, gpu, kitti, tiny)"]
 
 
 def test_sources_name_default_base_file_and_set(tmp_path: Path) -> None:

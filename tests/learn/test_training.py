@@ -271,6 +271,8 @@ def test_offsets_pretraining_initialises_the_first_range_and_stays_out_of_the_ch
     range_record = json.loads((entries["train.s1"] / "metrics.jsonl").read_text().splitlines()[0])
     assert "loss_scl_translation" in phase_record and "loss_scl_rotation" not in phase_record
     assert {"loss_scl_translation", "loss_scl_rotation"} <= set(range_record)
+    # network inputs an epoch: b^2 per pair in a range, b (= 2 in tiny) per pair in a phase, over the same pairs
+    assert range_record["samples"] == 2 * phase_record["samples"] > 0 and range_record["samples_per_s"] > 0
     evaluation = _calibpipe(tmp_path, *options, "evaluate")
     out, _ = evaluation.communicate(timeout=300)
     assert evaluation.returncode == 0, out
