@@ -10,7 +10,7 @@ from pipeline.config import load_config, to_plain
 from pipeline.workflow.experiment_runs import run_experiment
 from pipeline.workflow.experiment_tables import aggregate, differences
 from pipeline.workflow.experiments import EXPERIMENTS, equal_sample_overrides
-from pipeline.workflow.paper_figures import COLUMNS, paper_table
+from pipeline.workflow.paper_figures import paper_table
 from pipeline.workflow.runner import StageSpec
 
 CONFIGS = Path(__file__).resolve().parents[2] / "configs"
@@ -26,7 +26,7 @@ def test_each_experiment_is_the_paper_table_of_its_number():
     assert _labels("scl") == ["original", "MP", "MPSCL"]
     assert _labels("interpolation") == ["original", "linear", "avgpool", "maxpool", "nearest"]
     assert _labels("chain") == ["LCCNet", "MPSCL"]
-    for name, experiment in EXPERIMENTS.items():
+    for experiment in EXPERIMENTS.values():
         for row in experiment.rows:
             load_config(None, row.overrides)  # every override names a real field with a valid value
     original, mp, mpscl = (load_config(None, r.overrides) for r in EXPERIMENTS["scl"].rows)
@@ -126,7 +126,8 @@ def test_seeds_train_every_variant_and_the_table_puts_mean_and_spread_beside_the
     assert "| LCCNet | 3.00 ± 2.00 | 3.00 ± 2.00 | 3.00 ± 2.00 | 3.00 ± 2.00 | 0.10 ± 0.00 |" in text
     assert "| paper: MPSCL | 0.23 | 0.45 | 0.30 | 0.33 | 0.14 | 0.13 | 0.17 | 0.15 |" in text
     assert "| no correction | 50.00 |" in text and "synthetic RELLIS-3D world (100 sequences" in text
-    assert "- MPSCL against LCCNet: lower on x, y, z, mean (cm); within the spread on roll, pitch, yaw, mean (°)." in text
+    assert ("- MPSCL against LCCNet: lower on x, y, z, mean (cm); within the spread on roll, pitch, yaw, mean (°)."
+            in text)
     log.clear()
     run_experiment("chain", CONFIGS / "tiny.yaml", (), tmp_path, False, False, lambda c: _toy_specs(c, log), seeds=3,
                    announce=lines.append)
