@@ -63,10 +63,10 @@ def run_experiment(name: str, config_path: Path | None, overrides: tuple[str, ..
             variant.overrides = row.overrides + equal_sample_overrides(config)
         for seed in variant.seeds:
             seed_overrides = (f"train.seed={seed}",) if seeds > 1 else ()
-            config = _config(config_path, (*overrides, *variant.overrides, *seed_overrides), experiment.scope)
+            run_config = _config(config_path, (*overrides, *variant.overrides, *seed_overrides), experiment.scope)
             announce(f"{name}: {variant.label}" + (f", seed {seed}" if seeds > 1 else "")
                      + f" ({', '.join(variant.overrides)})")
-            outputs = Pipeline(config, workdir, build_specs(config)).run(["evaluate"], dry_run=dry_run)
+            outputs = Pipeline(run_config, workdir, build_specs(run_config)).run(["evaluate"], dry_run=dry_run)
             if not dry_run:
                 variant.metrics.append(json.loads((outputs["evaluate"] / "metrics.json").read_text()))
                 variant.training_s.append(training_seconds(outputs))
