@@ -24,8 +24,9 @@ from pipeline.learn.model_file import MODEL_FILE
 from pipeline.workflow.runner import Pipeline, StageRun, StageSpec
 from stages.train import stage_name
 
-VERSION = 6  # 2: held axes named, spread check skips them; 3: thin overlays, edge views; 4: cross-validated gate;
-# 5: the refinement on the drive (calibrate.refine); 6: the report's ros section carries the tf edge's matrices
+VERSION = 7  # 2: held axes named, spread check skips them; 3: thin overlays, edge views; 4: cross-validated gate;
+# 5: the refinement on the drive (calibrate.refine); 6: the report's ros section carries the tf edge's matrices;
+# 7: summary.json groups the drives by vehicle (fleet), summary.html
 UNHASHED = ("jobs", "backend", "scheduler", "threads")
 
 

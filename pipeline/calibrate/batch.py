@@ -8,8 +8,10 @@ in the summary and never stops the others.
 
 ``summary.json``: ``schema_version``, ``drives`` (total), ``succeeded``, ``failed``, ``accepted`` (results that
 improved on the initial guess) and ``results``, one entry per drive in the order given: ``drive``, ``status``
-(``ok`` or ``failed``), and either ``report`` (its path relative to OUT), ``accepted``, ``correction`` and
-``uncertainty`` from the report, or ``error``.
+(``ok`` or ``failed``), and either ``report`` (its path relative to OUT), ``vehicle``, ``accepted``, ``correction``
+and ``uncertainty`` from the report, or ``error``; ``fleet``: the drives per vehicle in time order, each vehicle's
+spread and the results that drifted (:mod:`.fleet`). ``summary.html`` beside it shows the same at a glance
+(:mod:`.summary_page`).
 """
 
 from __future__ import annotations
@@ -25,7 +27,9 @@ import torch
 from pipeline.calibrate.chain import ModelChain
 from pipeline.calibrate.drive import calibrate_drive
 from pipeline.calibrate.executors import DriveTask, ModelBytes, run_drive_task, run_tasks, write_outputs
+from pipeline.calibrate.fleet import fleet_section, vehicle_of
 from pipeline.calibrate.report import SCHEMA_VERSION
+from pipeline.calibrate.summary_page import write_summary_page
 from pipeline.calibrate.tf_result import write_tf_result
 from pipeline.calibrate.user_inputs import CalibrationError, DriveOptions
 from pipeline.config import CalibrateConfig
@@ -102,14 +106,21 @@ def calibrate_batch(drives: list[Path], out_dir: Path, model_files: list[Path], 
     tasks = [DriveTask(str(Path(drive).absolute()), path.name, models, settings, _absolute(options))
              for drive, path in zip(drives, paths)]
 
+    reports: list[dict | None] = [None] * len(drives)
+    vehicles: list[str | None] = [None] * len(drives)
+
     def deliver(i: int, row: dict) -> dict:
         row["drive"] = str(drives[i])
         files = row.pop("files", None)
         if files is not None:
             write_outputs(paths[i].parent, files)
             row["report"] = str(paths[i].relative_to(out_dir))
+            report = json.loads(files[paths[i].name])
+            reports[i] = {key: report[key] for key in ("drive", "result", "uncertainty")}
+            vehicles[i] = vehicle_of(Path(drives[i]), report["drive"]["lidar_topic"], settings.fleet)
+            row["vehicle"] = vehicles[i]
             if write_tf is not None:
-                write_tf_result(json.loads(files[paths[i].name]), paths[i].parent / write_tf, tf_with_initial)
+                write_tf_result(report, paths[i].parent / write_tf, tf_with_initial)
         return row
 
     rows = run_tasks(tasks, settings, deliver, run)
@@ -120,8 +131,10 @@ def calibrate_batch(drives: list[Path], out_dir: Path, model_files: list[Path], 
         "failed": sum(r["status"] == "failed" for r in rows),
         "accepted": sum(bool(r.get("accepted")) for r in rows),
         "results": [{k: v for k, v in r.items() if k != "traceback"} for r in rows],
+        "fleet": fleet_section(rows, reports, vehicles, settings.fleet),
     }
     out_dir.mkdir(parents=True, exist_ok=True)
     write_json_atomic(out_dir / "summary.json", summary)
+    write_summary_page(out_dir, summary)
     summary["tracebacks"] = [r["traceback"] for r in rows if "traceback" in r]
     return summary

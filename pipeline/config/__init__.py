@@ -17,6 +17,7 @@ from pipeline.config.schema import (
     Config,
     DatasetConfig,
     EvaluateConfig,
+    FleetConfig,
     IngestConfig,
     ModelConfig,
     PrecomputeConfig,
@@ -34,7 +35,8 @@ from pipeline.config.schema import (
 )
 
 __all__ = [
-    "CalibrateConfig", "Config", "ConfigSources", "DatasetConfig", "EvaluateConfig", "IngestConfig", "ModelConfig",
+    "CalibrateConfig", "Config", "ConfigSources", "DatasetConfig", "EvaluateConfig", "FleetConfig", "IngestConfig",
+    "ModelConfig",
     "PrecomputeConfig", "PretrainPhase", "RefineConfig", "SclConfig", "StageRange", "SynthConfig", "TrainConfig",
     "config_from_dict", "dump_yaml", "find_config", "keyed_plain", "load_config", "parse_yaml", "preset_names",
     "pretraining_ranges", "render_doc",

@@ -300,6 +300,17 @@ class RefineConfig:
 
 
 @dataclass(frozen=True)
+class FleetConfig:
+    vehicle_from: Literal["folder", "topic", "metadata"] = _field("folder",
+        help="where a drive's vehicle id comes from: its folder's name, its LiDAR topic's first component, or its MCAP "
+             "metadata (calibrate.fleet.metadata_key)")
+    metadata_key: str = _field("vehicle", help="the MCAP metadata key holding the vehicle id (vehicle_from: metadata)")
+    drift_sigmas: float = _field(3.0, POSITIVE,
+        help="a vehicle's result is flagged as drift when it moves more than this many combined standard deviations "
+             "(its own and its recent results') from its recent results on some axis")
+
+
+@dataclass(frozen=True)
 class CalibrateConfig:
     pair_tolerance_ms: float = _field(25.0, POSITIVE, help="max |image stamp - scan stamp| of a scan-image pair, ms")
     max_frames: int = _field(100, POSITIVE, help="pairs used per drive at most, taken evenly over the drive")
@@ -325,6 +336,7 @@ class CalibrateConfig:
         help="an angle whose standard deviation from the drive's score curvature exceeds this keeps the initial "
              "guess, degrees")
     refine: RefineConfig = _section(RefineConfig, "refinement on the drive itself after the chain")
+    fleet: FleetConfig = _section(FleetConfig, "a batch per vehicle: vehicle ids and the drift flag (summary.json)")
     start_stage: str | None = _field(None,
         help="range whose model starts the chain (wider ones left out); null = the widest")
     jobs: int = _field(1, POSITIVE, help="drives calibrated in parallel (--jobs)")
