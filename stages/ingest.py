@@ -1,6 +1,8 @@
-"""Stage ``ingest``: a RELLIS-3D (or KITTI odometry) tree on disk -> the chunked Zarr frame store.
+"""Stage ``ingest``: a RELLIS-3D (or KITTI odometry) tree, or a folder of logged MCAP drives, -> the chunked Zarr store.
 
-Reads the config sections ``dataset`` and ``ingest`` (all but ``ingest.jobs``, which does not change the output).
+Reads the config sections ``dataset`` and ``ingest`` (all but ``ingest.jobs``, which does not change the output), and
+for ``dataset.kind: mcap`` ``calibrate.fleet`` (a drive's vehicle picks its trusted extrinsic) and a fingerprint of
+``dataset.trusted``.
 Upstream: ``synth`` when ``dataset.root`` is null (the synthetic world of this config); otherwise the key includes a
 fingerprint of the source files (relative paths and sizes, :func:`pipeline.data.sources.fingerprint`). Output:
 ``<workdir>/ingest/<key>/store.zarr`` (schema in ``pipeline/data/store.py``). Resumable: an interrupted ingest
@@ -9,9 +11,10 @@ continues from the frames already written.
 
 from __future__ import annotations
 
+import hashlib
 from pathlib import Path
 
-from pipeline.config import Config, to_plain
+from pipeline.config import Config, keyed_plain, to_plain
 from pipeline.data.ingest import write_store
 from pipeline.data.sources import fingerprint, index_dataset
 from pipeline.workflow.runner import StageRun, StageSpec
@@ -20,6 +23,7 @@ from stages.synth import DATASET_DIR
 VERSION = 2  # 2: store schema 2 (source image bytes, decoded on read)
 STORE = "store.zarr"
 UNKEYED = ("jobs",)  # ingest settings that do not change the store
+DATASET_KEYED_WHEN_SET = {"trusted": None}  # added after stores existed: keyed only when given
 
 
 def source_root(upstream: dict[str, Path], config: Config) -> Path:
@@ -30,7 +34,7 @@ def source_root(upstream: dict[str, Path], config: Config) -> Path:
 def run(stage: StageRun) -> dict:
     config = stage.config
     skip = config.ingest.on_error == "skip"
-    index = index_dataset(source_root(stage.upstream, config), config.dataset, config.ingest)
+    index = index_dataset(source_root(stage.upstream, config), config.dataset, config.ingest, config.calibrate.fleet)
     for message in index.warnings:
         stage.warn(message)
     result = write_store(stage.out_dir / STORE, index, config.ingest.jobs, skip_errors=skip)
@@ -40,17 +44,31 @@ def run(stage: StageRun) -> dict:
     return {**result, "pairing": index.pairing, "split_source": index.split_source, "skipped": skipped}
 
 
+def _inputs(config: Config) -> dict:
+    """Fingerprints of the dataset root and, when given, of the trusted extrinsics (a file or a folder)."""
+    found = fingerprint(Path(config.dataset.root))
+    trusted = config.dataset.trusted
+    if trusted is not None:
+        path = Path(trusted)
+        found["trusted"] = fingerprint(path) if path.is_dir() else {"file": str(path.resolve()), "sha256": (
+            hashlib.sha256(path.read_bytes()).hexdigest() if path.is_file() else None)}
+    return found
+
+
 def specs(config: Config) -> list[StageSpec]:
     ingest = {k: v for k, v in to_plain(config.ingest).items() if k not in UNKEYED}
     root = config.dataset.root
+    key = {"dataset": keyed_plain(config.dataset, DATASET_KEYED_WHEN_SET), "ingest": ingest}
+    if config.dataset.kind == "mcap":  # a drive's vehicle id picks its trusted extrinsic
+        key["fleet"] = to_plain(config.calibrate.fleet)
     return [StageSpec(
         name="ingest",
         folder="ingest",
         version=VERSION,
-        config={"dataset": to_plain(config.dataset), "ingest": ingest},
+        config=key,
         run=run,
         upstream=("synth",) if root is None else (),
-        inputs=(lambda: fingerprint(Path(root))) if root is not None else None,
+        inputs=(lambda: _inputs(config)) if root is not None else None,
         resumable=True,
         description="dataset on disk -> chunked Zarr store",
     )]

@@ -130,8 +130,12 @@ class SynthConfig:
 
 @dataclass(frozen=True)
 class DatasetConfig:
-    kind: Literal["rellis3d", "kitti_odometry"] = _field("rellis3d", help="on-disk layout of the source dataset")
+    kind: Literal["rellis3d", "kitti_odometry", "mcap"] = _field("rellis3d",
+        help="on-disk layout of the source dataset: RELLIS-3D, KITTI odometry, or a folder of logged MCAP drives")
     root: str | None = _field(None, help="dataset root folder; null = the synthetic world of this config")
+    trusted: str | None = _field(None,
+        help="kind mcap: the drives' trusted extrinsic, one file for all or a folder of VEHICLE.yaml/.json files (an "
+             "--initial file or an accepted report.json); the vehicle id as calibrate.fleet reads it")
     lidar: Literal["vel", "os1"] = _field("vel",
         help="RELLIS-3D LiDAR: vel (Ultra Puck, 32 beams, the paper's) or os1 (64)")
     sequences: tuple[str, ...] = _field((), help="sequences to ingest; empty = all found")

@@ -31,6 +31,16 @@ class SequenceCalibration:
 
 
 @dataclass(frozen=True)
+class McapFrame:
+    """Where a frame of a logged drive is (``dataset.kind: mcap``): message ordinals within their topics."""
+
+    lidar_topic: str  # the drive's PointCloud2 topic
+    image_topic: str  # its camera topic
+    scan: int  # ordinal of the scan on lidar_topic
+    image: int  # ordinal of the paired image on image_topic
+
+
+@dataclass(frozen=True)
 class FrameRef:
     sequence: str  # name of its sequence
     image_path: Path  # absolute path of the camera image
@@ -40,6 +50,7 @@ class FrameRef:
     splits: tuple[str, ...]  # the splits it belongs to (KITTI's sequence 00 is in both val and test)
     organised_beams: int = 0  # >0: the scan is organised column-major with this many beams (ring = i % beams)
     beam_elevations_deg: tuple[float, ...] = ()  # else, if given: ring = the nearest beam elevation (0 = top)
+    mcap: McapFrame | None = None  # a logged drive's frame: image_path and scan_path are both the drive
 
 
 @dataclass

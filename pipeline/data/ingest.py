@@ -22,6 +22,7 @@ from pipeline import __version__
 from pipeline.core.progress import progress_bar
 from pipeline.data import store
 from pipeline.data.frames import SPLITS, DatasetIndex, FrameRef, read_scan
+from pipeline.data.mcap_drives import read_mcap_frame
 from pipeline.errors import CalibpipeError, InputError
 from pipeline.io.rellis_files import FormatError
 
@@ -59,8 +60,11 @@ def _read_frame(
 ) -> tuple[np.ndarray, tuple[int, int], np.ndarray, np.ndarray] | str:
     """Worker: one frame's image bytes (checked), its size, points and rings; or the error message."""
     try:
-        data, (width, height) = read_image_file(frame.image_path)
-        points, ring = read_scan(frame)
+        if frame.mcap is not None:
+            data, (width, height), points, ring = read_mcap_frame(frame)
+        else:
+            data, (width, height) = read_image_file(frame.image_path)
+            points, ring = read_scan(frame)
     except CalibpipeError as exc:
         return str(exc)
     if width > max_size[0] or height > max_size[1]:

@@ -119,7 +119,9 @@ def _official_splits(root: Path, lidar: str,
     return membership
 
 
-def _fallback_splits(sequences: list[str], pairs: dict[str, list[tuple[int, int]]], seed: int) -> tuple[dict, str]:
+def fallback_splits(sequences: list[str], pairs: dict[str, list[tuple[int, int]]], seed: int) -> tuple[dict, str]:
+    """Splits without lists: whole sequences by a seeded shuffle (70/15/15, at least one for val and test) when there
+    are 3 or more, else contiguous blocks of each; ``{(sequence, scan): split}`` and how it was split."""
     membership: dict[tuple[str, int], str] = {}
     if len(sequences) >= 3:
         order = list(np.random.default_rng(seed).permutation(sequences))
@@ -209,7 +211,7 @@ def index_rellis3d(
 
     membership = _official_splits(root, lidar, problem)
     if membership is None:
-        membership, index.split_source = _fallback_splits([s.name for s in index.sequences], pairs, split_seed)
+        membership, index.split_source = fallback_splits([s.name for s in index.sequences], pairs, split_seed)
         index.warnings.append(f"no pt_*.lst split lists under {root}; split {index.split_source}")
     unlisted = 0
     for calibration in index.sequences:

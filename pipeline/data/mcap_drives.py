@@ -1,0 +1,130 @@
+"""A fleet's own logged drives (``dataset.kind: mcap``) into a :class:`~pipeline.data.frames.DatasetIndex`.
+
+``dataset.root`` is a folder of ROS 2 MCAP drives (every ``*.mcap`` below it, sorted); each drive is one sequence,
+named by its path below the root. A drive's camera comes from its ``CameraInfo`` and its scan-image pairs are made as
+calibrate makes them (:func:`pipeline.calibrate.pairing.pair_nearest` on header stamps, ``dataset.pair_tolerance_ms``).
+Its extrinsic, the truth a model is trained towards, is *trusted*: ``dataset.trusted`` is either one file for every
+drive or a folder holding one file per vehicle, ``VEHICLE.yaml`` (``.yml``, ``.json``), the vehicle id read as the
+batch reads it (``calibrate.fleet``, :func:`pipeline.calibrate.fleet.vehicle_of`). A file is anything
+``calibrate --initial`` reads (a 4x4 ``T_cam_lidar``, its inverse, translation + quaternion), or a calibpipe
+``report.json`` whose result was accepted (``quality.accepted``; one that was not is refused). Drives are split
+train / val / test by a seeded shuffle of the drives (``ingest.split_seed``), so no drive is in two splits.
+
+Conventions: ``T_cam_lidar`` maps LiDAR points into the camera optical frame; scans are stored with intensity 0 (a
+drive's PointCloud2 intensities are not read) and ring -1; images as PNG of the decoded frame.
+"""
+
+from __future__ import annotations
+
+import json
+from functools import lru_cache
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from pipeline.calibrate.fleet import vehicle_of
+from pipeline.calibrate.pairing import pair_nearest
+from pipeline.calibrate.user_inputs import CalibrationInputError, read_initial_guess
+from pipeline.config import DatasetConfig, FleetConfig
+from pipeline.data.frames import DatasetIndex, FrameRef, McapFrame, SequenceCalibration
+from pipeline.data.rellis3d import fallback_splits
+from pipeline.errors import InputError
+from pipeline.io.mcap_reader import DriveError, DriveReader
+
+__all__ = ["index_mcap_drives", "read_mcap_frame", "trusted_extrinsic"]
+
+TRUSTED_SUFFIXES = (".yaml", ".yml", ".json")
+
+
+def trusted_extrinsic(trusted: Path, vehicle: str | None, drive: Path) -> np.ndarray:
+    """``T_cam_lidar`` for ``drive`` from ``dataset.trusted`` (a file, or a folder of ``VEHICLE.*`` files)."""
+    path = trusted
+    if trusted.is_dir():
+        found = [trusted / f"{vehicle}{suffix}" for suffix in TRUSTED_SUFFIXES if vehicle is not None]
+        path = next((p for p in found if p.is_file()), None)
+        if path is None:
+            raise InputError(f"dataset.trusted: {trusted} holds no {vehicle}.yaml, .yml or .json for {drive} "
+                             f"(vehicle {vehicle!r})")
+    try:
+        data = json.loads(path.read_text()) if path.suffix == ".json" else None
+    except (OSError, ValueError):
+        data = None
+    if isinstance(data, dict) and "quality" in data and not data["quality"].get("accepted"):
+        raise InputError(f"dataset.trusted: {path} is a report whose result was not accepted; trust an accepted one")
+    try:
+        return read_initial_guess(path)
+    except CalibrationInputError as exc:
+        raise InputError(f"dataset.trusted: {str(exc).replace('--initial ', '', 1)}") from None
+
+
+def _drive_frames(drive: Path, root: Path, dataset: DatasetConfig, T: np.ndarray,
+                  warnings: list[str]) -> tuple[SequenceCalibration, list[FrameRef]]:
+    name = str(drive.relative_to(root).with_suffix(""))
+    with DriveReader(drive) as reader:
+        lidar_topic, image_topic = reader.topic_for("cloud"), reader.topic_for("image")
+        info = reader.camera_info(reader.topic_for("camera_info"))
+        scans, images = reader.stamps(lidar_topic), reader.stamps(image_topic)
+        pairs = pair_nearest(np.array([s.stamp_ns for s in scans]), np.array([s.log_time_ns for s in scans]),
+                             np.array([s.stamp_ns for s in images]), np.array([s.log_time_ns for s in images]),
+                             int(dataset.pair_tolerance_ms * 1e6), warnings)
+    calibration = SequenceCalibration(name, info.K, info.D, (info.width, info.height), T)
+    frames = [FrameRef(name, drive, drive, int(images[j].stamp_ns), int(scans[i].stamp_ns), (),
+                       mcap=McapFrame(lidar_topic, image_topic, int(i), int(j)))
+              for i, j in zip(pairs.scans, pairs.images)]
+    if not frames:
+        warnings.append(f"{drive}: no scan-image pair within {dataset.pair_tolerance_ms:g} ms: left out")
+    return calibration, frames
+
+
+def index_mcap_drives(root: Path, dataset: DatasetConfig, fleet: FleetConfig, split_seed: int) -> DatasetIndex:
+    """Every drive below ``root`` with its trusted extrinsic, paired frames and split (see the module docstring)."""
+    if dataset.trusted is None:
+        raise InputError("dataset.trusted: dataset.kind mcap needs the trusted extrinsic of its drives (a file, or a "
+                         "folder of VEHICLE.yaml files)")
+    trusted = Path(dataset.trusted)
+    if not trusted.exists():
+        raise InputError(f"dataset.trusted: {trusted} does not exist")
+    drives = sorted(Path(root).rglob("*.mcap"))
+    if not drives:
+        raise InputError(f"dataset.root: {root} holds no .mcap drives")
+    warnings: list[str] = []
+    sequences, by_name = [], {}
+    for drive in drives:
+        try:
+            with DriveReader(drive) as reader:
+                lidar_topic = reader.topic_for("cloud")
+            T = trusted_extrinsic(trusted, vehicle_of(drive, lidar_topic, fleet), drive)
+            calibration, frames = _drive_frames(drive, Path(root), dataset, T, warnings)
+        except DriveError as exc:
+            raise InputError(str(exc)) from None
+        if frames:
+            sequences.append(calibration)
+            by_name[calibration.name] = frames
+    membership, split_source = fallback_splits(list(by_name), {n: [(0, k) for k in range(len(f))]
+                                                               for n, f in by_name.items()}, split_seed)
+    frames = [FrameRef(f.sequence, f.image_path, f.scan_path, f.image_stamp_ns, f.scan_stamp_ns,
+                       (membership[(name, k)],), mcap=f.mcap)
+              for name, drive_frames in by_name.items() for k, f in enumerate(drive_frames)]
+    return DatasetIndex("mcap", "drive", Path(root), sequences, frames, "timestamp",
+                        split_source.replace("sequence", "drive"), warnings=warnings)
+
+
+@lru_cache(maxsize=4)
+def _reader(path: str) -> DriveReader:
+    return DriveReader(path)  # kept open in an ingest worker: its frames come in drive order
+
+
+def read_mcap_frame(frame: FrameRef) -> tuple[np.ndarray, tuple[int, int], np.ndarray, np.ndarray]:
+    """``(the image as PNG bytes, (width, height), points (N, 4) float32 x y z 0, ring (N,) int16 of -1)`` of an
+    MCAP frame."""
+    reader, ref = _reader(str(frame.scan_path)), frame.mcap
+    cloud = next(reader.clouds(ref.lidar_topic, [ref.scan]))
+    image = next(reader.images(ref.image_topic, [ref.image]))
+    if image is None:
+        raise InputError(f"{frame.image_path}: image {ref.image} on {ref.image_topic} does not decode")
+    _, png = cv2.imencode(".png", image.bgr)
+    points = np.zeros((len(cloud.xyz), 4), dtype=np.float32)
+    points[:, :3] = cloud.xyz
+    height, width = image.bgr.shape[:2]
+    return png.reshape(-1), (width, height), points, np.full(len(points), -1, dtype=np.int16)
