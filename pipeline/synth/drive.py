@@ -40,7 +40,7 @@ import numpy as np
 from joblib import Parallel, delayed
 
 from pipeline.config import SynthConfig
-from pipeline.core.geometry import describe_transform, invert_transform, sample_perturbation
+from pipeline.core.geometry import describe_transform, invert_transform, matrix_to_euler_xyz, sample_perturbation
 from pipeline.io.mcap_writer import DriveWriter
 from pipeline.io.pointcloud2 import LAYOUTS
 from pipeline.synth.rig import Rig, T_base_os1, rellis_camera, sample_rig
@@ -91,8 +91,12 @@ def _pose(scene: Scene, rng: np.random.Generator, station: float) -> np.ndarray:
             @ T_base_os1(MOUNT_HEIGHT_M))
 
 
-def write_drive(drives_dir: Path, drive_index: int, synth: SynthConfig, jobs: int) -> dict:
-    """Render and record ``drives_dir/drive_NN.mcap`` and its ``.truth.json``; returns the truth."""
+def write_drive(drives_dir: Path, drive_index: int, synth: SynthConfig, jobs: int, rig: Rig | None = None,
+                initial: np.ndarray | None = None) -> dict:
+    """Render and record ``drives_dir/drive_NN.mcap`` and its ``.truth.json``; returns the truth. ``rig`` replaces the
+    drive's own mounting and ``initial`` (a ``T_cam_lidar``) the perturbed guess its ``/tf_static`` logs, e.g. for a
+    fleet whose vehicles keep one mounting and one logged extrinsic over many drives (the other draws stay the
+    same)."""
     drives_dir.mkdir(parents=True, exist_ok=True)
     rng = np.random.default_rng([synth.seed, 1, drive_index])
     sensor, lidar_frame, lidar_topic = LIDARS[synth.drive_lidar_layout]
@@ -101,11 +105,15 @@ def write_drive(drives_dir: Path, drive_index: int, synth: SynthConfig, jobs: in
     travel = SPEED_M_S * frames * SCAN_PERIOD_NS / 1e9 if spacing is None else spacing * frames
     period_ns = SCAN_PERIOD_NS if spacing is None else int(round(spacing / SPEED_M_S * 1e9))
     scene = generate_scene(rng, SceneParams(path_length_m=travel + 40.0, n_on_road=0.0))  # the vehicle drives the road
-    rig = sample_rig(rng)
+    sampled = sample_rig(rng)
+    rig = sampled if rig is None else rig
     T_os1_lidar = rig.T_os1_vel if sensor == "vel" else np.eye(4)
     T_cam_lidar = rig.T_cam_os1 @ T_os1_lidar
     H, params = sample_perturbation(rng, np.deg2rad(synth.drive_miscalibration_deg), synth.drive_miscalibration_m)
-    T_cam_lidar_initial = H @ T_cam_lidar
+    T_cam_lidar_initial = H @ T_cam_lidar if initial is None else np.asarray(initial, dtype=np.float64)
+    if initial is not None:  # the truth file's miscalibration is then the given guess's
+        H = T_cam_lidar_initial @ invert_transform(T_cam_lidar)
+        params = np.concatenate([H[:3, 3], matrix_to_euler_xyz(H[:3, :3])])
     T_base_lidar = T_base_os1(MOUNT_HEIGHT_M) @ T_os1_lidar
     T_base_camera_initial = T_base_lidar @ invert_transform(T_cam_lidar_initial)
 

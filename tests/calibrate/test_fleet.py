@@ -85,3 +85,32 @@ def test_the_vehicle_id_comes_from_the_folder_the_topic_or_the_metadata(tmp_path
     assert vehicle_of(drive, None, FleetConfig(vehicle_from="metadata")) == "VIN123"
     assert vehicle_of(drive, None, FleetConfig(vehicle_from="metadata", metadata_key="site")) == "yard"
     assert vehicle_of(_mcap(tmp_path / "bare.mcap", None), None, FleetConfig(vehicle_from="metadata")) is None
+
+
+def test_a_camera_that_turned_mid_fleet_is_flagged_after_the_turn_only(tmp_path: Path):
+    """Six real drives of one vehicle whose tf_static keeps the first mounting (within 0.5 deg); after the third, the
+    camera turns 2 deg about its optical axis. Calibrated with the refinement alone (no models)."""
+    from pipeline.calibrate.batch import calibrate_batch
+    from pipeline.calibrate.user_inputs import DriveOptions
+    from pipeline.core.geometry import sample_perturbation
+    from pipeline.synth.drive import write_drive
+    from pipeline.synth.rig import Rig, sample_rig
+    from tests.calibrate.drives import REFINING, SYNTH
+
+    before = sample_rig(np.random.default_rng(7))
+    turn = make_transform(euler_xyz_to_matrix(0.0, 0.0, np.radians(2.0)), np.zeros(3))
+    after = Rig(T_os1_cam=before.T_os1_cam @ np.linalg.inv(turn), T_os1_vel=before.T_os1_vel)
+    logged = before.T_cam_os1 @ before.T_os1_vel
+    rng = np.random.default_rng(3)
+    for i in range(6):
+        H, _ = sample_perturbation(rng, np.radians(0.5), 0.0)
+        write_drive(tmp_path / "truck", i, SYNTH, jobs=1, rig=before if i < 3 else after, initial=H @ logged)
+    summary = calibrate_batch(sorted((tmp_path / "truck").glob("*.mcap")), tmp_path / "out", [], REFINING,
+                              DriveOptions())
+    timeline = summary["fleet"]["vehicles"]["truck"]["timeline"]
+    assert all(r["accepted"] for r in timeline) and [Path(r["drive"]).stem for r in timeline] == [
+        f"drive_{i:02d}" for i in range(6)]
+    assert not any(r["drift"] for r in timeline[:3])  # the first mounting: the refinement's scatter is no drift
+    flagged = [r for r in timeline[3:] if r["drift"]]
+    assert len(flagged) == 1 and flagged[0]["drift_axes"] == ["yaw"]  # the turn, once (a drive that holds yaw skips)
+    assert flagged[0]["moved"]["rotation_deg"][2] > 1.0
