@@ -58,11 +58,12 @@ def trusted_extrinsic(trusted: Path, vehicle: str | None, drive: Path) -> np.nda
         raise InputError(f"dataset.trusted: {str(exc).replace('--initial ', '', 1)}") from None
 
 
-def _drive_frames(drive: Path, root: Path, dataset: DatasetConfig, T: np.ndarray,
+def _drive_frames(drive: Path, root: Path, dataset: DatasetConfig, trusted: Path, fleet: FleetConfig,
                   warnings: list[str]) -> tuple[SequenceCalibration, list[FrameRef]]:
     name = str(drive.relative_to(root).with_suffix(""))
     with DriveReader(drive) as reader:
         lidar_topic, image_topic = reader.topic_for("cloud"), reader.topic_for("image")
+        T = trusted_extrinsic(trusted, vehicle_of(drive, lidar_topic, fleet), drive)
         info = reader.camera_info(reader.topic_for("camera_info"))
         scans, images = reader.stamps(lidar_topic), reader.stamps(image_topic)
         pairs = pair_nearest(np.array([s.stamp_ns for s in scans]), np.array([s.log_time_ns for s in scans]),
@@ -92,10 +93,7 @@ def index_mcap_drives(root: Path, dataset: DatasetConfig, fleet: FleetConfig, sp
     sequences, by_name = [], {}
     for drive in drives:
         try:
-            with DriveReader(drive) as reader:
-                lidar_topic = reader.topic_for("cloud")
-            T = trusted_extrinsic(trusted, vehicle_of(drive, lidar_topic, fleet), drive)
-            calibration, frames = _drive_frames(drive, Path(root), dataset, T, warnings)
+            calibration, frames = _drive_frames(drive, Path(root), dataset, trusted, fleet, warnings)
         except DriveError as exc:
             raise InputError(str(exc)) from None
         if frames:
