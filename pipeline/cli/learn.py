@@ -67,7 +67,7 @@ def experiment_command(session: Session, name: str, seeds: int, equal_samples: b
     """Run one of the paper's result tables and write it beside the paper's figures.
 
     NAME is the table: channels (Table 2: 64 against 32 beams), interpolation (3), scl (4), chain (5: the chain,
-    MPSCL against LCCNet), subsample (6). The table goes to experiments/NAME.md, its numbers to NAME.json."""
+    MPSCL against LCCNet), subsample (6). The table goes to experiments/CONFIG/NAME.md, its numbers to NAME.json."""
     from pipeline.workflow.experiment_runs import run_experiment
     from stages import build_specs
 

@@ -8,6 +8,7 @@ experiment resumes where it stopped. A ``widest``-scope experiment (Table 3) tra
 from __future__ import annotations
 
 import datetime as dt
+import hashlib
 import json
 from collections.abc import Callable
 from dataclasses import replace
@@ -30,6 +31,15 @@ def _config(config_path: Path | None, overrides: tuple[str, ...], scope: str) ->
     return replace(config, stages=config.stages[:1]) if scope == "widest" else config
 
 
+def results_folder(workdir: Path, config_path: Path | None, overrides: tuple[str, ...]) -> Path:
+    """``<workdir>/experiments/<config>`` (``default`` without a config file; with ``--set`` overrides, ``+`` and 8 hex
+    digits of their digest), so two configs sharing a work directory keep their tables apart."""
+    label = Path(config_path).stem if config_path is not None else "default"
+    if overrides:
+        label += "+" + hashlib.sha256("\n".join(overrides).encode()).hexdigest()[:8]
+    return workdir / "experiments" / label
+
+
 def training_seconds(outputs: dict[str, Path]) -> float:
     """Seconds the train stages among ``outputs`` took when they were computed (from their manifests)."""
     total = 0.0
@@ -45,8 +55,8 @@ def run_experiment(name: str, config_path: Path | None, overrides: tuple[str, ..
                    dry_run: bool, build_specs: Callable[[Config], list[StageSpec]], seeds: int = 1,
                    announce: Callable[[str], None] = print) -> Path | None:
     """Run every variant of experiment ``name``, each with ``seeds`` seeds, through the cache under ``workdir`` and
-    write its table to ``<workdir>/experiments/NAME.md`` and its numbers to ``NAME.json`` (``NAME-equal-samples.*``
-    with ``equal_samples``); returns the table's path (``None`` for a dry run). ``build_specs`` gives a config's
+    write its table to ``NAME.md`` and its numbers to ``NAME.json`` (``NAME-equal-samples.*`` with ``equal_samples``)
+    in :func:`results_folder`; returns the table's path (``None`` for a dry run). ``build_specs`` gives a config's
     stages; ``announce`` is told each run before it starts."""
     if seeds < 1:
         raise ConfigError(f"--seeds: expected at least 1, got {seeds}")
@@ -74,11 +84,13 @@ def run_experiment(name: str, config_path: Path | None, overrides: tuple[str, ..
     if dry_run:
         return None
     first = _config(config_path, (*overrides, *variants[0].overrides), experiment.scope)
-    out = workdir / "experiments"
+    out = results_folder(workdir, config_path, overrides)
     out.mkdir(parents=True, exist_ok=True)
     stem = f"{name}-equal-samples" if equal_samples else name
     write_text_atomic(out / f"{stem}.md", render_experiment(experiment, first, variants, equal_samples))
-    write_json_atomic(out / f"{stem}.json", _record(name, first, variants, equal_samples, seeds))
+    write_json_atomic(out / f"{stem}.json", {"config": None if config_path is None else str(config_path),
+                                             "overrides": list(overrides),
+                                             **_record(name, first, variants, equal_samples, seeds)})
     return out / f"{stem}.md"
 
 

@@ -7,7 +7,7 @@ import pytest
 
 from pipeline.cli import main
 from pipeline.config import load_config, to_plain
-from pipeline.workflow.experiment_runs import run_experiment
+from pipeline.workflow.experiment_runs import results_folder, run_experiment
 from pipeline.workflow.experiment_tables import aggregate, differences
 from pipeline.workflow.experiments import EXPERIMENTS, equal_sample_overrides
 from pipeline.workflow.paper_figures import paper_table
@@ -113,8 +113,9 @@ def test_seeds_train_every_variant_and_the_table_puts_mean_and_spread_beside_the
     assert lines[0] == "chain: LCCNet, seed 0 (precompute.interpolation=none, scl.enabled=false)" and len(lines) == 6
     assert sorted((seed, scl) for name, seed, scl in log if name == "20cm_2deg") == [
         (0, False), (0, True), (1, False), (1, True), (2, False), (2, True)]  # every seed its own training
+    assert table == tmp_path / "experiments" / "tiny" / "chain.md"  # beside other configs' tables, never over them
     record = json.loads(table.with_suffix(".json").read_text())
-    assert record["seeds"] == [0, 1, 2] and record["table"] == 5
+    assert record["seeds"] == [0, 1, 2] and record["table"] == 5 and record["config"].endswith("tiny.yaml")
     section = "Chain from the 50cm_5deg perturbations, after 20cm_2deg"
     lccnet, mpscl = (row["figures"][section] for row in record["rows"])
     assert lccnet["x"] == {"mean": pytest.approx(3.0), "spread": pytest.approx(2.0)}  # 2 + seed 0, 1, 2
@@ -151,6 +152,13 @@ def test_the_scl_table_prints_the_paper_row_of_each_range(tmp_path):
     text = table.read_text()
     below = text.split("## 20cm_2deg, single stage")[1]
     assert "| paper: MPSCL | — | — | — | 1.75 | — | — | — | 0.18 |" in below and "3.17 | — | — | — | 0.25" not in below
+
+
+def test_overrides_get_their_own_results_folder(tmp_path):
+    a = results_folder(tmp_path, CONFIGS / "tiny.yaml", ("train.lr=0.002",))
+    assert a.parent == tmp_path / "experiments" and a.name.startswith("tiny+") and len(a.name) == len("tiny+") + 8
+    assert a != results_folder(tmp_path, CONFIGS / "tiny.yaml", ("train.lr=0.003",))
+    assert results_folder(tmp_path, None, ()) == tmp_path / "experiments" / "default"
 
 
 def test_seeds_must_be_positive(tmp_path, capsys):
