@@ -14,6 +14,7 @@ from __future__ import annotations
 import hashlib
 from pathlib import Path
 
+from pipeline.calibrate.fleet_dataset import index_mcap_drives
 from pipeline.config import Config, keyed_plain, to_plain
 from pipeline.data.ingest import write_store
 from pipeline.data.sources import fingerprint, index_dataset
@@ -34,7 +35,11 @@ def source_root(upstream: dict[str, Path], config: Config) -> Path:
 def run(stage: StageRun) -> dict:
     config = stage.config
     skip = config.ingest.on_error == "skip"
-    index = index_dataset(source_root(stage.upstream, config), config.dataset, config.ingest, config.calibrate.fleet)
+    root = source_root(stage.upstream, config)
+    if config.dataset.kind == "mcap":
+        index = index_mcap_drives(root, config.dataset, config.calibrate.fleet, config.ingest.split_seed)
+    else:
+        index = index_dataset(root, config.dataset, config.ingest)
     for message in index.warnings:
         stage.warn(message)
     result = write_store(stage.out_dir / STORE, index, config.ingest.jobs, skip_errors=skip)

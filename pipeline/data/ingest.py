@@ -22,7 +22,7 @@ from pipeline import __version__
 from pipeline.core.progress import progress_bar
 from pipeline.data import store
 from pipeline.data.frames import SPLITS, DatasetIndex, FrameRef, read_scan
-from pipeline.data.mcap_drives import read_mcap_frame
+from pipeline.data.mcap_frames import read_mcap_frame
 from pipeline.errors import CalibpipeError, InputError
 from pipeline.io.rellis_files import FormatError
 

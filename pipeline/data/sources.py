@@ -1,5 +1,5 @@
-"""The dataset a config names, on disk: its reader (RELLIS-3D, KITTI odometry or logged MCAP drives) and a fingerprint
-of its files.
+"""The dataset a config names, on disk: its reader (RELLIS-3D or KITTI odometry; logged MCAP drives are indexed by
+:mod:`pipeline.calibrate.fleet_dataset`) and a fingerprint of its files.
 
 The fingerprint (relative paths and sizes of every file under the root, digested) joins the ingest stage's cache key,
 so a changed dataset is ingested again while a moved or re-read one is not.
@@ -12,10 +12,9 @@ import json
 import os
 from pathlib import Path
 
-from pipeline.config import DatasetConfig, FleetConfig, IngestConfig
+from pipeline.config import DatasetConfig, IngestConfig
 from pipeline.data.frames import DatasetIndex
 from pipeline.data.kitti_odometry import index_kitti_odometry
-from pipeline.data.mcap_drives import index_mcap_drives
 from pipeline.data.rellis3d import index_rellis3d
 from pipeline.errors import InputError
 
@@ -38,11 +37,9 @@ def fingerprint(root: Path) -> dict:
     }
 
 
-def index_dataset(root: Path, dataset: DatasetConfig, ingest: IngestConfig, fleet: FleetConfig) -> DatasetIndex:
-    """The frames of the dataset at ``root`` as ``dataset.kind`` reads them (``fleet``: a drive's vehicle id, for
-    ``mcap``)."""
-    if dataset.kind == "mcap":
-        return index_mcap_drives(root, dataset, fleet, ingest.split_seed)
+def index_dataset(root: Path, dataset: DatasetConfig, ingest: IngestConfig) -> DatasetIndex:
+    """The frames of the dataset at ``root`` as ``dataset.kind`` reads them (``rellis3d``, ``kitti_odometry``; the
+    ingest stage indexes ``mcap`` with :mod:`pipeline.calibrate.fleet_dataset`)."""
     if dataset.kind == "kitti_odometry":
         return index_kitti_odometry(root, dataset.sequences)
     return index_rellis3d(root, dataset.lidar, dataset.distortion, dataset.sequences, dataset.pair_tolerance_ms,

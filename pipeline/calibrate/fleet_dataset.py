@@ -10,17 +10,16 @@ batch reads it (``calibrate.fleet``, :func:`pipeline.calibrate.fleet.vehicle_of`
 ``report.json`` whose result was accepted (``quality.accepted``; one that was not is refused). Drives are split
 train / val / test by a seeded shuffle of the drives (``ingest.split_seed``), so no drive is in two splits.
 
-Conventions: ``T_cam_lidar`` maps LiDAR points into the camera optical frame; scans are stored with intensity 0 (a
-drive's PointCloud2 intensities are not read) and ring -1; images as PNG of the decoded frame.
+Conventions: ``T_cam_lidar`` maps LiDAR points into the camera optical frame. Ingest reads each frame from its drive
+(:mod:`pipeline.data.mcap_frames`). This index lives in the calibrate layer because it reads vehicles and reports as a
+batch does; the data layer below it only reads frames.
 """
 
 from __future__ import annotations
 
 import json
-from functools import lru_cache
 from pathlib import Path
 
-import cv2
 import numpy as np
 
 from pipeline.calibrate.fleet import vehicle_of
@@ -32,7 +31,7 @@ from pipeline.data.rellis3d import fallback_splits
 from pipeline.errors import InputError
 from pipeline.io.mcap_reader import DriveError, DriveReader
 
-__all__ = ["index_mcap_drives", "read_mcap_frame", "trusted_extrinsic"]
+__all__ = ["index_mcap_drives", "trusted_extrinsic"]
 
 TRUSTED_SUFFIXES = (".yaml", ".yml", ".json")
 
@@ -106,23 +105,3 @@ def index_mcap_drives(root: Path, dataset: DatasetConfig, fleet: FleetConfig, sp
               for name, drive_frames in by_name.items() for k, f in enumerate(drive_frames)]
     return DatasetIndex("mcap", "drive", Path(root), sequences, frames, "timestamp",
                         split_source.replace("sequence", "drive"), warnings=warnings)
-
-
-@lru_cache(maxsize=4)
-def _reader(path: str) -> DriveReader:
-    return DriveReader(path)  # kept open in an ingest worker: its frames come in drive order
-
-
-def read_mcap_frame(frame: FrameRef) -> tuple[np.ndarray, tuple[int, int], np.ndarray, np.ndarray]:
-    """``(the image as PNG bytes, (width, height), points (N, 4) float32 x y z 0, ring (N,) int16 of -1)`` of an
-    MCAP frame."""
-    reader, ref = _reader(str(frame.scan_path)), frame.mcap
-    cloud = next(reader.clouds(ref.lidar_topic, [ref.scan]))
-    image = next(reader.images(ref.image_topic, [ref.image]))
-    if image is None:
-        raise InputError(f"{frame.image_path}: image {ref.image} on {ref.image_topic} does not decode")
-    _, png = cv2.imencode(".png", image.bgr)
-    points = np.zeros((len(cloud.xyz), 4), dtype=np.float32)
-    points[:, :3] = cloud.xyz
-    height, width = image.bgr.shape[:2]
-    return png.reshape(-1), (width, height), points, np.full(len(points), -1, dtype=np.int16)
