@@ -8,7 +8,7 @@ base: cpu-bench
 precompute:
   depth_encoding: near  # max-pooling keeps the nearest point of a window
 
-stages:  # about 13 minutes of training for the chain on one core of the 2-core machine (docs/results.md)
+stages:  # about 11 minutes of training for the chain on one core of the 2-core machine (docs/results.md)
   - {name: 100cm_10deg, max_translation_m: 1.0, max_rotation_deg: 10.0, epochs: 12}
   - {name: 50cm_5deg, max_translation_m: 0.5, max_rotation_deg: 5.0, epochs: 12}
   - {name: 20cm_2deg, max_translation_m: 0.2, max_rotation_deg: 2.0, epochs: 8}
