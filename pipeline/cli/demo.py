@@ -29,5 +29,6 @@ def demo(session: Session, force: bool, dry_run: bool) -> None:
         for report in sorted(reports.glob("*/report.json")):
             overlays = ", ".join(p.name for p in sorted(report.parent.glob("*.png")))
             click.echo(f"report: {report} (overlays beside it: {overlays})")
-        click.echo(f"summary: {reports / 'summary.json'}; errors against the synthetic truth: "
+        click.echo(f"summary: {reports / 'summary.json'} (the batch at a glance: {reports / 'summary.html'}); "
+                   "errors against the synthetic truth: "
                    f"{outputs['calibrate'] / 'truth.json'}")
