@@ -12,15 +12,20 @@ HEADER = ("| | x (cm) | y (cm) | z (cm) | mean (cm) | roll (°) | pitch (°) | y
           "|---|---|---|---|---|---|---|---|---|")
 
 
+COLUMNS = ("x", "y", "z", "mean_cm", "roll", "pitch", "yaw", "mean_deg")  # a row's columns, in the paper's order
+
+
+def column_values(s: dict) -> dict[str, float | None]:
+    """The row's columns (:data:`COLUMNS`) of one :func:`pipeline.learn.evaluation.summarise` dict."""
+    t, r = s["translation_cm"], s["rotation_deg"]
+    values = [t[a]["mean"] for a in AXES_T] + [s["mean_translation_cm"]]
+    values += [r[a]["mean"] for a in AXES_R] + [s["mean_rotation_deg"]]
+    return dict(zip(COLUMNS, values))
+
+
 def table_row(label: str, s: dict) -> str:
     """One row of the paper-shaped table from a :func:`pipeline.learn.evaluation.summarise` dict."""
-    t, r = s["translation_cm"], s["rotation_deg"]
-    cells = (
-        [t[a]["mean"] for a in AXES_T]
-        + [s["mean_translation_cm"]]
-        + [r[a]["mean"] for a in AXES_R]
-        + [s["mean_rotation_deg"]]
-    )
+    cells = column_values(s).values()
     return f"| {label} | " + " | ".join("—" if c is None else f"{c:.2f}" for c in cells) + " |"
 
 

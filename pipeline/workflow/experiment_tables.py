@@ -15,12 +15,11 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from pipeline.config import Config
-from pipeline.learn.evaluation import AXES_R, AXES_T
-from pipeline.learn.tables import HEADER
+from pipeline.learn.tables import COLUMNS, HEADER, column_values
 from pipeline.workflow.experiments import Experiment, Row
-from pipeline.workflow.paper_figures import COLUMNS, PaperRow, paper_table
+from pipeline.workflow.paper_figures import PaperRow, paper_table
 
-__all__ = ["Section", "Variant", "aggregate", "column_values", "comparisons", "differences", "render_experiment",
+__all__ = ["Section", "Variant", "aggregate", "comparisons", "differences", "render_experiment",
            "section_figures", "sections_of"]
 
 LIDARS = {"vel": "the 32-beam Velodyne", "os1": "the 64-beam Ouster"}
@@ -62,20 +61,13 @@ def _at(metrics: dict, path: tuple[str, ...]) -> dict:
     return metrics
 
 
-def column_values(summary: dict) -> dict[str, float | None]:
-    """The table's columns of one :func:`pipeline.learn.evaluation.summarise` dict."""
-    t, r = summary["translation_cm"], summary["rotation_deg"]
-    values = [t[a]["mean"] for a in AXES_T] + [summary["mean_translation_cm"]]
-    values += [r[a]["mean"] for a in AXES_R] + [summary["mean_rotation_deg"]]
-    return dict(zip(COLUMNS, values))
-
-
 def aggregate(summaries: list[dict]) -> dict[str, tuple[float, float] | None]:
     """Per column, ``(mean, spread)`` over the seeds' summaries (spread: largest minus smallest); ``None`` where a
     seed has no figure."""
+    rows = [column_values(s) for s in summaries]
     out: dict[str, tuple[float, float] | None] = {}
     for column in COLUMNS:
-        values = [column_values(s)[column] for s in summaries]
+        values = [row[column] for row in rows]
         out[column] = None if not values or None in values else (sum(values) / len(values), max(values) - min(values))
     return out
 

@@ -13,10 +13,11 @@ from pathlib import Path
 
 import yaml
 
-__all__ = ["COLUMNS", "PaperRow", "PaperTable", "paper_table"]
+from pipeline.learn.tables import COLUMNS
+
+__all__ = ["PaperRow", "PaperTable", "paper_table"]
 
 PAPER_TABLES = Path(__file__).with_name("paper_tables.yaml")
-COLUMNS = ("x", "y", "z", "mean_cm", "roll", "pitch", "yaw", "mean_deg")  # a table's columns, in the paper's order
 _ROW_KEYS = {"row", "range", "rate", *COLUMNS}
 
 
