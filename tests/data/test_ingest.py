@@ -38,7 +38,16 @@ def synthetic(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 
 def _copy_tree(source: Path, dest: Path) -> Path:
-    shutil.copytree(source, dest)
+    """A copy to break. The Ouster folders (three quarters of the tree's 220 MB) are hard links: the tests that copy
+    read the Velodyne, and only remove Ouster folders, never write into their files."""
+
+    def copy(src: str, dst: str) -> None:
+        if Path(src).parent.name.startswith("os1_"):
+            os.link(src, dst)
+        else:
+            shutil.copy2(src, dst)
+
+    shutil.copytree(source, dest, copy_function=copy)
     return dest
 
 
