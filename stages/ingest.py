@@ -1,8 +1,8 @@
 """Stage ``ingest``: a RELLIS-3D (or KITTI odometry) tree, or a folder of logged MCAP drives, -> the chunked Zarr store.
 
 Reads the config sections ``dataset`` and ``ingest`` (all but ``ingest.jobs``, which does not change the output), and
-for ``dataset.kind: mcap`` ``calibrate.fleet`` (a drive's vehicle picks its trusted extrinsic) and a fingerprint of
-``dataset.trusted``.
+for ``dataset.kind: mcap`` ``calibrate.fleet.vehicle_from`` (and ``metadata_key`` when it reads metadata: a drive's
+vehicle picks its trusted extrinsic) and a digest of the contents of ``dataset.trusted``.
 Upstream: ``synth`` when ``dataset.root`` is null (the synthetic world of this config); otherwise the key includes a
 fingerprint of the source files (relative paths and sizes, :func:`pipeline.data.sources.fingerprint`). Output:
 ``<workdir>/ingest/<key>/store.zarr`` (schema in ``pipeline/data/store.py``). Resumable: an interrupted ingest
@@ -24,7 +24,8 @@ from stages.synth import DATASET_DIR
 VERSION = 2  # 2: store schema 2 (source image bytes, decoded on read)
 STORE = "store.zarr"
 UNKEYED = ("jobs",)  # ingest settings that do not change the store
-DATASET_KEYED_WHEN_SET = {"trusted": None}  # added after stores existed: keyed only when given
+# added after stores existed: keyed only when given
+DATASET_KEYED_WHEN_SET = {"trusted": None, "lidar_topic": None, "image_topic": None, "camera_info_topic": None}
 
 
 def source_root(upstream: dict[str, Path], config: Config) -> Path:
@@ -49,14 +50,22 @@ def run(stage: StageRun) -> dict:
     return {**result, "pairing": index.pairing, "split_source": index.split_source, "skipped": skipped}
 
 
+def trusted_digest(path: Path) -> dict:
+    """A digest of the contents of ``dataset.trusted`` (a file, or every file below a folder, with its relative path):
+    an edited extrinsic is a new store."""
+    files = sorted(p for p in path.rglob("*") if p.is_file()) if path.is_dir() else [path] if path.is_file() else []
+    digest = hashlib.sha256()
+    for file in files:
+        digest.update(f"{file.relative_to(path) if path.is_dir() else file.name}\n".encode())
+        digest.update(file.read_bytes())
+    return {"path": str(path.resolve()), "files": len(files), "sha256": digest.hexdigest()}
+
+
 def _inputs(config: Config) -> dict:
-    """Fingerprints of the dataset root and, when given, of the trusted extrinsics (a file or a folder)."""
+    """Fingerprints of the dataset root and, when given, of the trusted extrinsics."""
     found = fingerprint(Path(config.dataset.root))
-    trusted = config.dataset.trusted
-    if trusted is not None:
-        path = Path(trusted)
-        found["trusted"] = fingerprint(path) if path.is_dir() else {"file": str(path.resolve()), "sha256": (
-            hashlib.sha256(path.read_bytes()).hexdigest() if path.is_file() else None)}
+    if config.dataset.trusted is not None:
+        found["trusted"] = trusted_digest(Path(config.dataset.trusted))
     return found
 
 
@@ -65,7 +74,9 @@ def specs(config: Config) -> list[StageSpec]:
     root = config.dataset.root
     key = {"dataset": keyed_plain(config.dataset, DATASET_KEYED_WHEN_SET), "ingest": ingest}
     if config.dataset.kind == "mcap":  # a drive's vehicle id picks its trusted extrinsic
-        key["fleet"] = to_plain(config.calibrate.fleet)
+        fleet = config.calibrate.fleet
+        key["fleet"] = {"vehicle_from": fleet.vehicle_from,
+                        **({"metadata_key": fleet.metadata_key} if fleet.vehicle_from == "metadata" else {})}
     return [StageSpec(
         name="ingest",
         folder="ingest",

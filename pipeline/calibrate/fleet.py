@@ -13,9 +13,9 @@ the drive's first message, ``drive.start_ns``); ``spread`` is the standard devia
 (``null`` with fewer than two). Drift: the accepted results since the last flag form a *segment*; a new result is
 compared with the mean of its segment and flagged (``drift``, with ``drift_axes``) when, on some axis, it is farther
 than ``calibrate.fleet.drift_sigmas`` times ``sqrt(own^2 + segment^2)``, where ``own`` is the drive's own uncertainty
-on that axis (the report's ``spread_*``; an axis it holds is not judged) and ``segment`` the standard deviation of the
-segment (0 with one result). A flagged result starts a new segment, so a vehicle whose mounting changed once is flagged
-once. Results that were not accepted are listed, never judged, and never join a segment.
+on that axis (the report's ``spread_*``; an axis it holds is not judged) and ``segment`` the sample standard deviation
+of the segment (as ``spread``; 0 with one result). A flagged result starts a new segment, so a vehicle whose mounting
+changed once is flagged once. Results that were not accepted are listed, never judged, and never join a segment.
 """
 
 from __future__ import annotations
@@ -77,7 +77,7 @@ def _vehicle(entries: list[dict], drift_sigmas: float) -> dict:
             row["offset"] = _axes(offset)
             if segment:
                 reference = np.mean(segment, axis=0)
-                spread = np.std(segment, axis=0) if len(segment) > 1 else np.zeros(6)
+                spread = np.std(segment, axis=0, ddof=1) if len(segment) > 1 else np.zeros(6)
                 moved = offset - reference
                 row["moved"] = _axes(moved)
                 for i, (axis, own) in enumerate(zip(AXES, _own_spread(e["uncertainty"]))):

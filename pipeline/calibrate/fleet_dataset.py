@@ -7,8 +7,11 @@ Its extrinsic, the truth a model is trained towards, is *trusted*: ``dataset.tru
 drive or a folder holding one file per vehicle, ``VEHICLE.yaml`` (``.yml``, ``.json``), the vehicle id read as the
 batch reads it (``calibrate.fleet``, :func:`pipeline.calibrate.fleet.vehicle_of`). A file is anything
 ``calibrate --initial`` reads (a 4x4 ``T_cam_lidar``, its inverse, translation + quaternion), or a calibpipe
-``report.json`` whose result was accepted (``quality.accepted``; one that was not is refused). Drives are split
-train / val / test by a seeded shuffle of the drives (``ingest.split_seed``), so no drive is in two splits.
+``report.json`` whose result was accepted (``quality.accepted``; one that was not is refused). A drive with several
+topics of a kind reads the one ``dataset.lidar_topic`` (``image_topic``, ``camera_info_topic``) names. Drives are
+split train / val / test by a seeded shuffle of the drives (``ingest.split_seed``), so no drive is in two splits when
+there are 3 or more; with fewer, each drive is cut into contiguous train, val and test blocks
+(:func:`pipeline.data.rellis3d.fallback_splits`).
 
 Conventions: ``T_cam_lidar`` maps LiDAR points into the camera optical frame. Ingest reads each frame from its drive
 (:mod:`pipeline.data.mcap_frames`). This index lives in the calibrate layer because it reads vehicles and reports as a
@@ -40,7 +43,7 @@ def trusted_extrinsic(trusted: Path, vehicle: str | None, drive: Path) -> np.nda
     """``T_cam_lidar`` for ``drive`` from ``dataset.trusted`` (a file, or a folder of ``VEHICLE.*`` files)."""
     path = trusted
     if trusted.is_dir():
-        found = [trusted / f"{vehicle}{suffix}" for suffix in TRUSTED_SUFFIXES if vehicle is not None]
+        found = [trusted / f"{vehicle}{suffix}" for suffix in TRUSTED_SUFFIXES]
         path = next((p for p in found if p.is_file()), None)
         if path is None:
             raise InputError(f"dataset.trusted: {trusted} holds no {vehicle}.yaml, .yml or .json for {drive} "
@@ -61,9 +64,15 @@ def _drive_frames(drive: Path, root: Path, dataset: DatasetConfig, trusted: Path
                   warnings: list[str]) -> tuple[SequenceCalibration, list[FrameRef]]:
     name = str(drive.relative_to(root).with_suffix(""))
     with DriveReader(drive) as reader:
-        lidar_topic, image_topic = reader.topic_for("cloud"), reader.topic_for("image")
-        T = trusted_extrinsic(trusted, vehicle_of(drive, lidar_topic, fleet), drive)
-        info = reader.camera_info(reader.topic_for("camera_info"))
+        lidar_topic = reader.topic_for("cloud", dataset.lidar_topic, option="dataset.lidar_topic")
+        image_topic = reader.topic_for("image", dataset.image_topic, option="dataset.image_topic")
+        vehicle = vehicle_of(drive, lidar_topic, fleet)
+        if vehicle is None and trusted.is_dir():
+            raise InputError(f"{drive}: no vehicle id (calibrate.fleet.vehicle_from: {fleet.vehicle_from}), so no "
+                             f"file of dataset.trusted {trusted} can be picked for it")
+        T = trusted_extrinsic(trusted, vehicle, drive)
+        info = reader.camera_info(reader.topic_for("camera_info", dataset.camera_info_topic,
+                                                   option="dataset.camera_info_topic"))
         scans, images = reader.stamps(lidar_topic), reader.stamps(image_topic)
         pairs = pair_nearest(np.array([s.stamp_ns for s in scans]), np.array([s.log_time_ns for s in scans]),
                              np.array([s.stamp_ns for s in images]), np.array([s.log_time_ns for s in images]),

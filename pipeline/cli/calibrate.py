@@ -101,8 +101,8 @@ def calibrate_command(session: Session, drives: tuple[str, ...], out: Path | Non
     settings = config.calibrate
     if scheduler is not None and backend not in (None, "dask", "ray"):
         raise click.UsageError(f"--scheduler is a dask or Ray cluster's address, but --backend is {backend}")
-    if scheduler is not None and backend is None:
-        backend = "dask"
+    if scheduler is not None and backend is None and settings.backend not in ("dask", "ray"):
+        backend = "dask"  # an address alone is a dask cluster's, unless the config already names Ray
     overrides = {k: v for k, v in (("jobs", jobs), ("backend", backend), ("scheduler", scheduler),
                                    ("start_stage", start_stage)) if v is not None}
     if overrides:

@@ -138,6 +138,10 @@ class DatasetConfig:
              "--initial file or an accepted report.json); the vehicle id as calibrate.fleet reads it")
     lidar: Literal["vel", "os1"] = _field("vel",
         help="RELLIS-3D LiDAR: vel (Ultra Puck, 32 beams, the paper's) or os1 (64)")
+    lidar_topic: str | None = _field(None,
+        help="kind mcap: the drives' PointCloud2 topic; null = the single one each drive has")
+    image_topic: str | None = _field(None, help="kind mcap: the camera image topic; null = the single one")
+    camera_info_topic: str | None = _field(None, help="kind mcap: the CameraInfo topic; null = the single one")
     sequences: tuple[str, ...] = _field((), help="sequences to ingest; empty = all found")
     distortion: tuple[float, float, float, float, float] = _field(RELLIS_DISTORTION,
         help="plumb_bob k1 k2 p1 p2 k3; RELLIS-3D does not ship it, this is its published value")

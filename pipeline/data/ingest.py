@@ -34,7 +34,8 @@ def index_digest(index: DatasetIndex) -> str:
     """Fingerprint of the frame list a store is written for (resuming into another list starts over)."""
     h = hashlib.sha256()
     for frame in index.frames:
-        h.update(f"{frame.sequence}|{frame.image_path}|{frame.scan_path}|{frame.splits}\n".encode())
+        where = "" if frame.mcap is None else f"|{frame.mcap}"  # frames inside a drive share its path
+        h.update(f"{frame.sequence}|{frame.image_path}|{frame.scan_path}|{frame.splits}{where}\n".encode())
     return h.hexdigest()
 
 

@@ -263,10 +263,10 @@ class DriveReader:
             )
         return info
 
-    def topic_for(self, kind: str, requested: str | None = None) -> str:
+    def topic_for(self, kind: str, requested: str | None = None, option: str | None = None) -> str:
         """The topic of ``kind`` to read: ``requested`` after checking it exists and is of that kind, else the
         single topic of that kind that has messages. Raises :class:`DriveError` listing the topics when there is
-        none or several."""
+        none or several (naming ``option`` as the way to choose one; calibrate's command-line option by default)."""
         if kind not in KINDS:
             raise ValueError(f"kind must be one of {list(KINDS)}, got {kind!r}")
         if requested is not None:
@@ -277,7 +277,7 @@ class DriveReader:
         label = _KIND_LABELS[kind]
         if not found:
             raise DriveError(f"{self.path}: no {label} topic with messages; topics: {self._topic_list()}")
-        option = _KIND_OPTIONS.get(kind, "an explicit topic")
+        option = option or _KIND_OPTIONS.get(kind, "an explicit topic")
         raise DriveError(f"{self.path}: {len(found)} {label} topics ({', '.join(found)}); choose one with {option}")
 
     # ------------------------------------------------------------------ messages
@@ -358,6 +358,14 @@ class DriveReader:
         return Stamp(index, item[2].log_time, stamp_ns, frame_id)
 
     # ------------------------------------------------------------------ public reads
+    def log_times(self, topic: str) -> list[int]:
+        """The log time of every message of ``topic``, in log-time order, read from the records without decoding
+        them; kept, so later reads by ordinal (:meth:`clouds`, :meth:`images`) go to the chunks that hold them."""
+        known = self._log_times.get(topic)
+        if known is None:
+            known = self._log_times[topic] = [message.log_time for _, _, message in self._messages(topic)]
+        return known
+
     def stamps(self, topic: str) -> list[Stamp]:
         """The index record of every message of a cloud, image or camera-info topic, in log-time order."""
         self._topic(topic, _STAMPED_KINDS)

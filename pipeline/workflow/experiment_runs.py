@@ -7,7 +7,6 @@ experiment resumes where it stopped. A ``widest``-scope experiment (Table 3) tra
 
 from __future__ import annotations
 
-import datetime as dt
 import hashlib
 import json
 from collections.abc import Callable
@@ -15,6 +14,7 @@ from dataclasses import replace
 from pathlib import Path
 
 from pipeline.config import Config, load_config
+from pipeline.config.files import preset_dir
 from pipeline.core.atomic_files import write_json_atomic, write_text_atomic
 from pipeline.errors import ConfigError
 from pipeline.workflow.cache import read_manifest
@@ -32,23 +32,25 @@ def _config(config_path: Path | None, overrides: tuple[str, ...], scope: str) ->
 
 
 def results_folder(workdir: Path, config_path: Path | None, overrides: tuple[str, ...]) -> Path:
-    """``<workdir>/experiments/<config>`` (``default`` without a config file; with ``--set`` overrides, ``+`` and 8 hex
-    digits of their digest), so two configs sharing a work directory keep their tables apart."""
-    label = Path(config_path).stem if config_path is not None else "default"
+    """``<workdir>/experiments/<config>`` (``default`` without a config file; a file that is not the built-in preset of
+    its name adds ``@`` and 8 hex digits of its resolved path's digest; ``--set`` overrides add ``+`` and 8 hex digits
+    of theirs), so two configs sharing a work directory keep their tables apart."""
+    label = "default"
+    if config_path is not None:
+        path = Path(config_path).resolve()
+        label = path.stem
+        presets = preset_dir()
+        if presets is None or path != (presets / path.name).resolve():
+            label += "@" + hashlib.sha256(str(path).encode()).hexdigest()[:8]
     if overrides:
         label += "+" + hashlib.sha256("\n".join(overrides).encode()).hexdigest()[:8]
     return workdir / "experiments" / label
 
 
 def training_seconds(outputs: dict[str, Path]) -> float:
-    """Seconds the train stages among ``outputs`` took when they were computed (from their manifests)."""
-    total = 0.0
-    for name, entry in outputs.items():
-        manifest = read_manifest(entry) if name.startswith("train.") else None
-        if manifest is not None:
-            total += (dt.datetime.fromisoformat(manifest["ended"])
-                      - dt.datetime.fromisoformat(manifest["started"])).total_seconds()
-    return total
+    """Seconds the train stages among ``outputs`` took when they were computed (their manifests' ``duration_s``)."""
+    manifests = [read_manifest(entry) for name, entry in outputs.items() if name.startswith("train.")]
+    return float(sum(m["duration_s"] for m in manifests if m is not None))
 
 
 def run_experiment(name: str, config_path: Path | None, overrides: tuple[str, ...], workdir: Path, equal_samples: bool,

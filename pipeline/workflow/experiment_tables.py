@@ -112,17 +112,17 @@ def _paper_rows(experiment: Experiment, section: Section) -> list[tuple[str, Pap
     return [(f"paper: {row.row} ({row.range[0]:g} cm / {row.range[1]:g}°)", row) for row in paper.rows]
 
 
-def dataset_line(config: Config, frames: int) -> str:
-    """Which data our rows are on, in words."""
+def dataset_line(config: Config, frames: str) -> str:
+    """Which data our rows are on, in words (``frames``: how many test frames, as :func:`test_frames` says it)."""
     lidar = LIDARS[config.dataset.lidar]
     size = f"network input {config.precompute.input_height}x{config.precompute.input_width}"
     if config.dataset.root is None:
         s = config.synth
         return (f"Ours: calibpipe's synthetic RELLIS-3D world ({s.sequences} sequences of {s.frames} frames at "
                 f"{s.width}x{s.height}, synth.seed {s.seed}), {lidar} unless the row says otherwise, {size}, "
-                f"{frames} test frames.")
+                f"{frames}.")
     return (f"Ours: {config.dataset.kind} at {config.dataset.root}, {lidar} unless the row says otherwise, {size}, "
-            f"{frames} test frames.")
+            f"{frames}.")
 
 
 def section_figures(variants: list[Variant], section: Section) -> dict[str, dict]:
@@ -137,20 +137,36 @@ def comparisons(experiment: Experiment, figures: dict[str, dict], seeds: int) ->
             for a, b in experiment.comparisons if a in figures and b in figures}
 
 
+def test_frames(variants: list[Variant]) -> str:
+    """``"90 test frames"``, and the rows scored on another number (a row of another LiDAR keeps other frames)."""
+    counts = [(v.label, v.metrics[0]["frames"]) for v in variants]
+    others = [f"{label}: {n}" for label, n in counts[1:] if n != counts[0][1]]
+    return f"{counts[0][1]} test frames" + (f" ({'; '.join(others)})" if others else "")
+
+
+def _baseline_lines(variants: list[Variant], section: Section) -> list[str]:
+    """The no-correction row, one per variant where the variants' test frames give different ones."""
+    cells = [(v.label, " | ".join(_cell(value, 1) for value in
+                                  (aggregate([_at(v.metrics[0], section.baseline)])[c] for c in COLUMNS)))
+             for v in variants]
+    if len({text for _, text in cells}) == 1:
+        return [f"| no correction | {cells[0][1]} |"]
+    return [f"| no correction ({label}) | {text} |" for label, text in cells]
+
+
 def render_experiment(experiment: Experiment, config: Config, variants: list[Variant], equal_samples: bool) -> str:
     """The Markdown table of ``experiment`` from its ``variants`` (in row order; ``config`` is the first row's)."""
     paper = paper_table(experiment.name)
     seeds = len(variants[0].seeds)
-    frames = variants[0].metrics[0]["frames"]
     spread = ("Figures: mean ± spread (largest minus smallest) over " if seeds > 1 else "One run each, ") + \
         f"train.seed {', '.join(map(str, variants[0].seeds))}"
     lines = [f"# Table {paper.table} of the paper: {paper.title} (`experiment {experiment.name}`)", "",
-             dataset_line(config, frames) + f" {spread}." + (" SCL at equal samples." if equal_samples else ""),
+             dataset_line(config, test_frames(variants)) + f" {spread}."
+             + (" SCL at equal samples." if equal_samples else ""),
              f"Paper: RELLIS-3D, {paper.setup}.", ""]
     for section in sections_of(experiment, config):
         lines += [f"## {section.title}", "", HEADER]
-        baseline = aggregate([_at(variants[0].metrics[0], section.baseline)])
-        lines.append("| no correction | " + " | ".join(_cell(baseline[c], 1) for c in COLUMNS) + " |")
+        lines += _baseline_lines(variants, section)
         figures = section_figures(variants, section)
         lines += [f"| {v.label} | " + " | ".join(_cell(figures[v.row.label][c], seeds) for c in COLUMNS) + " |"
                   for v in variants]

@@ -3,6 +3,7 @@ worker in another working directory, a scheduler that answers nothing."""
 
 from __future__ import annotations
 
+import importlib.util
 import json
 import os
 import shutil
@@ -18,6 +19,7 @@ import pytest
 from pipeline.calibrate.batch import calibrate_batch
 from pipeline.calibrate.executors import LOCAL_DASK_CONFIG, DriveTask, run_tasks
 from pipeline.calibrate.user_inputs import CalibrationError, DriveOptions
+from pipeline.cli import main
 from pipeline.synth.drive import write_drive
 from tests.calibrate.drives import REFINING, SETTINGS, SYNTH
 from tests.calibrate.faults import die_on_marked_drive, echo, working_directory
@@ -190,3 +192,14 @@ def test_the_cli_says_so_in_one_line(drives, tmp_path):
     assert len(lines) == 1 and lines[0].startswith(f"error: calibrate.scheduler {address}: no dask scheduler "
                                                    "answered within 4 s (")
     assert "Traceback" not in done.stderr and not (tmp_path / "out").exists()
+
+
+def test_a_scheduler_address_keeps_the_ray_backend_the_config_names(drives, tmp_path, capsys):
+    if importlib.util.find_spec("ray") is not None:
+        pytest.skip("ray is installed: joining a dead address would wait for Ray's own timeout")
+    with pytest.raises(SystemExit) as info:
+        main(["--set", "calibrate.backend=ray", "--workdir", str(tmp_path / "work"), "calibrate", str(drives[0]),
+              str(drives[1]), "--out-dir", str(tmp_path / "out"), "--no-chain", "--scheduler", "ray://127.0.0.1:9"])
+    errors = [line for line in capsys.readouterr().err.splitlines() if line.startswith("error:")]
+    assert info.value.code == 1  # not "no dask scheduler answered": the address is the Ray cluster's
+    assert errors == ["error: calibrate.backend ray: ray is not installed (pip install 'calibpipe[ray]')"]

@@ -60,6 +60,14 @@ def test_a_move_within_the_combined_uncertainty_is_not_drift_and_held_axes_are_n
     assert _section(moved, ["A", "A"])["vehicles"]["A"]["timeline"][1]["drift_axes"] == ["x"]
 
 
+def test_the_segment_scatter_is_the_sample_standard_deviation_as_the_spread_is():
+    # segment 0, 0.2 deg (mean 0.1, sample std 0.141) and an own spread of 0.1: sigma 0.173, a move of 0.47 is within
+    # 3 sigma (0.52); the population std (0.1) would give 0.424 and flag it
+    drives = [_drive(f"a{i}", i, yaw, own_deg=0.1) for i, yaw in enumerate((0.0, 0.2, 0.57))]
+    assert [r["drift"] for r in _section(drives, ["A"] * 3)["vehicles"]["A"]["timeline"]] == [False, False, False]
+    assert _section(drives, ["A"] * 3, sigmas=2.5)["vehicles"]["A"]["timeline"][2]["drift_axes"] == ["yaw"]
+
+
 def test_failed_drives_are_left_out_and_drives_without_a_vehicle_are_unassigned():
     rows = [{"drive": "x", "status": "failed", "error": "boom"}, _drive("y", 1, 0.0)[0]]
     fleet = fleet_section(rows, [None, _drive("y", 1, 0.0)[1]], [None, None], FleetConfig())

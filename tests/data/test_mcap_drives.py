@@ -14,13 +14,18 @@ import pytest
 import torch
 import yaml
 
+from pipeline.calibrate.fleet_dataset import index_mcap_drives
 from pipeline.cli import main
-from pipeline.config import find_config, load_config
+from pipeline.config import DatasetConfig, FleetConfig, find_config, load_config
 from pipeline.data import store
 from pipeline.data.inputs import INPUTS, NetworkInputs
+from pipeline.data.mcap_frames import KEEP_OPEN, _open_drives, read_mcap_frame
+from pipeline.io.mcap_reader import DriveReader
 from pipeline.learn.evaluation import evaluate_models
 from pipeline.learn.model_file import load_model
 from pipeline.synth.drive import write_drive
+from stages.ingest import specs as ingest_specs
+from stages.ingest import trusted_digest
 from tests.calibrate.drives import SYNTH as CALIBRATE_SYNTH
 
 DRIVES = 6
@@ -58,7 +63,8 @@ def test_ingest_pairs_each_drive_with_its_camera_and_trusted_extrinsic_and_split
     sequence = np.asarray(group["sequence"][:])
     assert np.bincount(sequence).tolist() == [SYNTH.drive_frames] * DRIVES  # every scan paired with its image
     split_of = {int(row): split for split in ("train", "val", "test") for row in group["splits"][split][:]}
-    assert len(split_of) == len(sequence)  # every frame in one split
+    assert len(split_of) == len(sequence)  # every frame in a split
+    assert sum(group["splits"][s].shape[0] for s in ("train", "val", "test")) == len(sequence)  # and in one only
     for drive in range(DRIVES):  # and a drive's frames all in the same one
         assert len({split_of[row] for row in np.flatnonzero(sequence == drive)}) == 1
     truth = json.loads((fleet / "drives" / "car_2" / "drive_02.truth.json").read_text())
@@ -82,6 +88,68 @@ def test_a_drive_without_a_trusted_extrinsic_is_a_one_line_error(fleet, tmp_path
     assert info.value.code == 1 and len(errors) == 1 and "Traceback" not in err
     assert errors[0].startswith(f"error: dataset.trusted: {tmp_path / 'trusted'} holds no car_1.yaml, .yml or .json")
     assert not list((tmp_path / "work" / "ingest").glob("*/manifest.json"))  # nothing that looks finished
+
+
+def test_ingest_reads_each_frame_from_where_it_lies_and_closes_the_drives_it_no_longer_needs(fleet, monkeypatch):
+    _open_drives.clear()
+    read = []
+    messages = DriveReader._messages
+
+    def counted(self, topic, **window):
+        for item in messages(self, topic, **window):
+            read.append(topic)
+            yield item
+
+    monkeypatch.setattr(DriveReader, "_messages", counted)
+    index = index_mcap_drives(fleet / "drives", DatasetConfig(kind="mcap", trusted=str(fleet / "trusted")),
+                              FleetConfig(), 0)
+    read.clear()
+    first = [f for f in index.frames if f.sequence == "car_0/drive_00"]
+    last_image, _, last_points, _ = read_mcap_frame(first[-1])
+    for frame in first:
+        read_mcap_frame(frame)
+    # the log times once per topic (2 x 12 records), then each frame's own message: not every message before it
+    assert len(read) <= 2 * len(first) + 2 * (len(first) + 1), len(read)
+    with DriveReader(first[-1].scan_path) as fresh:  # the same frame as a reader reading from the drive's start
+        cloud = next(fresh.clouds(first[-1].mcap.lidar_topic, [first[-1].mcap.scan]))
+    np.testing.assert_array_equal(last_points[:, :3], cloud.xyz)
+    readers = [_open_drives[str(first[0].scan_path)]]
+    for frame in {f.sequence: f for f in index.frames}.values():
+        read_mcap_frame(frame)
+    assert len(_open_drives) == KEEP_OPEN and readers[0]._file.closed  # the least recent drive was closed
+    _open_drives.clear()
+
+
+def test_the_trusted_files_contents_key_the_store_and_the_drift_setting_does_not(fleet, tmp_path):
+    trusted = tmp_path / "trusted"
+    trusted.mkdir()
+    (trusted / "car_0.yaml").write_text("T_cam_lidar: [[1, 0, 0, 0.05], [0, 1, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1]]\n")
+    before = trusted_digest(trusted)
+    (trusted / "car_0.yaml").write_text("T_cam_lidar: [[1, 0, 0, 0.06], [0, 1, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1]]\n")
+    assert trusted_digest(trusted)["sha256"] != before["sha256"]  # the same size, another extrinsic
+
+    def key(*overrides: str) -> dict:
+        config = load_config(find_config("tiny"), ("dataset.kind=mcap", f"dataset.root={fleet / 'drives'}",
+                                                   f"dataset.trusted={trusted}", *overrides))
+        return ingest_specs(config)[0].config
+
+    assert key("calibrate.fleet.drift_sigmas=5") == key() != key("calibrate.fleet.vehicle_from=topic")
+    assert key("calibrate.fleet.metadata_key=car") == key()  # read only when vehicle_from is metadata
+    assert "lidar_topic" not in key()["dataset"] and key("dataset.lidar_topic=/points")["dataset"]["lidar_topic"]
+
+
+def test_a_drive_without_a_vehicle_id_or_a_camera_topic_it_lacks_is_a_one_line_error(fleet, tmp_path, capsys):
+    def error(*overrides: str) -> str:
+        with pytest.raises(SystemExit):
+            main([*NETWORK, "--workdir", str(tmp_path), *_drives_options(fleet),
+                  *[a for o in overrides for a in ("--set", o)], "ingest"])
+        return [line for line in capsys.readouterr().err.splitlines() if line.startswith("error:")][0]
+
+    drive = fleet / "drives" / "car_0" / "drive_00.mcap"
+    assert error("calibrate.fleet.vehicle_from=topic") == (
+        f"error: {drive}: no vehicle id (calibrate.fleet.vehicle_from: topic), so no file of dataset.trusted "
+        f"{fleet / 'trusted'} can be picked for it")
+    assert error("dataset.image_topic=/nope").startswith(f"error: {drive}: no topic '/nope' (expected a ")
 
 
 @pytest.mark.slow

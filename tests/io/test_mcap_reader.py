@@ -169,6 +169,8 @@ def test_topic_for(ros2):
             reader.topic_for("image")
         with pytest.raises(DriveError, match="choose one with --lidar-topic"):
             reader.topic_for("cloud")
+        with pytest.raises(DriveError, match=r"choose one with dataset\.image_topic$"):  # ingest names its key
+            reader.topic_for("image", option="dataset.image_topic")
         with pytest.raises(DriveError, match="no topic '/nope'"):
             reader.stamps("/nope")
         with pytest.raises(ValueError, match="kind must be one of"):

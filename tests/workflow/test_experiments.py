@@ -1,13 +1,14 @@
 """``calibpipe experiment``: the paper's tables as variants, over seeds, beside the paper's figures."""
 
 import json
+import time
 from pathlib import Path
 
 import pytest
 
 from pipeline.cli import main
 from pipeline.config import load_config, to_plain
-from pipeline.workflow.experiment_runs import results_folder, run_experiment
+from pipeline.workflow.experiment_runs import results_folder, run_experiment, training_seconds
 from pipeline.workflow.experiment_tables import aggregate, differences
 from pipeline.workflow.experiments import EXPERIMENTS, equal_sample_overrides
 from pipeline.workflow.paper_figures import paper_table
@@ -84,26 +85,29 @@ def test_aggregate_gives_mean_and_spread_and_a_difference_must_exceed_the_larger
 
 def _toy_specs(config, log):
     """train (one per range) and evaluate stages whose figures are made from the config: a seed adds 1 cm to every
-    translation figure, SCL divides them by 4, each range's model scores its translation limit in cm / 10."""
+    translation figure, SCL divides them by 4, each range's model scores its translation limit in cm / 10; the Ouster
+    keeps 6 test frames, whose no-correction error is 1 cm larger."""
     def train(name):
         def run(stage):
             log.append((name, config.train.seed, config.scl.enabled))
+            time.sleep(0.05)  # a training takes time: the record gives it to 0.1 s
         return run
 
     def evaluate(stage):
         scale = (0.25 if config.scl.enabled else 1.0)
         model = {s.name: _summary((s.max_translation_m * 10 + config.train.seed) * scale, 0.1) for s in config.stages}
-        metrics = {"frames": 7,
-                   "single": {n: {"baseline": _summary(50.0, 5.0), "model": m} for n, m in model.items()},
-                   "chain": {"baseline": _summary(50.0, 5.0), f"after_{config.stages[-1].name}": model[
-                       config.stages[-1].name]}}
+        ouster = config.dataset.lidar == "os1"
+        baseline = _summary(51.0 if ouster else 50.0, 5.0)
+        metrics = {"frames": 6 if ouster else 7,
+                   "single": {n: {"baseline": baseline, "model": m} for n, m in model.items()},
+                   "chain": {"baseline": baseline, f"after_{config.stages[-1].name}": model[config.stages[-1].name]}}
         (stage.out_dir / "metrics.json").write_text(json.dumps(metrics))
 
     trains = [StageSpec(f"train.{s.name}", "train", 1, {"stage": to_plain(s), "train": to_plain(config.train),
                                                          "scl": to_plain(config.scl)}, train(s.name))
               for s in config.stages]
-    return trains + [StageSpec("evaluate", "evaluate", 1, {"stages": [to_plain(s) for s in config.stages]}, evaluate,
-                               tuple(t.name for t in trains))]
+    evaluate_key = {"stages": [to_plain(s) for s in config.stages], "lidar": config.dataset.lidar}
+    return trains + [StageSpec("evaluate", "evaluate", 1, evaluate_key, evaluate, tuple(t.name for t in trains))]
 
 
 def test_seeds_train_every_variant_and_the_table_puts_mean_and_spread_beside_the_paper(tmp_path):
@@ -122,7 +126,7 @@ def test_seeds_train_every_variant_and_the_table_puts_mean_and_spread_beside_the
     assert mpscl["x"] == {"mean": pytest.approx(0.75), "spread": pytest.approx(0.5)}
     assert record["differences"][section]["MPSCL against LCCNet"]["x"] == "lower"  # 2.25 apart, spreads 2.0, 0.5
     assert record["differences"][section]["MPSCL against LCCNet"]["roll"] == "within the spread"  # both 0.1
-    assert all(isinstance(run["training_s"], float) for run in record["rows"][0]["runs"])
+    assert all(run["training_s"] > 0 for run in record["rows"][0]["runs"])  # the toy training sleeps
     text = table.read_text()
     assert "| LCCNet | 3.00 ± 2.00 | 3.00 ± 2.00 | 3.00 ± 2.00 | 3.00 ± 2.00 | 0.10 ± 0.00 |" in text
     assert "| paper: MPSCL | 0.23 | 0.45 | 0.30 | 0.33 | 0.14 | 0.13 | 0.17 | 0.15 |" in text
@@ -146,6 +150,17 @@ def test_the_interpolation_table_trains_the_widest_range_alone_beside_the_paper_
     assert "One seed: no spread, so no difference is called" in text
 
 
+def test_rows_on_other_test_frames_get_their_own_no_correction_row(tmp_path):
+    channels = run_experiment("channels", CONFIGS / "tiny.yaml", (), tmp_path, False, False,
+                              lambda c: _toy_specs(c, []), announce=lambda line: None).read_text()
+    assert "6 test frames (32 (Velodyne): 7)." in channels
+    assert "| no correction (64 (Ouster)) | 51.00 |" in channels
+    assert "| no correction (32 (Velodyne)) | 50.00 |" in channels
+    chain = run_experiment("chain", CONFIGS / "tiny.yaml", (), tmp_path, False, False,
+                           lambda c: _toy_specs(c, []), announce=lambda line: None).read_text()
+    assert "7 test frames." in chain and chain.count("| no correction |") == chain.count("## ")  # one per section
+
+
 def test_the_scl_table_prints_the_paper_row_of_each_range(tmp_path):
     table = run_experiment("scl", CONFIGS / "tiny.yaml", (), tmp_path, False, False, lambda c: _toy_specs(c, []),
                            announce=lambda line: None)
@@ -159,6 +174,20 @@ def test_overrides_get_their_own_results_folder(tmp_path):
     assert a.parent == tmp_path / "experiments" and a.name.startswith("tiny+") and len(a.name) == len("tiny+") + 8
     assert a != results_folder(tmp_path, CONFIGS / "tiny.yaml", ("train.lr=0.003",))
     assert results_folder(tmp_path, None, ()) == tmp_path / "experiments" / "default"
+    for folder in ("a", "b"):  # a file of a preset's name is not the preset, nor the other file
+        (tmp_path / folder).mkdir()
+        (tmp_path / folder / "tiny.yaml").write_text("base: tiny\n")
+    mine = [results_folder(tmp_path, tmp_path / f / "tiny.yaml", ()).name for f in ("a", "b")]
+    assert all(m.startswith("tiny@") and len(m) == len("tiny@") + 8 for m in mine) and mine[0] != mine[1]
+
+
+def test_training_seconds_are_the_train_manifests_durations(tmp_path):
+    outputs = {}
+    for name, seconds in (("train.a", 1.5), ("train.b", 2.25), ("evaluate", 9.0)):
+        (tmp_path / name).mkdir()
+        (tmp_path / name / "manifest.json").write_text(json.dumps({"duration_s": seconds}))
+        outputs[name] = tmp_path / name
+    assert training_seconds(outputs) == 3.75
 
 
 def test_seeds_must_be_positive(tmp_path, capsys):
