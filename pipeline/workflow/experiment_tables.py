@@ -113,7 +113,7 @@ def _paper_rows(experiment: Experiment, section: Section) -> list[tuple[str, Pap
 
 
 def dataset_line(config: Config, frames: str) -> str:
-    """Which data our rows are on, in words (``frames``: how many test frames, as :func:`test_frames` says it)."""
+    """Which data our rows are on, in words (``frames``: how many test frames, as :func:`frames_text` says it)."""
     lidar = LIDARS[config.dataset.lidar]
     size = f"network input {config.precompute.input_height}x{config.precompute.input_width}"
     if config.dataset.root is None:
@@ -137,7 +137,7 @@ def comparisons(experiment: Experiment, figures: dict[str, dict], seeds: int) ->
             for a, b in experiment.comparisons if a in figures and b in figures}
 
 
-def test_frames(variants: list[Variant]) -> str:
+def frames_text(variants: list[Variant]) -> str:
     """``"90 test frames"``, and the rows scored on another number (a row of another LiDAR keeps other frames)."""
     counts = [(v.label, v.metrics[0]["frames"]) for v in variants]
     others = [f"{label}: {n}" for label, n in counts[1:] if n != counts[0][1]]
@@ -161,7 +161,7 @@ def render_experiment(experiment: Experiment, config: Config, variants: list[Var
     spread = ("Figures: mean ± spread (largest minus smallest) over " if seeds > 1 else "One run each, ") + \
         f"train.seed {', '.join(map(str, variants[0].seeds))}"
     lines = [f"# Table {paper.table} of the paper: {paper.title} (`experiment {experiment.name}`)", "",
-             dataset_line(config, test_frames(variants)) + f" {spread}."
+             dataset_line(config, frames_text(variants)) + f" {spread}."
              + (" SCL at equal samples." if equal_samples else ""),
              f"Paper: RELLIS-3D, {paper.setup}.", ""]
     for section in sections_of(experiment, config):
