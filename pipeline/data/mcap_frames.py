@@ -35,7 +35,8 @@ def read_mcap_frame(frame: FrameRef) -> tuple[np.ndarray, tuple[int, int], np.nd
     """``(the image as PNG bytes, (width, height), points (N, 4) float32 x y z 0, ring (N,) int16 of -1)`` of an
     MCAP frame."""
     reader, ref = _reader(str(frame.scan_path)), frame.mcap
-    reader.log_times(ref.lidar_topic), reader.log_times(ref.image_topic)  # once per drive: then each read is local
+    for topic in (ref.lidar_topic, ref.image_topic):
+        reader.log_times(topic)  # read once per drive: then each frame is read from the chunks that hold it
     cloud = next(reader.clouds(ref.lidar_topic, [ref.scan]))
     image = next(reader.images(ref.image_topic, [ref.image]))
     if image is None:

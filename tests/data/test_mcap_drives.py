@@ -105,7 +105,7 @@ def test_ingest_reads_each_frame_from_where_it_lies_and_closes_the_drives_it_no_
                               FleetConfig(), 0)
     read.clear()
     first = [f for f in index.frames if f.sequence == "car_0/drive_00"]
-    last_image, _, last_points, _ = read_mcap_frame(first[-1])
+    _, _, last_points, _ = read_mcap_frame(first[-1])  # a frame late in the drive first, then all in order
     for frame in first:
         read_mcap_frame(frame)
     # the log times once per topic (2 x 12 records), then each frame's own message: not every message before it
@@ -113,10 +113,12 @@ def test_ingest_reads_each_frame_from_where_it_lies_and_closes_the_drives_it_no_
     with DriveReader(first[-1].scan_path) as fresh:  # the same frame as a reader reading from the drive's start
         cloud = next(fresh.clouds(first[-1].mcap.lidar_topic, [first[-1].mcap.scan]))
     np.testing.assert_array_equal(last_points[:, :3], cloud.xyz)
-    readers = [_open_drives[str(first[0].scan_path)]]
+    oldest = _open_drives[str(first[0].scan_path)]
     for frame in {f.sequence: f for f in index.frames}.values():
         read_mcap_frame(frame)
-    assert len(_open_drives) == KEEP_OPEN and readers[0]._file.closed  # the least recent drive was closed
+    assert len(_open_drives) == KEEP_OPEN and oldest._file.closed  # the least recent drive was closed
+    for reader in _open_drives.values():
+        reader.close()
     _open_drives.clear()
 
 
