@@ -15,7 +15,6 @@ it once: the second waits, then finds the hit. Locks are released by the kernel 
 from __future__ import annotations
 
 import contextlib
-import fcntl
 import json
 import os
 import shutil
@@ -24,6 +23,7 @@ from pathlib import Path
 from typing import Any
 
 from pipeline.core.atomic_files import write_json_atomic
+from pipeline.core.file_lock import exclusive_lock
 
 MANIFEST = "manifest.json"
 KEY_DIGITS = 16
@@ -60,20 +60,10 @@ class StageCache:
 
     @contextlib.contextmanager
     def lock(self, folder: str, key: str, on_wait: Any = None) -> Iterator[None]:
-        """Hold the entry's lock; ``on_wait()`` is called once if another process holds it."""
-        path = self.workdir / folder / f"{key[:KEY_DIGITS]}.lock"
-        path.parent.mkdir(parents=True, exist_ok=True)
-        with open(path, "a+") as handle:
-            try:
-                fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
-            except BlockingIOError:
-                if on_wait is not None:
-                    on_wait()
-                fcntl.flock(handle, fcntl.LOCK_EX)
-            try:
-                yield
-            finally:
-                fcntl.flock(handle, fcntl.LOCK_UN)
+        """Hold the entry's lock (:func:`~pipeline.core.file_lock.exclusive_lock`); ``on_wait()`` is called once if
+        another process holds it."""
+        with exclusive_lock(self.workdir / folder / f"{key[:KEY_DIGITS]}.lock", on_wait):
+            yield
 
     def prepare_partial(self, folder: str, key: str, resume: bool) -> Path:
         """The ``.partial`` folder to compute into (call with the lock held); emptied unless ``resume``."""
