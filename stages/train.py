@@ -3,18 +3,18 @@
 Each range is its own cache entry (``<workdir>/train/<key>/``) keyed by that range, ``model``, ``scl``, ``train``
 (except ``train.threads``; with SCL off, ``scl`` is only ``enabled`` and ``train.scl_batch_size`` is left out, since
 neither changes what is trained) and its upstream keys: ``precompute`` (and so everything before it), ``ingest`` (the
-native cameras), and, with ``train.init_from_previous``, the previous (wider) range, whose weights it starts from. With
-``train.init_weights`` the first range starts from that ``model.pt`` instead of fresh weights (fine-tuning, or a
-curriculum across configs); the file's SHA-256 joins that range's key, and a file whose weights do not fit the
-configured network is refused before anything runs. Each phase of ``train.pretrain`` is a stage ``train.<name>`` that
-trains a network on offsets alone (no rotation; some axes only with ``translation_axes``), from the phase before, and
-the first range starts from the last phase; no phase is part of the chain (docs/results.md: without rotation the
-sideways offset learns, with the height left out the forward one, and with ``model.decoder_context: lidar`` the first
-range keeps them).
-Outputs: ``model.pt`` (weights, range, key, architecture, network input), ``metrics.jsonl`` (one line per epoch),
-``curves.png`` (the losses and the per-axis validation errors per epoch), with ``train.tensorboard`` the same scalars
-in ``tensorboard/``, and ``checkpoint.pt`` (written atomically every epoch; an interrupted training
-resumes from it, also when the range was initialised from another).
+native cameras), and, with ``train.init_from_previous``, the previous (wider) range, whose weights it starts from.
+With ``train.init_weights`` the first range starts from that ``model.pt`` instead of fresh weights (fine-tuning, or a
+curriculum across configs); the file's SHA-256 joins that range's key (read as bytes: ``calibpipe status`` never loads
+a model), and a file whose weights do not fit the configured network is refused before that range trains. Each phase
+of ``train.pretrain`` is a stage ``train.<name>`` that trains a network on offsets alone (no rotation; some axes only
+with ``translation_axes``), from the phase before, and the first range starts from the last phase; no phase is part of
+the chain (docs/results.md: without rotation the sideways offset learns, with the height left out the forward one, and
+with ``model.decoder_context: lidar`` the first range keeps them). Outputs: ``model.pt`` (weights, range, key,
+architecture, network input), ``metrics.jsonl`` (one line per epoch), ``curves.png`` (the losses and the per-axis
+validation errors per epoch), with ``train.tensorboard`` the same scalars in ``tensorboard/``, and ``checkpoint.pt``
+(written atomically every epoch; an interrupted training resumes from it, also when the range was initialised from
+another).
 """
 
 from __future__ import annotations
@@ -25,7 +25,7 @@ from pathlib import Path
 from pipeline.config import Config, StageRange, keyed_plain, pretraining_ranges
 from pipeline.core.device import device_for
 from pipeline.data.inputs import INPUTS
-from pipeline.learn.model_file import MODEL_FILE, check_fits
+from pipeline.learn.model_file import MODEL_FILE, check_fits, model_file_digest
 from pipeline.learn.training import train_stage
 from pipeline.workflow.runner import StageRun, StageSpec
 from stages.ingest import STORE
@@ -67,6 +67,8 @@ def _runner(stage_range: StageRange, previous: str | None, first: bool):
             init = stage.upstream[previous] / MODEL_FILE
         else:
             init = Path(config.train.init_weights) if first and config.train.init_weights else None
+            if init is not None:
+                check_fits(init, config)
         return train_stage(stage.out_dir, stage.upstream["precompute"] / INPUTS, stage.upstream["ingest"] / STORE,
                            stage_range, config, init, stage.key, device_for(config.train.device, "train.device"),
                            log=lambda message: log.info("%s: %s", stage.name, message))
@@ -91,7 +93,7 @@ def specs(config: Config) -> list[StageSpec]:
             config={"stage": keyed_plain(stage, STAGE_KEYED_WHEN_SET), "model": model, "scl": scl, "train": train},
             run=_runner(stage, previous, first),
             upstream=("ingest", "precompute") + ((previous,) if previous else ()),
-            inputs=(lambda: check_fits(Path(config.train.init_weights), config))
+            inputs=(lambda: model_file_digest(Path(config.train.init_weights)))
             if first and config.train.init_weights else None,
             resumable=True,
             distributed=True,

@@ -9,14 +9,21 @@ value}, "baseline": {axis: value}}``, axes x, y, z in cm and roll, pitch, yaw in
 correction of the same perturbations). :func:`load_model` rebuilds the network from the file alone (``calibpipe
 calibrate --models DIR``); :func:`check_fits` refuses a file whose weights do not fit a config's network. Files are
 written atomically.
+
+Every torch file calibpipe reads (model files, training checkpoints, ``train.init_weights``, the model bytes a batch
+worker receives) goes through :func:`read_torch_file`, which loads with ``weights_only=True``: tensors, plain Python
+containers and numbers only, never an arbitrary pickled object (which could run code when loaded). So everything
+written into these files is plain Python or tensors, never numpy scalars.
 """
 
 from __future__ import annotations
 
 import hashlib
 import io
+import pickle
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import torch
@@ -55,15 +62,41 @@ class TrainedModel:
                          for axis in AXES])
 
 
+def read_torch_file(path: Path | str, data: bytes | None = None, what: str = "model file") -> Any:
+    """The contents of a ``torch.save`` file (or of its bytes ``data``, ``path`` then only names it), loaded with
+    ``weights_only=True`` on the CPU; :class:`ModelFileError` in one line naming the file when it is missing, is not a
+    torch file, or holds anything beyond tensors and plain Python values (refused unread: unpickling such an object
+    can run code). ``what`` names the kind of file in the messages."""
+    try:
+        return torch.load(io.BytesIO(data) if data is not None else path, map_location="cpu", weights_only=True)
+    except FileNotFoundError:
+        raise ModelFileError(f"{path}: no such {what}") from None
+    except pickle.UnpicklingError as exc:
+        if "unsupported global" in str(exc).lower():  # torch's words for a pickled object it did not build
+            raise ModelFileError(f"{path}: refused: it holds Python objects beyond tensors and plain values, which "
+                                 f"could run code when loaded (a calibpipe {what} holds none)") from None
+        raise ModelFileError(f"{path}: not a calibpipe {what} (UnpicklingError)") from None
+    except Exception as exc:  # torch raises several types for a file that is not a torch file
+        raise ModelFileError(f"{path}: not a calibpipe {what} ({type(exc).__name__})") from None
+
+
+def model_file_digest(path: Path) -> dict:
+    """The key material of a model file a config starts from (``train.init_weights``): its resolved path and SHA-256,
+    read as bytes (nothing is unpickled, so ``calibpipe status`` never loads a model)."""
+    path = Path(path)
+    try:
+        data = path.read_bytes()
+    except FileNotFoundError:
+        raise ModelFileError(f"{path}: no such model file") from None
+    except OSError as exc:
+        raise ModelFileError(f"{path}: cannot read the model file ({exc.strerror})") from None
+    return {"init_weights": str(path.resolve()), "sha256": hashlib.sha256(data).hexdigest()}
+
+
 def load_model(path: Path | str, device: torch.device, data: bytes | None = None) -> TrainedModel:
     """A trained network from ``model.pt`` (or from its bytes ``data``, ``path`` then only names it);
     :class:`ModelFileError` naming the file and what is missing."""
-    try:
-        state = torch.load(io.BytesIO(data) if data is not None else path, map_location="cpu", weights_only=False)
-    except FileNotFoundError:
-        raise ModelFileError(f"{path}: no such model file") from None
-    except Exception as exc:  # torch raises several types for a file that is not a checkpoint
-        raise ModelFileError(f"{path}: not a calibpipe model file ({type(exc).__name__})") from None
+    state = read_torch_file(path, data)
     missing = [k for k in ("model", "stage", "max_translation_m", "max_rotation_deg", "architecture", "input",
                            "validation")
                if not isinstance(state, dict) or k not in state]
@@ -110,9 +143,9 @@ def model_contents(model: LCCNet, stage: StageRange, stage_key: str, config: Con
                       "max_depth_m": p.max_depth_m, "depth_encoding": p.depth_encoding}}
 
 
-def check_fits(path: Path, config: Config) -> dict:
-    """The key material of a model file a config starts from (``train.init_weights``): its path and SHA-256, after
-    checking that its weights fit the network ``config`` builds (:class:`ModelFileError` naming the file otherwise)."""
+def check_fits(path: Path, config: Config) -> None:
+    """Refuse a model file a config starts from (``train.init_weights``) whose weights do not fit the network
+    ``config`` builds (:class:`ModelFileError` naming the file and the first tensor that differs)."""
     path = Path(path)
     trained = load_model(path, torch.device("cpu"))
     expected = LCCNet.from_config(config, load_rgb_weights=False).state_dict()
@@ -122,10 +155,22 @@ def check_fits(path: Path, config: Config) -> dict:
             got = tuple(found[name].shape) if name in found else "missing"
             raise ModelFileError(f"train.init_weights: {path} does not fit this config's network ({name}: {got} in "
                                  f"the file, {tuple(tensor.shape)} here; check model.* and precompute.input_*)")
-    return {"init_weights": str(path.resolve()), "sha256": hashlib.sha256(path.read_bytes()).hexdigest()}
 
 
 def save_torch_atomic(obj: dict, path: Path) -> None:
-    """``torch.save`` through a temporary sibling (a model file or a checkpoint that exists is complete)."""
+    """``torch.save`` through a temporary sibling (a model file or a checkpoint that exists is complete), numpy values
+    written as plain Python ones (:func:`plain_values`) so that :func:`read_torch_file` can read the file back."""
     with replacing(path) as tmp:
-        torch.save(obj, tmp)
+        torch.save(plain_values(obj), tmp)
+
+
+def plain_values(value: Any) -> Any:
+    """``value`` with every numpy scalar and array inside dicts, lists and tuples turned into Python numbers and lists
+    (which ``weights_only`` loading accepts); tensors and everything else unchanged."""
+    if isinstance(value, dict):
+        return {k: plain_values(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return type(value)(plain_values(v) for v in value)
+    if isinstance(value, (np.generic, np.ndarray)):
+        return value.tolist()
+    return value

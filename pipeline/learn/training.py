@@ -62,7 +62,7 @@ from pipeline.learn.composition import (
 from pipeline.learn.evaluation import AXES_R, AXES_T, corrections, residual_errors
 from pipeline.learn.losses import scl, total_loss
 from pipeline.learn.model.lccnet import LCCNet
-from pipeline.learn.model_file import MODEL_FILE, model_contents, save_torch_atomic
+from pipeline.learn.model_file import MODEL_FILE, model_contents, read_torch_file, save_torch_atomic
 from pipeline.learn.plots import plot_curves
 from pipeline.learn.projection import ProjectionHeads
 from pipeline.learn.scalar_log import log_epoch, open_scalar_log
@@ -401,7 +401,7 @@ def train_stage(out_dir: Path, inputs_path: Path, store_path: Path, stage: Stage
     history: list[dict] = []
     checkpoint_path = out_dir / CHECKPOINT
     if checkpoint_path.is_file():
-        state = torch.load(checkpoint_path, weights_only=False, map_location=device)
+        state = read_torch_file(checkpoint_path, what="training checkpoint")
         model.load_state_dict(state["model"])
         if step_network.projection is not None:
             step_network.projection.load_state_dict(state["projection"])
@@ -412,7 +412,7 @@ def train_stage(out_dir: Path, inputs_path: Path, store_path: Path, stage: Stage
         start_epoch = state["epoch"] + 1
         log(f"resuming at epoch {start_epoch + 1} of {stage.epochs} from {checkpoint_path}")
     elif init_weights is not None:
-        model.load_state_dict(torch.load(init_weights, weights_only=False, map_location=device)["model"])
+        model.load_state_dict(read_torch_file(init_weights)["model"])
         log(f"initialised from {init_weights}")
     network: torch.nn.Module = step_network
     if ctx.enabled:

@@ -22,7 +22,7 @@ def test_the_offsets_pretraining_network_is_never_chained(models: Path, tmp_path
     without rotation); the chain skips them."""
     folder = tmp_path / "train"
     shutil.copytree(models, folder)
-    state = torch.load(folder / "20cm_2deg" / "model.pt", weights_only=False)
+    state = torch.load(folder / "20cm_2deg" / "model.pt", weights_only=True)
     (folder / "pretrain").mkdir()
     torch.save({**state, "stage": "pretrain_xz", "max_translation_m": 1.5, "max_rotation_deg": 0.0},
                folder / "pretrain" / "model.pt")
@@ -42,7 +42,7 @@ def test_the_chain_can_start_at_a_narrower_range(models: Path) -> None:
 
 
 def test_a_model_file_without_validation_figures_is_refused(models, tmp_path):
-    state = torch.load(next(models.rglob("model.pt")), weights_only=False)
+    state = torch.load(next(models.rglob("model.pt")), weights_only=True)
     del state["validation"]
     torch.save(state, tmp_path / "old.pt")
     with pytest.raises(InputError, match=r"old\.pt: not a calibpipe model file of this version \(missing validation"):
@@ -55,7 +55,7 @@ def test_the_chain_renders_depth_with_the_encoding_of_its_model_files(models: Pa
     """The depth the widest network is given is rendered with the encoding in the model files' input record; a file
     written before the record had one (None) was trained on linear depth."""
     for path in sorted(models.rglob("model.pt")):
-        state = torch.load(path, weights_only=False)
+        state = torch.load(path, weights_only=True)
         state["input"] = {k: v for k, v in state["input"].items() if k != "depth_encoding"}
         if recorded is not None:
             state["input"]["depth_encoding"] = recorded

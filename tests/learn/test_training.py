@@ -121,7 +121,9 @@ def test_killed_training_resumes_from_its_last_checkpoint(tmp_path: Path) -> Non
     assert [r["lr"] for r in lines] == [3e-4, 3e-4, 1.5e-4, 1.5e-4]  # the range's own schedule, kept across the resume
     assert all(r["val_mean_rotation_deg"] > 0 and r["val_x_cm"] > 0 for r in lines)  # scored on the fixed val set
     assert (entry / "model.pt").is_file() and (entry / "manifest.json").is_file()
-    validation = torch.load(entry / "model.pt", weights_only=False)["validation"]  # what calibrate's axis mask reads
+    validation = torch.load(entry / "model.pt", weights_only=True)["validation"]  # what calibrate's axis mask reads
+    checkpoint = torch.load(entry / "checkpoint.pt", weights_only=True)  # every file training writes reads back so
+    assert checkpoint["epoch"] == 3 and [r["epoch"] for r in checkpoint["history"]] == [1, 2, 3, 4]
     assert validation["error"] == {"x": lines[-1]["val_x_cm"], "y": lines[-1]["val_y_cm"], "z": lines[-1]["val_z_cm"],
                                    "roll": lines[-1]["val_roll_deg"], "pitch": lines[-1]["val_pitch_deg"],
                                    "yaw": lines[-1]["val_yaw_deg"]}
@@ -170,7 +172,7 @@ def test_killed_training_resumes_from_its_last_checkpoint(tmp_path: Path) -> Non
 def test_init_weights_must_fit_the_configured_network(tmp_path: Path) -> None:
     from pipeline.config import config_from_dict
     from pipeline.learn.model.lccnet import LCCNet
-    from pipeline.learn.model_file import ModelFileError, check_fits, model_contents
+    from pipeline.learn.model_file import ModelFileError, check_fits, model_contents, model_file_digest
 
     def write(config, name: str) -> Path:
         torch.manual_seed(0)
@@ -181,12 +183,11 @@ def test_init_weights_must_fit_the_configured_network(tmp_path: Path) -> None:
     small = {"precompute": {"input_height": 32, "input_width": 48}, "model": {"width_multiplier": 0.25}}
     config = config_from_dict(small)
     path = write(config, "fits.pt")
-    first = check_fits(path, config_from_dict({**small, "train": {"init_weights": str(path)}}))
+    check_fits(path, config_from_dict({**small, "train": {"init_weights": str(path)}}))  # fits: no error
+    first = model_file_digest(path)
     assert first["init_weights"] == str(path.resolve()) and len(first["sha256"]) == 64
-    torch.save({**torch.load(path, weights_only=False), "stage": "other"}, path)  # same weights, new file content
-    assert (
-        check_fits(path, config_from_dict({**small, "train": {"init_weights": str(path)}}))["sha256"] != first["sha256"]
-    )
+    torch.save({**torch.load(path, weights_only=True), "stage": "other"}, path)  # same weights, new file content
+    assert model_file_digest(path)["sha256"] != first["sha256"]
     wide = write(config_from_dict({**small, "model": {"width_multiplier": 0.5}}), "wide.pt")
     with pytest.raises(
         ModelFileError,
@@ -263,7 +264,7 @@ def test_offsets_pretraining_initialises_the_first_range_and_stays_out_of_the_ch
     assert set(entries) == {"train.p_xz", "train.p_xyz", "train.s1"}
     assert f"initialised from work/train/{entries['train.p_xz'].name}/model.pt" in out
     assert f"initialised from work/train/{entries['train.p_xyz'].name}/model.pt" in out
-    state = torch.load(entries["train.p_xz"] / "model.pt", weights_only=False)
+    state = torch.load(entries["train.p_xz"] / "model.pt", weights_only=True)
     assert state["max_rotation_deg"] == 0.0 and state["max_translation_m"] == 1.5
     assert state["validation"]["baseline"]["y"] == 0.0 < state["validation"]["baseline"]["x"]  # x and z only
     # SCL (on in the tiny config): a phase without rotations has no rotation classes to contrast, a range has both
