@@ -47,7 +47,8 @@ def run(stage: StageRun) -> dict:
     skipped = index.skipped + result["skipped"]
     for message in skipped:
         stage.warn(f"skipped: {message}")
-    return {**result, "pairing": index.pairing, "split_source": index.split_source, "skipped": skipped}
+    trusted = {"trusted": index.trusted} if index.trusted else {}  # mcap: the file each vehicle's truth came from
+    return {**result, "pairing": index.pairing, "split_source": index.split_source, "skipped": skipped, **trusted}
 
 
 def trusted_digest(path: Path) -> dict:

@@ -65,6 +65,7 @@ class DatasetIndex:
     max_image_size: tuple[int, int] | None = None  # (width, height) bound of all images if they vary in a sequence
     warnings: list[str] = field(default_factory=list)  # said to the user and recorded in the manifest
     skipped: list[str] = field(default_factory=list)  # inputs skipped under ingest.on_error: skip, with why
+    trusted: list[dict] = field(default_factory=list)  # mcap: each trusted file read (vehicle, file, sha256, drives)
 
 
 def read_image(path: Path) -> np.ndarray:

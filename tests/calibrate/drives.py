@@ -41,8 +41,10 @@ def chain_of(models: Path) -> ModelChain:
     return ModelChain([load_model(p, CPU) for p in sorted(models.rglob("model.pt"))], SETTINGS.min_axis_gain)
 
 
-def rewrite_drive(src: Path, dst: Path, drop: tuple[str, ...] = (), edit=None) -> Path:
-    """Copy a drive message by message (same schemas, channels and times), dropping topics or editing payloads."""
+def rewrite_drive(src: Path, dst: Path, drop: tuple[str, ...] = (), edit=None,
+                  metadata: dict[str, str] | None = None) -> Path:
+    """Copy a drive message by message (same schemas, channels and times), dropping topics or editing payloads;
+    ``metadata`` adds a metadata record ``fleet`` with those entries."""
     with open(src, "rb") as f_in, open(dst, "wb") as f_out:
         reader = make_reader(f_in)
         writer = Writer(f_out)
@@ -58,6 +60,8 @@ def rewrite_drive(src: Path, dst: Path, drop: tuple[str, ...] = (), edit=None) -
                                                                schemas[schema.id], channel.metadata)
             data = edit(channel.topic, message.data) if edit else message.data
             writer.add_message(channels[channel.id], message.log_time, data, message.publish_time, message.sequence)
+        if metadata is not None:
+            writer.add_metadata("fleet", metadata)
         writer.finish()
     return dst
 
@@ -65,7 +69,7 @@ def rewrite_drive(src: Path, dst: Path, drop: tuple[str, ...] = (), edit=None) -
 def rewrite_validation(models: Path, out: Path, validation: dict) -> Path:
     """Copies of the model files under ``models`` into ``out`` with other validation figures."""
     for path in sorted(models.rglob("model.pt")):
-        state = torch.load(path, weights_only=False)
+        state = torch.load(path, weights_only=True)
         state["validation"] = validation
         target = out / path.relative_to(models)
         target.parent.mkdir(parents=True, exist_ok=True)
