@@ -31,6 +31,7 @@ folder, and a batch never holds every drive's images at once.
 from __future__ import annotations
 
 import logging
+import re
 import tempfile
 import traceback
 from collections.abc import Callable, Sequence
@@ -44,7 +45,7 @@ import torch
 from pipeline.calibrate.user_inputs import CalibrationError, DriveOptions
 from pipeline.config import CalibrateConfig
 from pipeline.core.atomic_files import write_bytes_atomic
-from pipeline.errors import CalibpipeError
+from pipeline.errors import CalibpipeError, ConfigError
 
 __all__ = ["BACKENDS", "DriveTask", "ModelBytes", "SCHEDULER_TIMEOUT_S", "run_drive_task", "run_tasks",
            "write_outputs"]
@@ -54,6 +55,10 @@ SCHEDULER_TIMEOUT_S = 4.0  # a dask scheduler that does not answer within this i
 # The local dask cluster's scheduler: a task survives one worker death (rescheduled once), and a worker holds one task
 # at a time, so that a drive queued behind a dying one on the same worker is never counted among its victims.
 LOCAL_DASK_CONFIG = {"distributed.scheduler.allowed-failures": 1, "distributed.scheduler.worker-saturation": 1.0}
+
+# tcp://HOST:PORT or HOST:PORT (a name, an IPv4 address or a bracketed IPv6 one); other schemes are refused by name
+_DASK_ADDRESS = re.compile(r"^(?:(?P<scheme>[a-z][a-z0-9+.-]*)://)?(?P<host>\[[0-9A-Fa-f:.]+\]|[^\s:/\[\]]+):"
+                           r"(?P<port>[0-9]{1,6})$")
 
 log = logging.getLogger("calibpipe")
 
@@ -195,8 +200,25 @@ def _dask_client(scheduler: str | None, jobs: int):
     return Client(scheduler, timeout=SCHEDULER_TIMEOUT_S), None
 
 
+def check_dask_address(address: str) -> None:
+    """Refuse, as a :class:`ConfigError` in one line, a ``calibrate.scheduler`` that is not ``tcp://HOST:PORT`` (or
+    ``HOST:PORT``, which dask reads as tcp): another transport (``ucx``, ``tls``, ``ws``, ``inproc``: calibrate passes
+    none of the settings they need) or a malformed address."""
+    match = _DASK_ADDRESS.match(address)
+    if match is None:
+        raise ConfigError(f"calibrate.scheduler {address}: not a dask scheduler address (expected tcp://HOST:PORT, "
+                          "e.g. tcp://10.0.0.5:8786)")
+    scheme = match["scheme"]
+    if scheme not in (None, "tcp"):
+        raise ConfigError(f"calibrate.scheduler {address}: the {scheme}:// transport is not supported by calibrate "
+                          "(use tcp://HOST:PORT)")
+    if not 1 <= int(match["port"]) <= 65535:
+        raise ConfigError(f"calibrate.scheduler {address}: port {int(match['port'])} is out of range (1 to 65535)")
+
+
 def _probe_scheduler(address: str) -> None:
-    """Ask the scheduler who it is, within :data:`SCHEDULER_TIMEOUT_S`; a one-line error otherwise. (``Client``'s own
+    """Ask the scheduler who it is, within :data:`SCHEDULER_TIMEOUT_S`; a one-line error otherwise, which says
+    whether nothing answered in time or something answered that does not speak dask's protocol. (``Client``'s own
     timeout does not cover a port that accepts and never answers: it waits forever.)"""
     import asyncio
 
@@ -206,11 +228,15 @@ def _probe_scheduler(address: str) -> None:
         async with rpc(address) as scheduler:
             return await scheduler.identity()
 
+    check_dask_address(address)
     try:
         answer = asyncio.run(asyncio.wait_for(identity(), SCHEDULER_TIMEOUT_S))
-    except (OSError, TimeoutError, ValueError) as exc:
+    except (OSError, TimeoutError) as exc:
         raise CalibrationError(f"calibrate.scheduler {address}: no dask scheduler answered within "
                                f"{SCHEDULER_TIMEOUT_S:g} s ({_first_line(exc)})") from None
+    except Exception as exc:  # dask's framing read another server's bytes (an SSH banner) as a message length
+        raise CalibrationError(f"calibrate.scheduler {address}: something answered that does not speak dask's "
+                               f"protocol; is this the scheduler's port? ({type(exc).__name__})") from None
     if not isinstance(answer, dict) or answer.get("type") != "Scheduler":
         raise CalibrationError(f"calibrate.scheduler {address}: answered, but is not a dask scheduler "
                                f"({answer.get('type') if isinstance(answer, dict) else type(answer).__name__})")

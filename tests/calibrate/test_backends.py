@@ -10,6 +10,7 @@ import shutil
 import socket
 import subprocess
 import sys
+import threading
 import time
 from dataclasses import replace
 from pathlib import Path
@@ -203,3 +204,63 @@ def test_a_scheduler_address_keeps_the_ray_backend_the_config_names(drives, tmp_
     errors = [line for line in capsys.readouterr().err.splitlines() if line.startswith("error:")]
     assert info.value.code == 1  # not "no dask scheduler answered": the address is the Ray cluster's
     assert errors == ["error: calibrate.backend ray: ray is not installed (pip install 'calibpipe[ray]')"]
+
+
+def _banner_port() -> tuple[socket.socket, threading.Thread]:
+    """A TCP port whose server greets every connection with an SSH banner (bytes that are not dask's protocol)."""
+    listener = socket.socket()
+    listener.bind(("127.0.0.1", 0))
+    listener.listen(8)
+
+    def serve() -> None:
+        while True:
+            try:
+                connection, _ = listener.accept()
+            except OSError:  # closed: the test is over
+                return
+            connection.sendall(b"SSH-2.0-OpenSSH_9.6p1 Ubuntu-3ubuntu13\r\n" + b"\xff" * 64)
+            connection.close()
+
+    thread = threading.Thread(target=serve, daemon=True)
+    thread.start()
+    return listener, thread
+
+
+def test_a_server_that_is_not_dask_is_named_as_such(drives, tmp_path):
+    listener, _ = _banner_port()
+    with listener:
+        address = f"tcp://127.0.0.1:{listener.getsockname()[1]}"
+        with pytest.raises(CalibrationError, match=rf"^calibrate.scheduler {address}: something answered that does not "
+                                                   r"speak dask's protocol; is this the scheduler's port\? \(\w+\)$"):
+            calibrate_batch(drives[:1], tmp_path / "out", [], replace(REFINING, backend="dask", scheduler=address),
+                            DriveOptions())
+    assert not (tmp_path / "out").exists()
+
+
+def test_a_port_with_nothing_listening_ends_within_the_timeout(drives, tmp_path):
+    with socket.socket() as probe:
+        probe.bind(("127.0.0.1", 0))
+        address = f"tcp://127.0.0.1:{probe.getsockname()[1]}"  # bound, not listening: connections are refused
+        started = time.monotonic()
+        with pytest.raises(CalibrationError, match=rf"^calibrate.scheduler {address}: no dask scheduler answered "
+                                                   r"within 4 s"):
+            calibrate_batch(drives[:1], tmp_path / "out", [], replace(REFINING, backend="dask", scheduler=address),
+                            DriveOptions())
+        assert time.monotonic() - started < 30
+
+
+@pytest.mark.parametrize("address,says", [
+    ("ucx://127.0.0.1:8786", "the ucx:// transport is not supported by calibrate (use tcp://HOST:PORT)"),
+    ("tls://127.0.0.1:8786", "the tls:// transport is not supported by calibrate (use tcp://HOST:PORT)"),
+    ("tcp://127.0.0.1:notaport", "not a dask scheduler address (expected tcp://HOST:PORT, e.g. tcp://10.0.0.5:8786)"),
+    ("tcp//127.0.0.1:8786", "not a dask scheduler address (expected tcp://HOST:PORT, e.g. tcp://10.0.0.5:8786)"),
+    ("tcp://[::1:8786", "not a dask scheduler address (expected tcp://HOST:PORT, e.g. tcp://10.0.0.5:8786)"),
+    ("tcp://127.0.0.1:99999", "port 99999 is out of range (1 to 65535)")])
+def test_an_address_calibrate_cannot_use_is_a_usage_error_in_one_line(drives, tmp_path, capsys, address, says):
+    started = time.monotonic()
+    with pytest.raises(SystemExit) as info:
+        main(["calibrate", str(drives[0]), str(drives[1]), "--out-dir", str(tmp_path / "out"), "--no-chain",
+              "--scheduler", address])
+    assert info.value.code == 2 and time.monotonic() - started < 4  # refused before anything is tried
+    assert capsys.readouterr().err.strip().splitlines() == [f"error: calibrate.scheduler {address}: {says}"]
+    assert not (tmp_path / "out").exists()
