@@ -4,6 +4,8 @@
 DIR 'logs/*.mcap' --out-dir OUT`` writes ``OUT/<drive>/report.json`` per drive and ``OUT/summary.json``
 (:mod:`pipeline.calibrate.batch`). Models: the train stages of the current config (they must be trained; nothing is
 trained implicitly), or ``--models DIR``; ``--no-chain`` runs none and refines the initial guess on the drive alone.
+Outputs that would overwrite the drive or each other (``--out`` on the drive, ``--write-tf`` on the report, an overlay,
+the drive or a folder) are refused before any work, with exit 2.
 """
 
 from __future__ import annotations
@@ -40,6 +42,21 @@ def _print_summary(summary: dict, out_dir: Path) -> None:
     for trace in summary["tracebacks"] if log.isEnabledFor(logging.DEBUG) else ():
         click.echo(trace, err=True)
     click.echo(f"summary: {out_dir / 'summary.json'} ({summary['succeeded']} of {summary['drives']} drives calibrated)")
+
+
+def _refuse_overwrites(drives: list[Path], out: Path | None, out_dir: Path | None, write_tf: str | None) -> None:
+    """Refuse, before any work, outputs that would overwrite the drive or each other (exit 2): ``--out`` on the drive,
+    and a ``--write-tf`` over the report, its overlays, the drive or a folder (:mod:`pipeline.calibrate.tf_result`)."""
+    from pipeline.calibrate.batch import report_paths
+    from pipeline.calibrate.tf_result import check_tf_name, check_tf_path
+
+    if out is not None:
+        if out.absolute().parent.resolve() / out.name == drives[0].absolute().parent.resolve() / drives[0].name:
+            raise click.UsageError(f"--out {out}: is the drive being calibrated (expected a report file to write)")
+        if write_tf is not None:
+            check_tf_path(Path(write_tf), out, drives[0])
+    elif write_tf is not None:
+        check_tf_name(write_tf, report_paths(drives, out_dir))
 
 
 @cli.command("calibrate")
@@ -118,6 +135,9 @@ def calibrate_command(session: Session, drives: tuple[str, ...], out: Path | Non
         raise click.UsageError("--no-chain runs no models: leave out --models and --start-stage")
     if no_chain and not settings.refine.enabled:
         raise click.UsageError("--no-chain refines the initial guess, but calibrate.refine.enabled is false")
+    if tf_initial and write_tf is None:
+        raise click.UsageError("--tf-initial adds the initial guess to --write-tf FILE: give --write-tf too")
+    _refuse_overwrites(paths, out, out_dir, write_tf)
     if no_chain:
         model_files = []
     elif models is not None:
@@ -129,8 +149,6 @@ def calibrate_command(session: Session, drives: tuple[str, ...], out: Path | Non
             [load_model(p, torch.device("cpu")) for p in model_files], settings.min_axis_gain, settings.start_stage
         )
     options = DriveOptions(lidar_topic, image_topic, camera_info_topic, initial, intrinsics)
-    if tf_initial and write_tf is None:
-        raise click.UsageError("--tf-initial adds the initial guess to --write-tf FILE: give --write-tf too")
     if out is not None:
         report = calibrate_one(paths[0], out, model_files, settings, options)
         if write_tf is not None:
@@ -139,8 +157,6 @@ def calibrate_command(session: Session, drives: tuple[str, ...], out: Path | Non
         if write_tf is not None:
             click.echo(f"tf: {write_tf}")
         return
-    if write_tf is not None and Path(write_tf).name != write_tf:
-        raise click.UsageError(f"--write-tf {write_tf}: in a batch it is a file name, written in each drive's folder")
     summary = calibrate_batch(paths, out_dir, model_files, settings, options, write_tf=write_tf,
                               tf_with_initial=tf_initial)
     _print_summary(summary, out_dir)
