@@ -26,6 +26,10 @@ A matrix must be rigid: finite, last row ``[0, 0, 0, 1]`` and an orthonormal rot
   zero-padded; absent = no distortion).
 
 Only the ``plumb_bob`` model (OpenCV's 5 coefficients, :mod:`pipeline.core.camera`) is supported.
+
+Both files (and the trusted extrinsics of :mod:`pipeline.calibrate.fleet_dataset`, which are ``--initial`` files) are
+read with :class:`~pipeline.config.user_yaml.GuardedLoader`: an alias bomb, a recursive alias, nesting too deep or a
+key given twice is a one-line error naming the file, and messages show a short preview of a bad value.
 """
 
 from __future__ import annotations
@@ -36,6 +40,7 @@ from pathlib import Path
 import numpy as np
 import yaml
 
+from pipeline.config.user_yaml import YamlRefused, load_yaml, preview, shorten
 from pipeline.core.camera import PinholeCamera, plumb_bob_coefficients
 from pipeline.core.geometry import invert_transform, make_transform, quaternion_xyzw_to_matrix
 from pipeline.errors import InputError
@@ -84,9 +89,11 @@ class IntrinsicsError(CalibrationInputError):
 
 def _load(path: Path, where: str, error: type[CalibrationInputError]):
     try:
-        return yaml.safe_load(path.read_text())
+        return load_yaml(path.read_text())
     except OSError as exc:
         raise error(f"{where}: cannot read ({exc.strerror})") from None
+    except YamlRefused as exc:
+        raise error(f"{where}: {exc}") from None
     except yaml.YAMLError:
         raise error(f"{where}: not valid YAML or JSON") from None
 
@@ -112,7 +119,7 @@ def _vector(value, size: int, where: str) -> np.ndarray:
     except (TypeError, ValueError):
         v = np.zeros(0)
     if v.shape != (size,) or not np.isfinite(v).all():
-        raise InitialGuessError(f"{where}: expected {size} finite numbers, got {value!r}")
+        raise InitialGuessError(f"{where}: expected {size} finite numbers, got {preview(value)}")
     return v
 
 
@@ -137,7 +144,7 @@ def read_initial_guess(path: str | Path) -> np.ndarray:
         if np.linalg.norm(q) < 1e-9:
             raise InitialGuessError(f"{where}: quaternion_xyzw: the zero quaternion is not a rotation")
         return make_transform(quaternion_xyzw_to_matrix(q / np.linalg.norm(q)), t)
-    raise InitialGuessError(f"{where}: expected {FORMS}; found keys {', '.join(map(str, data)) or 'none'}")
+    raise InitialGuessError(f"{where}: expected {FORMS}; found keys {shorten(', '.join(map(str, data))) or 'none'}")
 
 
 def camera_from_parameters(K, D, width, height, model: str, where: str) -> PinholeCamera:

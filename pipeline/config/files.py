@@ -6,6 +6,9 @@ as ``base: NAME`` (a built-in preset, or a file path relative to the file that n
 base's, section by section and field by field; a list (``stages``, ``train.pretrain``) is replaced whole. A base
 that does not exist, or a chain of bases that comes back to itself, is a one-line :class:`ConfigError`.
 
+Files and ``--set`` values are read with :class:`~pipeline.config.user_yaml.GuardedLoader`: alias bombs, recursive
+aliases, nesting too deep and keys given twice are one-line errors naming the file or the ``--set`` key.
+
 Built-in presets are the YAML files of ``configs/`` (in a source checkout) or of the installed package's
 ``pipeline/presets/`` (the same files, shipped as package data): ``--config tiny`` finds ``tiny.yaml``.
 """
@@ -14,7 +17,6 @@ from __future__ import annotations
 
 import copy
 import dataclasses
-import json
 import re
 import typing
 from dataclasses import dataclass, field
@@ -24,6 +26,7 @@ from typing import Any
 import yaml
 
 from pipeline.config.schema import Config, config_from_dict, to_plain
+from pipeline.config.user_yaml import GuardedLoader, YamlRefused, load_yaml, preview
 from pipeline.errors import ConfigError
 
 PACKAGE_DIR = Path(__file__).resolve().parents[1]  # pipeline/
@@ -66,10 +69,7 @@ def apply_override(data: dict, assignment: str) -> None:
     parts = key.strip().split(".")
     if not all(parts):
         raise ConfigError(f"--set {assignment}: expected key.path=value")
-    try:
-        value = parse_yaml(raw) if raw.strip() else ""
-    except yaml.YAMLError:
-        value = raw
+    value = _set_value(key.strip(), raw)
     node: Any = data
     defaults: Any = to_plain(Config())
     for i, part in enumerate(parts):
@@ -101,6 +101,19 @@ def apply_override(data: dict, assignment: str) -> None:
             node, defaults = node[part], defaults[part]
 
 
+def _set_value(key: str, raw: str) -> Any:
+    """The value of ``--set key=raw``: ``raw`` parsed as YAML, or the text itself where it is not YAML (a path with a
+    colon); YAML that :class:`GuardedLoader` refuses is a :class:`ConfigError`."""
+    if not raw.strip():
+        return ""
+    try:
+        return parse_yaml(raw)
+    except YamlRefused as exc:
+        raise ConfigError(f"--set {key}: {exc}") from None
+    except yaml.YAMLError:
+        return raw
+
+
 def _item_defaults(path: list[str]) -> Any:
     """Plain defaults of one item of the list field at ``path`` (field names and list indices from the root), taken
     from the item type, so that a list whose default is empty (``train.pretrain``) still has a schema."""
@@ -113,9 +126,9 @@ def _item_defaults(path: list[str]) -> Any:
     return to_plain(kind()) if dataclasses.is_dataclass(kind) else None
 
 
-class _YamlLoader(yaml.SafeLoader):
+class _YamlLoader(GuardedLoader):
     """YAML 1.2-style scalars: ``00001`` stays the string "00001" (a sequence name, not octal 1) and
-    ``3e-4`` is a float (YAML 1.1 wants a dot)."""
+    ``3e-4`` is a float (YAML 1.1 wants a dot); refuses what :class:`GuardedLoader` refuses."""
 
 
 _YamlLoader.yaml_implicit_resolvers = {
@@ -136,8 +149,9 @@ _YamlLoader.add_implicit_resolver(
 
 
 def parse_yaml(text: str) -> Any:
-    """Parse YAML text with calibpipe's scalar rules (see :class:`_YamlLoader`)."""
-    return yaml.load(text, Loader=_YamlLoader)  # noqa: S506 - a SafeLoader subclass
+    """Parse YAML text with calibpipe's scalar rules (see :class:`_YamlLoader`); :class:`YamlRefused` (a
+    ``yaml.YAMLError``) for an alias bomb, a recursive alias, nesting too deep or a key given twice."""
+    return load_yaml(text, _YamlLoader)
 
 
 @dataclass(frozen=True)
@@ -209,6 +223,8 @@ def _read_mapping(path: Path) -> dict:
         raise ConfigError(f"{path}: cannot read config file ({exc.strerror})") from exc
     try:
         loaded = parse_yaml(text)
+    except YamlRefused as exc:
+        raise ConfigError(f"{path}: {exc}") from None
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
         where = f" at line {mark.line + 1}" if mark else ""
@@ -226,7 +242,7 @@ def read_layers(path: Path, label: str | None = None, chain: tuple[Path, ...] = 
     if "base" in data:
         base = data.pop("base")
         if not isinstance(base, str) or not base:
-            raise ConfigError(f"{path}: base: expected the name of a preset or a config file, got {json.dumps(base)}")
+            raise ConfigError(f"{path}: base: expected the name of a preset or a config file, got {preview(base)}")
         base_path = find_config(base, relative_to=path)
         if base_path.resolve() in chain:
             cycle = " -> ".join(p.name for p in (*chain, base_path.resolve()))

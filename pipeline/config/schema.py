@@ -17,13 +17,13 @@ Units follow the code's conventions (metres, radians inside the code); where a f
 from __future__ import annotations
 
 import dataclasses
-import json
 import math
 import types
 import typing
 from dataclasses import dataclass, field
 from typing import Any, Literal, Union
 
+from pipeline.config.user_yaml import preview, shorten
 from pipeline.errors import ConfigError
 from pipeline.io.rellis_files import RELLIS_DISTORTION
 
@@ -377,10 +377,11 @@ class Config:
 
 
 def _got(value: Any) -> str:
-    try:
-        return json.dumps(value)
-    except TypeError:
-        return repr(value)
+    """The value as an error message shows it: a short preview, never the whole of a large value."""
+    return preview(value)
+
+
+PREVIEW_KEY = 200  # characters of an unknown key an error shows
 
 
 def _fail(path: str, expected: str, value: Any) -> ConfigError:
@@ -486,7 +487,7 @@ def _from_mapping(cls: type, data: Any, path: str) -> Any:
     fields = {f.name: f for f in dataclasses.fields(cls)}
     unknown = sorted(set(map(str, data)) - set(fields))
     if unknown:
-        where = f"{path}.{unknown[0]}" if path else unknown[0]
+        where = shorten(f"{path}.{unknown[0]}" if path else unknown[0], PREVIEW_KEY)
         raise ConfigError(f"{where}: unknown key (expected one of: {', '.join(fields)})")
     kwargs = {}
     for name, f in fields.items():
