@@ -86,6 +86,7 @@ def apply_override(data: dict, assignment: str) -> None:
             if index >= len(node):
                 raise ConfigError(f"--set {key}: index {index} out of range (the list has {len(node)} items)")
             if last:
+                _refuse_null_mapping(key, value, _item_defaults(parts[:i]), "one item's fields")
                 node[index] = value
             else:
                 node, defaults = node[index], _item_defaults(parts[:i])  # items share one schema
@@ -94,6 +95,7 @@ def apply_override(data: dict, assignment: str) -> None:
             expected = ", ".join(defaults) if isinstance(defaults, dict) else "no sub-keys"
             raise ConfigError(f"--set {key}: unknown key {where} (expected one of: {expected})")
         if last:
+            _refuse_null_mapping(key, value, defaults[part], "the section's fields")
             node[part] = value
         else:
             if node.get(part) is None:
@@ -112,6 +114,13 @@ def _set_value(key: str, raw: str) -> Any:
         raise ConfigError(f"--set {key}: {exc}") from None
     except yaml.YAMLError:
         return raw
+
+
+def _refuse_null_mapping(key: str, value: Any, defaults: Any, what: str) -> None:
+    """:class:`ConfigError` for ``--set key=null`` where the schema has a mapping (a section, a list item): null would
+    silently stand for the defaults."""
+    if value is None and isinstance(defaults, dict):
+        raise ConfigError(f"--set {key}: expected a mapping ({what}), got null")
 
 
 def _item_defaults(path: list[str]) -> Any:
@@ -274,8 +283,9 @@ def resolve_config(path: str | Path | None = None,
         apply_override(data, assignment)
     try:
         return config_from_dict(data), sources
-    except ConfigError as exc:  # "key.path: expected ...": name the file that gave the key
-        where = sources.file_of(str(exc).split(":", 1)[0]) or path
+    except ConfigError as exc:  # "key.path: expected ...": name the file that gave the key (none for a --set)
+        key = str(exc).split(":", 1)[0]
+        where = None if sources.source_of(key) == "--set" else sources.file_of(key) or path
         raise ConfigError(f"{where}: {exc}" if where is not None else str(exc)) from None
 
 

@@ -17,6 +17,7 @@ Units follow the code's conventions (metres, radians inside the code); where a f
 from __future__ import annotations
 
 import dataclasses
+import datetime
 import math
 import types
 import typing
@@ -52,9 +53,14 @@ class Range:
             return f"a positive {kind}"
         if self.low == 0 and not self.low_open and self.high is None:
             return f"a non-negative {kind}"
-        lo = "" if self.low is None else f"{self.low:g} {'<' if self.low_open else '<='} "
-        hi = "" if self.high is None else f" {'<' if self.high_open else '<='} {self.high:g}"
-        return f"a {kind} with {lo}value{hi}"
+        lo = "" if self.low is None else f"{_bound(self.low)} {'<' if self.low_open else '<='} "
+        hi = "" if self.high is None else f" {'<' if self.high_open else '<='} {_bound(self.high)}"
+        return f"{'an' if kind[0] in 'aeiou' else 'a'} {kind} with {lo}value{hi}"
+
+
+def _bound(value: float) -> str:
+    """A bound as a message shows it: whole numbers in full (65536, 10000000), others as ``:g`` (0.5)."""
+    return str(int(value)) if float(value).is_integer() else f"{value:g}"
 
 
 @dataclass(frozen=True)
@@ -71,6 +77,22 @@ class Distinct:
 POSITIVE = Range(low=0, low_open=True)
 NON_NEGATIVE = Range(low=0)
 FRACTION = Range(low=0, high=1)
+
+# Upper bounds of the integers: every int field has one, so that a typo (1e32, an extra zero or five) is refused with
+# the config instead of allocating, looping or overflowing in a stage.
+MAX_COUNT = 10**7  # frames, drives, sequences, epochs, steps, evaluations
+MAX_POINTS = 10**9  # LiDAR points (a threshold above any scan's count leaves every frame out)
+MAX_BATCH = 65_536  # samples per step or forward pass
+MAX_SIDE = 8_192  # pixels of an image side
+MAX_SEED = 2**32 - 1  # numpy's legacy seeds and most tools' take 32 bits
+MAX_THREADS = 1_024  # threads or worker processes on one machine
+COUNT = Range(1, MAX_COUNT)
+COUNT_OR_ZERO = Range(0, MAX_COUNT)
+BATCH = Range(1, MAX_BATCH)
+SIDE = Range(1, MAX_SIDE)
+SEED = Range(0, MAX_SEED)
+THREADS_OR_ZERO = Range(0, MAX_THREADS)
+POINTS = Range(0, MAX_POINTS)
 
 
 def _field(default: Any, check: Range | Distinct | None = None, *, help: str) -> Any:
@@ -91,14 +113,14 @@ def _section(cls: type, help: str) -> Any:
 
 @dataclass(frozen=True)
 class SynthConfig:
-    seed: int = _field(0, NON_NEGATIVE, help="RNG seed of the synthetic world; the same seed writes the same bytes")
+    seed: int = _field(0, SEED, help="RNG seed of the synthetic world; the same seed writes the same bytes")
     sequences: int = _field(3, Range(1, 99999), help="sequences written as Rellis-3D/00000, 00001, ...")
-    frames: int = _field(200, POSITIVE, help="camera frames per sequence")
-    drives: int = _field(2, NON_NEGATIVE, help="MCAP drives written to drives/drive_NN.mcap")
-    drive_frames: int = _field(40, POSITIVE, help="LiDAR scans per drive")
+    frames: int = _field(200, COUNT, help="camera frames per sequence")
+    drives: int = _field(2, COUNT_OR_ZERO, help="MCAP drives written to drives/drive_NN.mcap")
+    drive_frames: int = _field(40, COUNT, help="LiDAR scans per drive")
     lidar: Literal["os1", "vel", "both"] = _field("both", help="which LiDAR(s) the dataset holds")
-    width: int = _field(1920, POSITIVE, help="rendered image width, pixels (intrinsics scale from RELLIS-3D's 1920)")
-    height: int = _field(1200, POSITIVE, help="rendered image height, pixels (from RELLIS-3D's 1200)")
+    width: int = _field(1920, SIDE, help="rendered image width, pixels (intrinsics scale from RELLIS-3D's 1920)")
+    height: int = _field(1200, SIDE, help="rendered image height, pixels (from RELLIS-3D's 1200)")
     drive_lidar_layout: Literal["velodyne", "ouster"] = _field("velodyne", help="PointCloud2 field layout in drives")
     drive_image: Literal["jpeg", "bgr8"] = _field("jpeg", help="CompressedImage (jpeg) or raw Image (bgr8) in drives")
     drive_miscalibration_deg: float = _field(3.0, NON_NEGATIVE, help="per-axis max angle of the initial-guess error")
@@ -150,15 +172,15 @@ class DatasetConfig:
 
 @dataclass(frozen=True)
 class IngestConfig:
-    jobs: int = _field(2, POSITIVE, help="joblib worker processes writing frames")
+    jobs: int = _field(2, Range(1, MAX_THREADS), help="joblib worker processes writing frames")
     on_error: Literal["fail", "skip"] = _field("fail", help="a bad frame stops the ingest, or is skipped and listed")
-    split_seed: int = _field(0, NON_NEGATIVE, help="seed of the by-sequence split used when split lists are missing")
+    split_seed: int = _field(0, SEED, help="seed of the by-sequence split used when split lists are missing")
 
 
 @dataclass(frozen=True)
 class PrecomputeConfig:
-    input_height: int = _field(256, POSITIVE, help="network input height, pixels (LCCNet: 256)")
-    input_width: int = _field(512, POSITIVE, help="network input width, pixels (LCCNet: 512)")
+    input_height: int = _field(256, SIDE, help="network input height, pixels (LCCNet: 256)")
+    input_width: int = _field(512, SIDE, help="network input width, pixels (LCCNet: 512)")
     interpolation: Literal["none", "maxpool", "avgpool", "linear", "nearest"] = _field("maxpool",
         help="native-resolution depth -> input size; none: projected at the input size, linear: LCCNet's bilinear "
              "resize")
@@ -170,7 +192,7 @@ class PrecomputeConfig:
              "(LCCNet), near = 1 - z / max_depth_m clipped to [0, 1] (max-pooling keeps the nearest point)")
     cull_margin_deg: float = _field(5.0, NON_NEGATIVE,
         help="extra cone angle kept around the view (see pipeline/data/precompute.py)")
-    eval_seed: int = _field(1, NON_NEGATIVE, help="seed of the fixed validation/test perturbations")
+    eval_seed: int = _field(1, SEED, help="seed of the fixed validation/test perturbations")
 
 
 @dataclass(frozen=True)
@@ -178,10 +200,10 @@ class StageRange:
     name: str = _field("150cm_20deg", help="stage name, used in cache folders, model files and tables")
     max_translation_m: float = _field(1.5, POSITIVE, help="per-axis offset range: U(-max, max), metres")
     max_rotation_deg: float = _field(20.0, POSITIVE, help="per-axis angle range: U(-max, max), degrees")
-    epochs: int = _field(120, POSITIVE, help="training epochs of this stage")
+    epochs: int = _field(120, COUNT, help="training epochs of this stage")
     translation_axes: tuple[Literal["x", "y", "z"], ...] = _field(("x", "y", "z"), Distinct(),
         help="camera axes whose offsets are sampled (training and the fixed perturbations); the others stay 0")
-    lr_milestones: tuple[int, ...] | None = _field(None,
+    lr_milestones: tuple[int, ...] | None = _field(None, COUNT_OR_ZERO,
         help="this range's epochs at which the LR decays; null = train's")
     lr_gamma: float | None = _field(None, Range(0, 1, low_open=True), help="this range's decay factor; null = train's")
     scl_weight: float | None = _field(None, NON_NEGATIVE,
@@ -193,7 +215,7 @@ class StageRange:
 class PretrainPhase:
     name: str = _field("offsets_pretrain", help="stage name (train.<name>); must differ from every range's")
     max_translation_m: float = _field(1.5, POSITIVE, help="per-axis offset range: U(-max, max), metres; no rotation")
-    epochs: int = _field(60, POSITIVE, help="training epochs of this phase")
+    epochs: int = _field(60, COUNT, help="training epochs of this phase")
     translation_axes: tuple[Literal["x", "y", "z"], ...] = _field(("x", "y", "z"), Distinct(),
         help="camera axes offset in this phase; the others stay 0 (['x', 'z']: the height, which else blocks z, left "
              "out)")
@@ -232,25 +254,26 @@ class SclConfig:
     weight_translation: float = _field(0.1, NON_NEGATIVE, help="lambda_trans on the translation-feature SCL term")
     feature_layer: Literal["branch", "fc1"] = _field("branch",
         help="features: rotation/translation branch embeddings or fc1")
-    projection_dim: int = _field(0, NON_NEGATIVE,
+    projection_dim: int = _field(0, Range(0, MAX_SIDE),
         help="SCL on a 2-layer projection of the features to this size (SupCon's practice); 0 = on the features")
 
 
 @dataclass(frozen=True)
 class TrainConfig:
-    batch_size: int = _field(120, POSITIVE, help="samples per step before b^3 composition (paper: 120)")
-    scl_batch_size: int = _field(4, POSITIVE,
-        help="b of the b^3 composition (b^3 samples per SCL step; b^2 in a phase)")
-    scl_groups: int = _field(1, POSITIVE,
+    batch_size: int = _field(120, BATCH, help="samples per step before b^3 composition (paper: 120)")
+    scl_batch_size: int = _field(4, Range(1, 40),
+        help="b of the b^3 composition (b^3 samples per SCL step, at most 40^3 = 64000; b^2 in a phase)")
+    scl_groups: int = _field(1, Range(1, MAX_THREADS),
         help="b^3 compositions stacked in one SCL step, each with its own pairs and draws (paper: 1)")
     lr: float = _field(3e-4, POSITIVE, help="Adam learning rate (LCCNet: 3e-4)")
     weight_decay: float = _field(5e-6, NON_NEGATIVE, help="Adam weight decay (LCCNet: 5e-6)")
-    lr_milestones: tuple[int, ...] = _field((20, 50, 70), help="epochs at which the LR is multiplied by lr_gamma")
+    lr_milestones: tuple[int, ...] = _field((20, 50, 70), COUNT_OR_ZERO,
+        help="epochs at which the LR is multiplied by lr_gamma")
     lr_gamma: float = _field(0.5, Range(0, 1, low_open=True), help="LR decay factor at each milestone")
     optimizer: Literal["adam", "adamw"] = _field("adam", help="adam (LCCNet) or adamw (decoupled weight decay)")
     schedule: Literal["milestones", "cosine"] = _field("milestones",
         help="milestones: lr_milestones/lr_gamma per epoch (LCCNet); cosine: per step, after warmup_steps, to 0")
-    warmup_steps: int = _field(0, NON_NEGATIVE, help="linear warm-up steps of the cosine schedule")
+    warmup_steps: int = _field(0, COUNT_OR_ZERO, help="linear warm-up steps of the cosine schedule")
     loss: Literal["lccnet", "range"] = _field("lccnet",
         help="lccnet: SmoothL1 metres, radians, metres; range: L1 offsets, angle and cloud term in units of the range")
     weight_translation: float = _field(2.0, NON_NEGATIVE, help="lambda_t of the pose loss (LCCNet: 2.0)")
@@ -262,10 +285,10 @@ class TrainConfig:
         help="a calibpipe model.pt the first range starts from (fine-tuning); null = fresh")
     pretrain: tuple[PretrainPhase, ...] = _field((),
         help="offsets-only networks trained in order before the first range, each from the one before; () = none")
-    seed: int = _field(0, NON_NEGATIVE, help="seed of weights, sampling and perturbations")
+    seed: int = _field(0, SEED, help="seed of weights, sampling and perturbations")
     overlap_rendering: bool = _field(False,
         help="render the next step's depth images on a worker thread during this step's pass (same draws)")
-    threads: int = _field(0, NON_NEGATIVE,
+    threads: int = _field(0, THREADS_OR_ZERO,
         help="torch CPU threads (0 = torch's default); 1 is robust on a shared machine")
     device: Literal["auto", "cpu", "cuda"] = _field("auto", help="auto = CUDA when available")
     mixed_precision: bool = _field(False, help="autocast to bfloat16/float16 on CUDA")
@@ -280,8 +303,8 @@ class TrainConfig:
 
 @dataclass(frozen=True)
 class EvaluateConfig:
-    batch_size: int = _field(16, POSITIVE, help="frames per forward pass")
-    min_points: int = _field(10, NON_NEGATIVE,
+    batch_size: int = _field(16, BATCH, help="frames per forward pass")
+    min_points: int = _field(10, POINTS,
         help="leave out test frames whose perturbed cloud puts fewer points into the image (LCCNet: 10)")
 
 
@@ -297,10 +320,10 @@ class RefineConfig:
     levels: tuple[float, ...] = _field((4.0, 2.0, 1.0), Distinct(),
         help="edge fall-offs of the search's levels, coarse to fine, in multiples of the gate's (width / 160 px)")
     halvings: int = _field(2, Range(0, 10), help="step halvings per level (steps start at the level's fall-off)")
-    offset_levels: int = _field(0, NON_NEGATIVE,
+    offset_levels: int = _field(0, Range(0, 100),
         help="the finest levels that search the offsets too (0: the refinement turns only; the offsets keep the "
              "initial guess)")
-    max_evaluations: int = _field(2000, POSITIVE, help="objective evaluations per search at most")
+    max_evaluations: int = _field(2000, COUNT, help="objective evaluations per search at most")
 
     def __post_init__(self) -> None:
         if not all(level > 0 for level in self.levels):
@@ -321,11 +344,11 @@ class FleetConfig:
 @dataclass(frozen=True)
 class CalibrateConfig:
     pair_tolerance_ms: float = _field(25.0, POSITIVE, help="max |image stamp - scan stamp| of a scan-image pair, ms")
-    max_frames: int = _field(100, POSITIVE, help="pairs used per drive at most, taken evenly over the drive")
-    min_frames: int = _field(5, POSITIVE, help="a drive with fewer usable pairs is an error")
-    min_points_in_view: int = _field(200, NON_NEGATIVE,
+    max_frames: int = _field(100, COUNT, help="pairs used per drive at most, taken evenly over the drive")
+    min_frames: int = _field(5, COUNT, help="a drive with fewer usable pairs is an error")
+    min_points_in_view: int = _field(200, POINTS,
         help="skip pairs with fewer LiDAR points in the image (initial guess)")
-    batch_size: int = _field(16, POSITIVE, help="frames per forward pass of the chain")
+    batch_size: int = _field(16, BATCH, help="frames per forward pass of the chain")
     outlier_sigmas: float = _field(3.0, POSITIVE,
         help="per-frame estimates farther than this many robust sigmas are outliers")
     min_score_gain: float = _field(0.0, NON_NEGATIVE,
@@ -347,14 +370,14 @@ class CalibrateConfig:
     fleet: FleetConfig = _section(FleetConfig, "a batch per vehicle: vehicle ids and the drift flag (summary.json)")
     start_stage: str | None = _field(None,
         help="range whose model starts the chain (wider ones left out); null = the widest")
-    jobs: int = _field(1, POSITIVE, help="drives calibrated in parallel (--jobs)")
+    jobs: int = _field(1, Range(1, 10_000), help="drives calibrated in parallel (--jobs)")
     backend: Literal["loky", "threading", "dask", "ray"] = _field("loky",
         help="where the batch's drives run: loky processes here, threads, a dask.distributed or a Ray cluster "
              "(docs/scaling.md)")
     scheduler: str | None = _field(None,
         help="cluster address of calibrate.backend dask (tcp://host:port) or ray (ray://host:10001, auto); null = a "
              "local cluster of calibrate.jobs worker processes")
-    threads: int = _field(0, NON_NEGATIVE, help="torch CPU threads per drive (0 = torch's default)")
+    threads: int = _field(0, THREADS_OR_ZERO, help="torch CPU threads per drive (0 = torch's default)")
     device: Literal["auto", "cpu", "cuda"] = _field("auto", help="where the chain runs; auto = CUDA when available")
 
 
@@ -406,6 +429,8 @@ def _describe(tp: Any, check: Range | Distinct | None = None) -> str:
     if origin is tuple:
         args = typing.get_args(tp)
         if len(args) == 2 and args[1] is Ellipsis:
+            if isinstance(check, Range):
+                return f"a list, each item {_describe(args[0], check)}"
             return check.describe(_describe(args[0])) if check else f"a list of {_describe(args[0])}"
         return f"a list of {len(args)} numbers" if all(a is float for a in args) else f"a list of {len(args)} items"
     if dataclasses.is_dataclass(tp):
@@ -437,11 +462,11 @@ def _convert(tp: Any, value: Any, path: str, check: Range | Distinct | None = No
         raise _fail(path, _describe(tp), value)
     if origin is tuple:
         if not isinstance(value, (list, tuple)):
-            raise _fail(path, _describe(tp), value)
+            raise _fail(path, _describe(tp, check), value)
         args = typing.get_args(tp)
         if len(args) == 2 and args[1] is Ellipsis:
-            items = tuple(_convert(args[0], v, f"{path}.{i}") for i, v in enumerate(value))
-            if check is not None and not check.ok(items):
+            items = tuple(_convert_item(args[0], v, f"{path}.{i}", check) for i, v in enumerate(value))
+            if isinstance(check, Distinct) and not check.ok(items):
                 raise _fail(path, _describe(tp, check), value)
             return items
         if len(value) != len(args):
@@ -457,10 +482,18 @@ def _convert(tp: Any, value: Any, path: str, check: Range | Distinct | None = No
             raise _fail(path, _describe(tp, check), value)
         return number
     if tp is str:
-        if isinstance(value, bool) or value is None or isinstance(value, (dict, list)):
-            raise _fail(path, _describe(tp), value)
+        if isinstance(value, bool) or not isinstance(value, (str, int, float, datetime.date)):
+            raise _fail(path, _describe(tp), value)  # null, a list or mapping, !!binary bytes, a !!set
         return str(value)  # YAML reads a sequence name like 00001 as the int 1 unless quoted; keep digits
     raise TypeError(f"unsupported config type {tp!r} at {path}")
+
+
+def _convert_item(tp: Any, value: Any, path: str, check: Range | Distinct | None) -> Any:
+    """One item of a list field: a :class:`Range` of the list bounds each item; an item that is a mapping in the
+    schema (a range, a phase) may not be null (which would silently stand for the defaults)."""
+    if value is None and dataclasses.is_dataclass(tp):
+        raise _fail(path, "a mapping", value)
+    return _convert(tp, value, path, check if isinstance(check, Range) else None)
 
 
 def _as_number(tp: type, value: Any) -> int | float | None:

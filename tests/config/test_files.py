@@ -119,3 +119,99 @@ def test_config_lookup_prefers_a_path_then_the_working_directory_then_the_preset
     assert find_config("tiny") == Path("configs") / "tiny.yaml"  # the working directory's, as before
     child = write(tmp_path / "child.yaml", "base: tiny\n")
     assert load_config(child).synth.frames == 5  # a base is the preset, wherever one runs from
+
+
+def run_cli(args: list[str], cwd: Path) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "pipeline", *args], cwd=cwd, capture_output=True, text=True,
+                          timeout=60)
+
+
+@pytest.mark.parametrize("tag", ["!!python/object/apply:os.system", "!!python/object/new:os.system",
+                                 "!!python/name:os.system", "!!python/module:os"])
+def test_python_tags_are_refused_and_never_run(tmp_path: Path, tag: str) -> None:
+    marker = tmp_path / "ran"
+    write(tmp_path / "evil.yaml", f"train: {{lr: {tag} ['touch {marker}']}}\n")
+    done = run_cli(["--config", "evil.yaml", "config", "show"], tmp_path)
+    assert done.returncode == 2 and not marker.exists() and done.stdout == ""
+    assert done.stderr.splitlines() == ["error: evil.yaml: not valid YAML at line 1"]
+    done = run_cli(["--set", f"train.lr={tag} ['touch {marker}']", "config", "show"], tmp_path)
+    assert done.returncode == 2 and not marker.exists() and len(done.stderr.splitlines()) == 1
+    assert done.stderr.startswith("error: train.lr: expected a positive float, got \"!!python/")
+
+
+def test_binary_in_a_config_file_is_refused_in_one_line(tmp_path: Path) -> None:
+    write(tmp_path / "bin.yaml", "dataset: {root: !!binary L2V0Yy9wYXNzd2Q=}\n")
+    done = run_cli(["--config", "bin.yaml", "config", "show"], tmp_path)
+    assert done.returncode == 2
+    assert done.stderr.splitlines() == ["error: bin.yaml: dataset.root: expected a string or null, got b'/etc/passwd'"]
+
+
+def test_a_base_that_is_not_a_config_is_refused_without_its_content(tmp_path: Path) -> None:
+    (tmp_path / "etc").mkdir()
+    write(tmp_path / "etc" / "hostname", "secret-host-name\n")
+    (tmp_path / "a" / "b").mkdir(parents=True)
+    child = write(tmp_path / "a" / "b" / "child.yaml", "base: ../../etc/hostname\n")
+    with pytest.raises(ConfigError) as info:
+        load_config(child)
+    assert str(info.value) == f"{child.parent / '../../etc/hostname'}: expected a mapping of config sections, got str"
+    assert "secret" not in str(info.value)
+    if Path("/etc/passwd").is_file():
+        write(tmp_path / "passwd.yaml", "base: /etc/passwd\n")
+        done = run_cli(["--config", "passwd.yaml", "config", "show"], tmp_path)
+        assert done.returncode == 2 and len(done.stderr.splitlines()) == 1 and done.stdout == ""
+        assert done.stderr.startswith("error: /etc/passwd: ") and "root" not in done.stderr
+
+
+def test_bases_that_are_lists_or_come_back_are_refused(tmp_path: Path) -> None:
+    with pytest.raises(ConfigError, match=r'base: expected the name of a preset or a config file, got \["tiny", '
+                                          r'"gpu"\]$'):
+        load_config(write(tmp_path / "list.yaml", "base: [tiny, gpu]\n"))
+    with pytest.raises(ConfigError, match=r"self.yaml: base: self.yaml makes a cycle of bases \(self.yaml -> "
+                                          r"self.yaml\)$"):
+        load_config(write(tmp_path / "self.yaml", "base: self.yaml\n"))
+    write(tmp_path / "one.yaml", "base: two\n")
+    write(tmp_path / "two.yaml", "base: three.yaml\n")
+    write(tmp_path / "three.yaml", "base: one.yaml\n")
+    with pytest.raises(ConfigError, match=r"makes a cycle of bases \(one.yaml -> two.yaml -> three.yaml -> "
+                                          r"one.yaml\)$"):
+        load_config(tmp_path / "one.yaml")
+
+
+@pytest.mark.parametrize(
+    ("assignment", "message"),
+    [
+        ("__class__=1", "--set __class__: unknown key __class__ (expected one of: synth, dataset,"),
+        ("train.__dict__=1", "--set train.__dict__: unknown key train.__dict__ (expected one of: batch_size,"),
+        ("stages.0.__class__=1", "--set stages.0.__class__: unknown key stages.0.__class__ (expected one of: name,"),
+        ("train.lr.__class__=1", "--set train.lr.__class__: unknown key train.lr.__class__ (expected one of: no "
+                                 "sub-keys)"),
+        ("stages.5.epochs=1", "--set stages.5.epochs: index 5 out of range (the list has 5 items)"),
+        ("stages.99999999999999999999.epochs=1", "--set stages.99999999999999999999.epochs: index "
+                                                 "99999999999999999999 out of range (the list has 5 items)"),
+        ("stages.-1.epochs=1", "--set stages.-1.epochs: stages.-1 must be a list index"),
+        ("stages.x.epochs=1", "--set stages.x.epochs: stages.x must be a list index"),
+        ("dataset.sequences.0=a", "--set dataset.sequences.0: index 0 out of range (the list has 0 items)"),
+        ("train..lr=1", "--set train..lr=1: expected key.path=value"),
+        (".lr=1", "--set .lr=1: expected key.path=value"),
+        ("train.=1", "--set train.=1: expected key.path=value"),
+        ("=1", "--set =1: expected key.path=value"),
+        ("train.lr", "--set train.lr: expected key.path=value"),
+    ],
+)
+def test_odd_set_keys_are_one_line_errors(assignment: str, message: str) -> None:
+    with pytest.raises(ConfigError) as info:
+        load_config(None, [assignment])
+    assert str(info.value).startswith(message) and "\n" not in str(info.value)
+
+
+def test_a_bad_set_value_is_not_blamed_on_the_config_file(tmp_path: Path) -> None:
+    child = write(tmp_path / "child.yaml", "base: tiny\ntrain: {lr: fast}\n")
+    with pytest.raises(ConfigError, match=r'^\S*child.yaml: train.lr: expected a positive float, got "fast"$'):
+        load_config(child)
+    with pytest.raises(ConfigError, match=r'^train.lr: expected a positive float, got "slow"$'):
+        load_config(child, ["train.lr=slow"])
+    with pytest.raises(ConfigError, match=r"^stages.1: expected a mapping, got null$"):
+        load_config(child, ["stages=[{name: a}, null]"])
+    with pytest.raises(ConfigError, match=r"^stages.0.lr_milestones.1: expected an integer with 0 <= value <= "
+                                          r"10000000, got -3$"):
+        load_config(child, ["stages.0.lr_milestones=[5, -3]"])

@@ -48,8 +48,8 @@ def test_dump_then_load_round_trips(tmp_path: Path) -> None:
         ({"train": {"lr": -1}}, "train.lr: expected a positive float, got -1"),
         ({"train": {"lrr": 1}}, "train.lrr: unknown key (expected one of: batch_size,"),
         ({"bogus": {}}, "bogus: unknown key (expected one of: synth, dataset,"),
-        ({"synth": {"frames": 0}}, "synth.frames: expected a positive integer, got 0"),
-        ({"synth": {"frames": 2.5}}, "synth.frames: expected a positive integer, got 2.5"),
+        ({"synth": {"frames": 0}}, "synth.frames: expected an integer with 1 <= value <= 10000000, got 0"),
+        ({"synth": {"frames": 2.5}}, "synth.frames: expected an integer with 1 <= value <= 10000000, got 2.5"),
         ({"scl": {"enabled": "yes please"}}, 'scl.enabled: expected true or false, got "yes please"'),
         ({"precompute": {"interpolation": "cubic"}}, 'precompute.interpolation: expected one of "none", "maxpool"'),
         ({"dataset": {"distortion": [1, 2]}}, "dataset.distortion: expected a list of 5 numbers, got [1, 2]"),
@@ -69,7 +69,10 @@ def test_dump_then_load_round_trips(tmp_path: Path) -> None:
             {"stages": [{"name": "s", "translation_axes": []}]},
             "stages.0.translation_axes: expected a non-empty list, no item twice",
         ),
-        ({"train": {"pretrain": [{"epochs": 0}]}}, "train.pretrain.0.epochs: expected a positive integer, got 0"),
+        (
+            {"train": {"pretrain": [{"epochs": 0}]}},
+            "train.pretrain.0.epochs: expected an integer with 1 <= value <= 10000000, got 0",
+        ),
         (
             {"stages": [{"name": "s", "lr_gamma": 0}]},
             "stages.0.lr_gamma: expected a float with 0 < value <= 1 or null, got 0",
@@ -168,3 +171,118 @@ def test_every_field_has_one_line_of_help() -> None:
     missing = [f"{cls.__name__}.{f.name}" for cls in sections if dataclasses.is_dataclass(cls)
                for f in dataclasses.fields(cls) if not f.metadata.get("help")]
     assert len(sections) == 14 and missing == []
+
+
+@pytest.mark.parametrize(
+    ("override", "message"),
+    [
+        ("train.batch_size=100000000000000000000000000000000",
+         "train.batch_size: expected an integer with 1 <= value <= 65536, got 100000000000000000000000000000000"),
+        ("train.batch_size=65537", "train.batch_size: expected an integer with 1 <= value <= 65536, got 65537"),
+        ("precompute.input_height=100000000",
+         "precompute.input_height: expected an integer with 1 <= value <= 8192, got 100000000"),
+        ("precompute.input_width=8193", "precompute.input_width: expected an integer with 1 <= value <= 8192"),
+        ("synth.width=10000", "synth.width: expected an integer with 1 <= value <= 8192"),
+        ("synth.frames=10000001", "synth.frames: expected an integer with 1 <= value <= 10000000"),
+        ("synth.drives=10000001", "synth.drives: expected an integer with 0 <= value <= 10000000"),
+        ("stages.0.epochs=10000001", "stages.0.epochs: expected an integer with 1 <= value <= 10000000"),
+        ("train.seed=4294967296", "train.seed: expected an integer with 0 <= value <= 4294967295"),
+        ("train.lr_milestones=[5, 100000000]",
+         "train.lr_milestones.1: expected an integer with 0 <= value <= 10000000, got 100000000"),
+        ("train.lr_milestones=[-1]", "train.lr_milestones.0: expected an integer with 0 <= value <= 10000000"),
+        ("stages.0.lr_milestones=[-1]",
+         "stages.0.lr_milestones.0: expected an integer with 0 <= value <= 10000000, got -1"),
+        ("train.lr_milestones=3", "train.lr_milestones: expected a list, each item an integer with 0 <= value"),
+        ("evaluate.batch_size=1000000", "evaluate.batch_size: expected an integer with 1 <= value <= 65536"),
+        ("calibrate.max_frames=1e9", "calibrate.max_frames: expected an integer with 1 <= value <= 10000000"),
+        ("train.scl_batch_size=41", "train.scl_batch_size: expected an integer with 1 <= value <= 40"),
+    ],
+)
+def test_integers_have_upper_bounds(override: str, message: str) -> None:
+    with pytest.raises(ConfigError) as info:
+        load_config(None, [override])
+    assert str(info.value).startswith(message)
+
+
+def test_every_integer_field_is_bounded_above() -> None:
+    import dataclasses
+    import typing
+
+    from pipeline.config import schema
+
+    unbounded = []
+    for cls in (v for v in vars(schema).values() if dataclasses.is_dataclass(v) and isinstance(v, type)):
+        hints = typing.get_type_hints(cls)
+        for f in dataclasses.fields(cls):
+            ints = {hints[f.name], *typing.get_args(hints[f.name])} & {int, tuple[int, ...]}
+            check = f.metadata.get("check")
+            if ints and not (isinstance(check, schema.Range) and check.high is not None):
+                unbounded.append(f"{cls.__name__}.{f.name}")
+    assert unbounded == []
+
+
+@pytest.mark.parametrize(
+    ("text", "message"),
+    [
+        ("train: {lr: .nan}", "train.lr: expected a positive float, got NaN"),
+        ("train: {lr: .inf}", "train.lr: expected a positive float, got Infinity"),
+        ("train: {lr: -.inf}", "train.lr: expected a positive float, got -Infinity"),
+        ("train: {lr: 1e400}", "train.lr: expected a positive float, got Infinity"),
+        ("train: {lr: nan}", 'train.lr: expected a positive float, got "nan"'),
+        ("model: {dropout: .nan}", "model.dropout: expected a float with 0 <= value <= 1, got NaN"),
+        ("train: {batch_size: .inf}", "train.batch_size: expected an integer with 1 <= value <= 65536, got Infinity"),
+        ("train: {batch_size: -16}", "train.batch_size: expected an integer with 1 <= value <= 65536, got -16"),
+        ("precompute: {input_height: -256}",
+         "precompute.input_height: expected an integer with 1 <= value <= 8192, got -256"),
+        ("synth: {width: 0}", "synth.width: expected an integer with 1 <= value <= 8192, got 0"),
+        ("precompute: {max_depth_m: -80.0}", "precompute.max_depth_m: expected a positive float, got -80.0"),
+    ],
+)
+def test_non_finite_and_negative_values_are_refused(tmp_path: Path, text: str, message: str) -> None:
+    path = tmp_path / "bad.yaml"
+    path.write_text(text + "\n")
+    with pytest.raises(ConfigError) as info:
+        load_config(path)
+    assert str(info.value) == f"{path}: {message}"
+
+
+@pytest.mark.parametrize(
+    ("override", "message"),
+    [
+        ("stages.0=null", "--set stages.0: expected a mapping (one item's fields), got null"),
+        ("train.pretrain=[null]", "train.pretrain.0: expected a mapping, got null"),
+        ("stages=[{name: a}, null]", "stages.1: expected a mapping, got null"),
+        ("train=null", "--set train: expected a mapping (the section's fields), got null"),
+        ("calibrate.refine=null", "--set calibrate.refine: expected a mapping (the section's fields), got null"),
+    ],
+)
+def test_null_where_a_mapping_must_be_is_refused(override: str, message: str) -> None:
+    with pytest.raises(ConfigError) as info:
+        load_config(None, [override])
+    assert str(info.value) == message
+
+
+def test_a_null_item_in_a_file_is_refused_and_an_empty_section_kept(tmp_path: Path) -> None:
+    path = tmp_path / "nulls.yaml"
+    path.write_text("stages:\n  - {name: a}\n  -\n")
+    with pytest.raises(ConfigError, match=r"nulls\.yaml: stages\.1: expected a mapping, got null$"):
+        load_config(path)
+    path.write_text("calibrate:\n  refine:\n    # enabled: false\ntrain:\n")
+    assert load_config(path) == Config()
+
+
+@pytest.mark.parametrize(
+    ("text", "message"),
+    [
+        ('dataset: {root: !!binary aGVsbG8=}', 'dataset.root: expected a string or null, got b\'hello\''),
+        ('train: {lr: !!binary aGVsbG8=}', "train.lr: expected a positive float, got b'hello'"),
+        ("dataset: {sequences: [!!binary aGVsbG8=]}", "dataset.sequences.0: expected a string, got b'hello'"),
+        ("dataset: {root: !!set {a, b}}", "dataset.root: expected a string or null, got {"),
+    ],
+)
+def test_binary_and_set_values_are_not_strings(tmp_path: Path, text: str, message: str) -> None:
+    path = tmp_path / "odd.yaml"
+    path.write_text(text + "\n")
+    with pytest.raises(ConfigError) as info:
+        load_config(path)
+    assert str(info.value).startswith(f"{path}: {message}")
