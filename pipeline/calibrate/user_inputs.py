@@ -40,9 +40,9 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from pipeline.config.user_yaml import YamlRefused, load_yaml, preview, shorten
 from pipeline.core.camera import PinholeCamera, plumb_bob_coefficients
 from pipeline.core.geometry import invert_transform, make_transform, quaternion_xyzw_to_matrix
+from pipeline.core.user_yaml import YamlRefused, load_yaml, preview, shorten
 from pipeline.errors import InputError
 
 __all__ = [
@@ -123,15 +123,22 @@ def _vector(value, size: int, where: str) -> np.ndarray:
     return v
 
 
-def read_initial_guess(path: str | Path) -> np.ndarray:
-    """``T_cam_lidar`` (4x4 float64) from an ``--initial`` file (see the module docstring)."""
+def read_initial_guess(path: str | Path, where: str | None = None, accepted_only: bool = False) -> np.ndarray:
+    """``T_cam_lidar`` (4x4 float64) from an ``--initial`` file (see the module docstring); messages start with
+    ``where`` (``--initial PATH`` by default). With ``accepted_only`` (a trusted extrinsic) a calibpipe report, JSON or
+    YAML, is read only when its ``quality.accepted`` is true."""
     path = Path(path)
-    where = f"--initial {path}"
+    where = where or f"--initial {path}"
     data = _load(path, where, InitialGuessError)
     if isinstance(data, list):
         return _matrix(data, where)
     if not isinstance(data, dict):
         raise InitialGuessError(f"{where}: expected {FORMS}")
+    if accepted_only and ("quality" in data or isinstance(data.get("result"), dict)):
+        quality = data.get("quality")
+        if not (isinstance(quality, dict) and quality.get("accepted") is True):
+            raise InitialGuessError(f"{where}: a report whose result was not accepted (quality.accepted is not true); "
+                                    "trust an accepted one")
     if isinstance(data.get("result"), dict) and "T_cam_lidar" in data["result"]:
         return _matrix(data["result"]["T_cam_lidar"], f"{where}: result.T_cam_lidar")
     if "T_cam_lidar" in data:

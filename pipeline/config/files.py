@@ -26,7 +26,7 @@ from typing import Any
 import yaml
 
 from pipeline.config.schema import Config, config_from_dict, to_plain
-from pipeline.config.user_yaml import GuardedLoader, YamlRefused, load_yaml, preview
+from pipeline.core.user_yaml import GuardedLoader, YamlRefused, load_yaml, preview
 from pipeline.errors import ConfigError
 
 PACKAGE_DIR = Path(__file__).resolve().parents[1]  # pipeline/

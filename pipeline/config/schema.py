@@ -24,7 +24,7 @@ import typing
 from dataclasses import dataclass, field
 from typing import Any, Literal, Union
 
-from pipeline.config.user_yaml import preview, shorten
+from pipeline.core.user_yaml import preview, shorten
 from pipeline.errors import ConfigError
 from pipeline.io.rellis_files import RELLIS_DISTORTION
 

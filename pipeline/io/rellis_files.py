@@ -53,6 +53,7 @@ import numpy as np
 import yaml
 
 from pipeline.core.geometry import make_transform, matrix_to_quaternion_xyzw, quaternion_xyzw_to_matrix
+from pipeline.core.user_yaml import load_yaml, preview
 from pipeline.errors import InputError
 
 __all__ = [
@@ -225,7 +226,7 @@ def _yaml_number(path: PathLike, block: Mapping, key: str, dotted: str) -> float
         except ValueError:
             number = None
     if number is None or not math.isfinite(number):
-        raise FormatError(path, f"key '{dotted}.{key}' must be a finite number, got {value!r}")
+        raise FormatError(path, f"key '{dotted}.{key}' must be a finite number, got {preview(value)}")
     return number
 
 
@@ -234,7 +235,7 @@ def read_transforms_yaml(path: PathLike, key: str = TRANSFORMS_KEY) -> np.ndarra
 
     The quaternion is normalised; its sign is irrelevant."""
     try:
-        doc = yaml.safe_load(_read_text(path))
+        doc = load_yaml(_read_text(path))
     except yaml.YAMLError as exc:
         detail = " ".join(str(exc).split())
         expected = f"expected key '{key}' with q{{w,x,y,z}} and t{{x,y,z}}"
@@ -245,14 +246,15 @@ def read_transforms_yaml(path: PathLike, key: str = TRANSFORMS_KEY) -> np.ndarra
         raise FormatError(path, f"missing key '{key}' (found {sorted(map(str, doc))})")
     block = doc[key]
     if not isinstance(block, dict):
-        raise FormatError(path, f"key '{key}' must map to q and t, got {block!r}")
+        raise FormatError(path, f"key '{key}' must map to q and t, got {preview(block)}")
     parts = {}
     for sub, names in (("q", "wxyz"), ("t", "xyz")):
         dotted = f"{key}.{sub}"
         if sub not in block:
             raise FormatError(path, f"missing key '{dotted}'")
         if not isinstance(block[sub], dict):
-            raise FormatError(path, f"key '{dotted}' must be a mapping of {', '.join(names)}, got {block[sub]!r}")
+            raise FormatError(path, f"key '{dotted}' must be a mapping of {', '.join(names)}, "
+                                    f"got {preview(block[sub])}")
         parts[sub] = {n: _yaml_number(path, block[sub], n, dotted) for n in names}
     q = parts["q"]
     q_xyzw = np.array([q["x"], q["y"], q["z"], q["w"]])

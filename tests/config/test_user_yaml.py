@@ -14,8 +14,9 @@ from pathlib import Path
 import pytest
 
 from pipeline.calibrate.user_inputs import InitialGuessError, read_initial_guess
-from pipeline.config import load_config, parse_yaml, user_yaml
-from pipeline.config.user_yaml import MAX_ALIAS_NODES, YamlRefused, preview
+from pipeline.config import load_config, parse_yaml
+from pipeline.core import user_yaml
+from pipeline.core.user_yaml import MAX_ALIAS_NODES, YamlRefused, preview
 from pipeline.errors import ConfigError
 
 GIB = 1 << 30
