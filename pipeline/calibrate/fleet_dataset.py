@@ -22,14 +22,13 @@ batch does; the data layer below it only reads frames.
 from __future__ import annotations
 
 import hashlib
-import json
 from pathlib import Path
 
 import numpy as np
 
 from pipeline.calibrate.fleet import vehicle_of
 from pipeline.calibrate.pairing import pair_nearest
-from pipeline.calibrate.user_inputs import CalibrationInputError, read_initial_guess
+from pipeline.calibrate.user_inputs import read_initial_guess
 from pipeline.config import DatasetConfig, FleetConfig
 from pipeline.core.vehicle_id import checked_vehicle_id
 from pipeline.data.frames import DatasetIndex, FrameRef, McapFrame, SequenceCalibration
@@ -63,18 +62,9 @@ def trusted_file(trusted: Path, vehicle: str | None, drive: Path) -> Path:
 
 
 def trusted_extrinsic(path: Path) -> np.ndarray:
-    """``T_cam_lidar`` from a trusted file (:func:`trusted_file`): anything ``--initial`` reads, a report only when
-    its result was accepted."""
-    try:
-        data = json.loads(path.read_text()) if path.suffix == ".json" else None
-    except (OSError, ValueError):
-        data = None
-    if isinstance(data, dict) and "quality" in data and not data["quality"].get("accepted"):
-        raise InputError(f"dataset.trusted: {path} is a report whose result was not accepted; trust an accepted one")
-    try:
-        return read_initial_guess(path)
-    except CalibrationInputError as exc:
-        raise InputError(f"dataset.trusted: {str(exc).replace('--initial ', '', 1)}") from None
+    """``T_cam_lidar`` from a trusted file (:func:`trusted_file`): anything ``--initial`` reads, a report (JSON or
+    YAML) only when its result was accepted."""
+    return read_initial_guess(path, where=f"dataset.trusted: {path}", accepted_only=True)
 
 
 def _drive_frames(drive: Path, root: Path, dataset: DatasetConfig, trusted: Path, fleet: FleetConfig,

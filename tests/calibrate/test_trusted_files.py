@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 import yaml
 
-from pipeline.calibrate.fleet_dataset import index_mcap_drives, trusted_file
+from pipeline.calibrate.fleet_dataset import index_mcap_drives, trusted_extrinsic, trusted_file
 from pipeline.cli import main
 from pipeline.config import DatasetConfig, FleetConfig
 from pipeline.core.vehicle_id import VehicleIdError, checked_vehicle_id
@@ -101,3 +101,25 @@ def test_the_ingest_manifest_records_the_trusted_file_each_vehicle_used(metadata
     assert manifest["result"]["trusted"] == [{
         "vehicle": "car", "file": str((trusted / "car.yaml").resolve()), "drives": 1,
         "sha256": hashlib.sha256((trusted / "car.yaml").read_bytes()).hexdigest()}]
+
+
+def _report(accepted, form: str) -> str:
+    report = {"schema_version": 3, "result": {"T_cam_lidar": T.tolist()}, "quality": accepted}
+    return json.dumps(report) if form == "json" else yaml.safe_dump(report)
+
+
+@pytest.mark.parametrize("suffix", [".json", ".yaml", ".yml"])
+@pytest.mark.parametrize("quality", [{"accepted": False}, "yes", {"accepted": "yes"}, None, {}])
+def test_a_report_that_was_not_accepted_is_never_trusted_in_any_form(tmp_path: Path, suffix: str, quality) -> None:
+    path = tmp_path / f"car{suffix}"
+    path.write_text(_report(quality, "json" if suffix == ".json" else "yaml"))
+    with pytest.raises(InputError, match=rf"^dataset.trusted: {path}: a report whose result was not accepted "
+                                         r"\(quality.accepted is not true\); trust an accepted one$"):
+        trusted_extrinsic(path)
+
+
+@pytest.mark.parametrize("suffix", [".json", ".yaml"])
+def test_an_accepted_report_is_trusted(tmp_path: Path, suffix: str) -> None:
+    path = tmp_path / f"car{suffix}"
+    path.write_text(_report({"accepted": True}, "json" if suffix == ".json" else "yaml"))
+    np.testing.assert_array_equal(trusted_extrinsic(path), T)
