@@ -111,6 +111,7 @@ def calibrate_command(session: Session, drives: tuple[str, ...], out: Path | Non
     from pipeline.calibrate.chain import ModelChain
     from pipeline.calibrate.tf_result import write_tf_result
     from pipeline.calibrate.user_inputs import CalibrationError, DriveOptions
+    from pipeline.config import config_from_dict, to_plain
     from pipeline.learn.model_file import find_model_files, load_model
     from stages.calibrate import trained_model_files
 
@@ -122,8 +123,8 @@ def calibrate_command(session: Session, drives: tuple[str, ...], out: Path | Non
         backend = "dask"  # an address alone is a dask cluster's, unless the config already names Ray
     overrides = {k: v for k, v in (("jobs", jobs), ("backend", backend), ("scheduler", scheduler),
                                    ("start_stage", start_stage)) if v is not None}
-    if overrides:
-        settings = replace(settings, **overrides)
+    if overrides:  # through the config's own checks, so an option is held to its key's bounds
+        settings = config_from_dict({"calibrate": to_plain(replace(settings, **overrides))}).calibrate
     paths = expand_drives(list(drives))
     if out is not None and out_dir is not None:
         raise click.UsageError("give --out (one drive) or --out-dir (any number), not both")

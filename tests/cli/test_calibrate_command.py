@@ -149,3 +149,12 @@ def test_cli_a_second_batch_into_a_folder_in_use_says_so_in_one_line(drive, mode
     assert code == 1 and err == (f"error: {out_dir}: another calibrate batch is writing into this folder (wait "
                                  "until it ends, or give another --out-dir)")
     assert sorted(p.name for p in out_dir.iterdir()) == [LOCK]
+
+
+def test_cli_options_are_held_to_their_config_keys_bounds(drive, tmp_path, capsys):
+    with pytest.raises(SystemExit) as info:
+        main(["calibrate", str(drive[0]), "--out-dir", str(tmp_path / "out"), "--no-chain", "--jobs", "20000"])
+    assert info.value.code == 2
+    assert capsys.readouterr().err.strip().splitlines() == [
+        "error: calibrate.jobs: expected an integer with 1 <= value <= 10000, got 20000"]
+    assert not (tmp_path / "out").exists()
