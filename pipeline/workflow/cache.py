@@ -10,6 +10,11 @@ Layout under the work directory::
 into ``.partial``; ``manifest.json`` is written last, then the folder is renamed into place, so a process killed
 at any point (SIGKILL included) leaves no false hit. The lock makes two processes asking for the same key compute
 it once: the second waits, then finds the hit. Locks are released by the kernel when a process dies.
+
+The manifest lists the entry's ``outputs`` (top-level names; :func:`entry_outputs`). An entry whose manifest is in
+place but one of those outputs is gone (a deleted ``store.zarr``) is no hit either (:func:`missing_outputs`): it shows
+as ``missing`` and is computed again. Manifests written before they listed outputs are checked against the outputs
+their stage declares, if any.
 """
 
 from __future__ import annotations
@@ -18,7 +23,7 @@ import contextlib
 import json
 import os
 import shutil
-from collections.abc import Iterator
+from collections.abc import Iterable, Iterator
 from pathlib import Path
 from typing import Any
 
@@ -39,6 +44,20 @@ def read_manifest(entry: Path) -> dict | None:
     return data if isinstance(data, dict) else None
 
 
+def entry_outputs(folder: Path) -> list[str]:
+    """The top-level names a run left in its output folder, the manifest aside, sorted: what the manifest records as
+    the entry's ``outputs`` when its stage declares none."""
+    return sorted(p.name for p in folder.iterdir() if p.name != MANIFEST)
+
+
+def missing_outputs(entry: Path, manifest: dict, declared: Iterable[str] = ()) -> list[str]:
+    """The outputs of a finished entry that are not there: those its manifest lists and those its stage declares
+    (each once, in that order). An empty list when everything is in place."""
+    listed = manifest.get("outputs")
+    names = [n for n in listed if isinstance(n, str)] if isinstance(listed, list) else []
+    return [n for n in dict.fromkeys([*names, *declared]) if not (entry / n).exists()]
+
+
 class StageCache:
     """Entries of one work directory. All paths are derived from ``(folder, key)``."""
 
@@ -51,10 +70,19 @@ class StageCache:
     def partial(self, folder: str, key: str) -> Path:
         return self.workdir / folder / f"{key[:KEY_DIGITS]}.partial"
 
-    def hit(self, folder: str, key: str) -> dict | None:
-        """The manifest of a finished entry for ``key``, or None (a folder without a valid manifest is no hit)."""
+    def manifest(self, folder: str, key: str) -> dict | None:
+        """The manifest of the entry for ``key``, or None when it has none (or one of another key); its outputs may
+        be gone (:meth:`hit` checks them)."""
         manifest = read_manifest(self.entry(folder, key))
         if manifest is None or manifest.get("key") != key:
+            return None
+        return manifest
+
+    def hit(self, folder: str, key: str, declared: Iterable[str] = ()) -> dict | None:
+        """The manifest of a finished entry for ``key``, or None: a folder without a valid manifest is no hit, nor
+        one that lacks an output its manifest lists or its stage declares (``declared``)."""
+        manifest = self.manifest(folder, key)
+        if manifest is None or missing_outputs(self.entry(folder, key), manifest, declared):
             return None
         return manifest
 

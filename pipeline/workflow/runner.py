@@ -12,6 +12,10 @@ never on YAML key order, comments or formatting. A change to a field a stage rea
 per-stage integer bumped by developers whenever the stage's code changes what it writes: that is how code
 changes invalidate cached outputs (calibpipe's own version is recorded in the manifest but not hashed, so a
 release that does not touch a stage keeps its cache).
+
+A hit needs the entry's outputs as well as its manifest: ``outputs`` (the files and folders a stage writes, relative to
+its entry) when the spec declares them, else every top-level name the run left, recorded in the manifest at the
+commit. A stage whose output was deleted with its manifest kept shows ``missing (<name> not found)`` and runs again.
 """
 
 from __future__ import annotations
@@ -33,7 +37,7 @@ from typing import Any
 from pipeline.config import Config
 from pipeline.errors import StageError
 from pipeline.learn import distributed
-from pipeline.workflow.cache import KEY_DIGITS, StageCache
+from pipeline.workflow.cache import KEY_DIGITS, StageCache, entry_outputs, missing_outputs
 
 log = logging.getLogger("calibpipe")
 
@@ -72,6 +76,7 @@ class StageSpec:
     run: Callable[[StageRun], dict | None]  # computes the outputs; returns a summary for the manifest
     upstream: tuple[str, ...] = ()  # stages whose outputs this one reads
     inputs: Callable[[], dict] | None = None  # fingerprint of external inputs (e.g. source file paths and sizes)
+    outputs: tuple[str, ...] = ()  # what it writes, relative to its entry (a hit needs each); () = all the run left
     resumable: bool = False  # keep a crashed run's partial folder so run() can continue it
     distributed: bool = False  # under torchrun every rank runs it together; rank 0 alone writes (learn/distributed.py)
     description: str = ""  # one line for --help and status
@@ -101,6 +106,17 @@ def _flatten(value: Any, prefix: str = "") -> dict[str, Any]:
             out.update(_flatten(v, f"{prefix}.{k}" if prefix else str(k)))
         return out
     return {prefix: value}
+
+
+def _outputs_written(spec: StageSpec, out_dir: Path) -> list[str]:
+    """The outputs the manifest records: the declared ones (StageError if the run left one unwritten: the entry
+    would never be a hit), else every top-level name in ``out_dir``."""
+    if not spec.outputs:
+        return entry_outputs(out_dir)
+    unwritten = [name for name in spec.outputs if not (out_dir / name).exists()]
+    if unwritten:
+        raise StageError(f"{spec.name}: the run did not write {', '.join(unwritten)} (declared in its outputs)")
+    return list(spec.outputs)
 
 
 def _now() -> str:
@@ -168,7 +184,17 @@ class Pipeline:
         return self.cache.entry(self.specs[name].folder, self.key(name))
 
     def hit(self, name: str) -> dict | None:
-        return self.cache.hit(self.specs[name].folder, self.key(name))
+        """The manifest of a finished entry for ``name``'s key with all its outputs in place, or None."""
+        return self.cache.hit(self.specs[name].folder, self.key(name), self.specs[name].outputs)
+
+    def state(self, name: str) -> str:
+        """``cached``; ``missing (<output> not found)`` when the entry's manifest is in place but an output is gone;
+        else :meth:`staleness`."""
+        manifest = self.cache.manifest(self.specs[name].folder, self.key(name))
+        if manifest is None:
+            return self.staleness(name)
+        gone = missing_outputs(self.entry_dir(name), manifest, self.specs[name].outputs)
+        return f"missing ({', '.join(gone)} not found)" if gone else "cached"
 
     def newest_manifest(self, name: str) -> dict | None:
         for manifest in self.cache.manifests(self.specs[name].folder):
@@ -199,22 +225,16 @@ class Pipeline:
         """``(stage, state, where)`` per stage: ``cached``, ``missing`` or ``stale (<what changed>)``."""
         rows = []
         for name in self.specs:
-            if self.hit(name) is not None:
-                rows.append((name, "cached", str(self.entry_dir(name))))
-            else:
-                rows.append((name, self.staleness(name), ""))
+            state = self.state(name)
+            rows.append((name, state, str(self.entry_dir(name)) if state == "cached" else ""))
         return rows
 
     def plan(self, targets: Iterable[str], force: Iterable[str] = ()) -> list[PlanItem]:
         force = set(force)
         items = []
         for name in self.closure(targets):
-            if name in force:
-                items.append(PlanItem(name, "run", "forced"))
-            elif self.hit(name) is not None:
-                items.append(PlanItem(name, "cached", ""))
-            else:
-                items.append(PlanItem(name, "run", self.staleness(name)))
+            state = "forced" if name in force else self.state(name)
+            items.append(PlanItem(name, "cached", "") if state == "cached" else PlanItem(name, "run", state))
         return items
 
     # ------------------------------------------------------------------------------------- running
@@ -263,6 +283,7 @@ class Pipeline:
                 "stage": spec.name,
                 "key": key,
                 **{k: v for k, v in self.key_material(item.name).items() if k != "stage"},
+                "outputs": _outputs_written(spec, out_dir),
                 "result": result,
                 "warnings": stage_run.warnings,
                 "versions": _package_versions(),

@@ -122,6 +122,40 @@ def test_status_reports_cached_missing_and_stale_with_the_changed_keys(tmp_path:
     assert rows["c"] == "stale (ingest.split_seed, upstream b)"
 
 
+def test_an_entry_whose_output_was_deleted_is_missing_and_recomputed(tmp_path: Path,
+                                                                     caplog: pytest.LogCaptureFixture) -> None:
+    pipeline, log_path = make(tmp_path)
+    pipeline.run(["c"])
+    manifest = json.loads((pipeline.entry_dir("a") / MANIFEST).read_text())
+    assert manifest["outputs"] == ["part000.txt", "value.txt"]  # what the run left, recorded at the commit
+    (pipeline.entry_dir("a") / "value.txt").unlink()  # the manifest stays
+    again, _ = make(tmp_path)
+    assert again.hit("a") is None
+    assert [s for _, s, _ in again.status()] == ["missing (value.txt not found)", "cached", "cached"]
+    caplog.set_level("INFO", logger="calibpipe")
+    again.run(["c"])
+    assert work_done(log_path) == ["a", "b", "c", "a"]  # same key: b and c are still hits
+    assert "a: running (missing (value.txt not found))" in caplog.text
+    assert (again.entry_dir("a") / "value.txt").read_text() == "200"
+    assert [s for _, s, _ in make(tmp_path)[0].status()] == ["cached", "cached", "cached"]
+
+
+def test_declared_outputs_are_required_also_by_a_manifest_that_does_not_list_them(tmp_path: Path) -> None:
+    import dataclasses
+
+    pipeline, _ = make(tmp_path)
+    pipeline.run(["a"])
+    path = pipeline.entry_dir("a") / MANIFEST
+    manifest = json.loads(path.read_text())
+    del manifest["outputs"]  # as written before manifests listed their outputs
+    path.write_text(json.dumps(manifest))
+    config = Config()
+    specs = toy_specs(config, tmp_path / "work.log")
+    declared = [dataclasses.replace(specs[0], outputs=("value.txt", "result.zarr"))] + specs[1:]
+    assert Pipeline(config, tmp_path / "work", specs).hit("a") is not None
+    assert Pipeline(config, tmp_path / "work", declared).status()[0][1] == "missing (result.zarr not found)"
+
+
 def _start(tmp_path: Path, mode: str) -> subprocess.Popen:
     env = {**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[2])}
     return subprocess.Popen(
