@@ -27,3 +27,8 @@ class InputError(CalibpipeError):
 
 class StageError(CalibpipeError):
     """A pipeline stage cannot run (e.g. its upstream output is missing)."""
+
+
+class CacheCorruptError(InputError):
+    """A cached output was damaged after it was written: a chunk of a Zarr store fails its checksum or does not
+    decode. The message names the chunk file, what was read from it and the stage to rerun with ``--force``."""

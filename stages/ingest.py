@@ -21,7 +21,7 @@ from pipeline.data.sources import fingerprint, index_dataset
 from pipeline.workflow.runner import StageRun, StageSpec
 from stages.synth import DATASET_DIR
 
-VERSION = 2  # 2: store schema 2 (source image bytes, decoded on read)
+VERSION = 3  # 2: store schema 2 (source image bytes, decoded on read); 3: every chunk checksummed (zstd, crc32c)
 STORE = "store.zarr"
 UNKEYED = ("jobs",)  # ingest settings that do not change the store
 # added after stores existed: keyed only when given

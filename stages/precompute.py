@@ -9,11 +9,11 @@ with them every trained stage downstream). Upstream: ``ingest``. Output ``<workd
 from __future__ import annotations
 
 from pipeline.config import Config, keyed_plain, trained_ranges
-from pipeline.data.inputs import INPUTS, write_inputs
+from pipeline.data.inputs import INPUTS, LCCNET, write_inputs
 from pipeline.workflow.runner import StageRun, StageSpec
 from stages.ingest import STORE
 
-VERSION = 1
+VERSION = 2  # 2: every chunk of inputs.zarr carries zstd's content checksum (a damaged chunk is an error)
 KEYED_WHEN_SET = {"depth_encoding": "linear"}
 # ^ options that join the key only away from these values (LCCNet's), so inputs made before they existed stay cached
 
@@ -38,5 +38,6 @@ def specs(config: Config) -> list[StageSpec]:
         config={"precompute": keyed_plain(config.precompute, KEYED_WHEN_SET), "stages": stage_ranges(config)},
         run=run,
         upstream=("ingest",),
+        outputs=(INPUTS, LCCNET),
         description="network inputs, subsampled clouds, fixed evaluation perturbations",
     )]

@@ -16,6 +16,10 @@ Attributes: ``input_size`` ``[h, w]``, ``interpolation``, ``max_depth_m``, ``dep
 Beside the store, ``lccnet/<split>_RT_<stage>.csv`` holds the same perturbations in LCCNet's CSV format. The native
 cameras stay in the ingest store (``sequences/K``, ``sequences/D``, ``image_size``). Evaluation perturbations exist
 for the ``val`` and ``test`` splits.
+
+Every array is written with zstd's content checksum (:func:`pipeline.data.store.checked_zstd`), and
+:class:`NetworkInputs` reads through :func:`pipeline.data.store.read`: a chunk damaged after it was written is a
+one-line error naming its file and ``calibpipe precompute --force`` (inputs of precompute version 1 have no checksums).
 """
 
 from __future__ import annotations
@@ -25,7 +29,6 @@ from pathlib import Path
 import numpy as np
 import torch
 import zarr
-from zarr.codecs import ZstdCodec
 
 from pipeline.config import PrecomputeConfig, StageRange
 from pipeline.core.progress import progress
@@ -34,7 +37,9 @@ from pipeline.data import store
 from pipeline.data.frames import SPLITS
 
 INPUTS = "inputs.zarr"
+LCCNET = "lccnet"  # beside inputs.zarr: the fixed perturbations as LCCNet's CSV files
 EVAL_SPLITS = ("val", "test")  # the splits that get fixed perturbations
+STAGE = "precompute"  # the stage that writes inputs.zarr, named by the error on a damaged chunk
 
 
 class NetworkInputs:
@@ -45,34 +50,39 @@ class NetworkInputs:
         self.group = zarr.open_group(str(path), mode="r")
         self._offsets: np.ndarray | None = None
 
+    def _read(self, name: str, selection=slice(None), what: str | None = None) -> np.ndarray:
+        """``group[name][selection]``; CacheCorruptError naming the chunk when one is damaged (module docstring)."""
+        return store.read(self.group[name], selection, what, STAGE)
+
     @property
     def offsets(self) -> np.ndarray:
         """``(M + 1,)`` int64: row ``i``'s points are ``points[offsets[i]:offsets[i + 1]]``."""
         if self._offsets is None:
-            self._offsets = self.group["offsets"][:]
+            self._offsets = self._read("offsets")
         return self._offsets
 
     def rows(self, split: str) -> np.ndarray:
         """The rows of ``split`` (``train``, ``val``, ``test``)."""
-        return self.group[f"splits/{split}"][:]
+        return self._read(f"splits/{split}")
 
     def frames(self, rows: np.ndarray) -> np.ndarray:
         """The store frame of each row."""
-        return self.group["frames"][:][rows]
+        return self._read("frames")[rows]
 
     def clouds(self, rows: np.ndarray) -> list[np.ndarray]:
         """``(n_i, 3)`` float32 ground-truth camera-frame clouds of ``rows``."""
         offsets = self.offsets
-        return [self.group["points"][int(offsets[r]) : int(offsets[r + 1])] for r in rows]
+        return [self._read("points", slice(int(offsets[r]), int(offsets[r + 1])), f"row {int(r)}") for r in rows]
 
     def rgb(self, rows: np.ndarray) -> torch.Tensor:
         """``(n, 3, h, w)`` float32 in ``[0, 1]``: the images of ``rows`` at the network input size."""
-        images = np.stack([self.group["rgb"][int(r)] for r in rows]) if len(rows) else np.zeros((0, 1, 1, 3), np.uint8)
+        images = (np.stack([self._read("rgb", int(r), f"row {int(r)}") for r in rows]) if len(rows)
+                  else np.zeros((0, 1, 1, 3), np.uint8))
         return torch.from_numpy(images).permute(0, 3, 1, 2).float().div_(255.0)
 
     def perturbations(self, stage: str, split: str) -> np.ndarray:
         """``(n, 6)`` the fixed ``[tx, ty, tz, rx, ry, rz]`` of ``stage`` on the rows of ``split``."""
-        return self.group[f"eval/{stage}/{split}/perturbation"][:]
+        return self._read(f"eval/{stage}/{split}/perturbation", what=f"the {split} split")
 
     def perturbation_matrices(self, stage: str, split: str) -> np.ndarray:
         """``(n, 4, 4)`` the same perturbations as matrices ``H`` (``p_mis = H @ p_cam``)."""
@@ -80,7 +90,7 @@ class NetworkInputs:
 
     def depth(self, stage: str, split: str) -> torch.Tensor:
         """``(n, 1, h, w)`` float32 network-input depth of the rows of ``split`` under ``stage``'s perturbations."""
-        return torch.from_numpy(self.group[f"eval/{stage}/{split}/depth"][:])[:, None]
+        return torch.from_numpy(self._read(f"eval/{stage}/{split}/depth", what=f"the {split} split"))[:, None]
 
 
 def write_inputs(path: Path, store_path: Path, settings: PrecomputeConfig, ranges: list[StageRange]) -> dict:
@@ -90,13 +100,13 @@ def write_inputs(path: Path, store_path: Path, settings: PrecomputeConfig, range
     gets fixed perturbations of the evaluation splits (seeded by ``settings.eval_seed``, the range's index and the
     split's)."""
     source = store.open_store(store_path)
-    split_rows = {split: source[f"splits/{split}"][:] for split in SPLITS}
+    split_rows = {split: store.read(source[f"splits/{split}"], what=f"the {split} split") for split in SPLITS}
     frames = np.unique(np.concatenate(list(split_rows.values()))).astype(np.int64)
     row_of = {int(f): i for i, f in enumerate(frames)}
     out = zarr.open_group(str(path), mode="w")
     h, w = settings.input_height, settings.input_width
     out.create_array(
-        "rgb", shape=(len(frames), h, w, 3), chunks=(1, h, w, 3), dtype="uint8", compressors=ZstdCodec(level=3)
+        "rgb", shape=(len(frames), h, w, 3), chunks=(1, h, w, 3), dtype="uint8", compressors=store.checked_zstd(3)
     )
     widest_rot = max(np.deg2rad(s.max_rotation_deg) for s in ranges)
     widest_t = max(s.max_translation_m for s in ranges)
@@ -106,7 +116,7 @@ def write_inputs(path: Path, store_path: Path, settings: PrecomputeConfig, range
         out["rgb"][row] = pc.resize_rgb(store.frame_image(source, int(frame)), w, h)
         points, ring = store.frame_points(source, int(frame))
         points = points[pc.subsample(points, ring, settings.subsample_rate, settings.subsample_mode)]
-        T = source["sequences/T_cam_lidar"][int(source["sequence"][int(frame)])]
+        T = store.read(source["sequences/T_cam_lidar"], pc.frame_sequence(source, int(frame)), f"frame {int(frame)}")
         cloud = pc.camera_frame_cloud(points, T)
         cloud = cloud[pc.cull_mask(cloud, camera, widest_rot, widest_t, settings.cull_margin_deg)]
         clouds.append(cloud)
@@ -117,7 +127,7 @@ def write_inputs(path: Path, store_path: Path, settings: PrecomputeConfig, range
     splits = out.require_group("splits")
     for split, members in split_rows.items():
         store.write_array(splits, split, np.array([row_of[int(f)] for f in members], dtype=np.int64))
-    _write_evaluation_sets(out, path.parent / "lccnet", source, frames, offsets, settings, ranges)
+    _write_evaluation_sets(out, path.parent / LCCNET, source, frames, offsets, settings, ranges)
     out.attrs.update(
         {
             "input_size": [h, w],

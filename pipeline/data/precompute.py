@@ -28,6 +28,7 @@ from pipeline.core.geometry import (
     sample_perturbation,
     transform_points,
 )
+from pipeline.data import store
 from pipeline.errors import InputError
 
 
@@ -91,11 +92,18 @@ def write_lccnet_csv(path: Path, frame_ids: np.ndarray, perturbations: np.ndarra
             writer.writerow([int(frame_id), *(f"{v:.9f}" for v in row)])
 
 
+def frame_sequence(group, frame: int) -> int:
+    """The index into ``sequences/*`` of a store frame."""
+    return int(store.read(group["sequence"], frame, f"frame {frame}"))
+
+
 def frame_camera(group, frame: int) -> PinholeCamera:
-    """The native camera of a store frame (its sequence's K and D, the frame's own image size)."""
-    s = int(group["sequence"][frame])
-    width, height = (int(v) for v in group["image_size"][frame])
-    return PinholeCamera(group["sequences/K"][s], group["sequences/D"][s], width, height)
+    """The native camera of a store frame (its sequence's K and D, the frame's own image size); a damaged chunk of the
+    store is a CacheCorruptError naming it (:func:`pipeline.data.store.read`)."""
+    s, what = frame_sequence(group, frame), f"frame {frame}"
+    width, height = (int(v) for v in store.read(group["image_size"], frame, what))
+    return PinholeCamera(store.read(group["sequences/K"], s, what), store.read(group["sequences/D"], s, what), width,
+                         height)
 
 
 def resize_rgb(image_rgb: np.ndarray, width: int, height: int) -> np.ndarray:

@@ -466,3 +466,130 @@ def test_real_kitti_frames_ingest_with_the_lccnet_split_and_project(realdata: Pa
     # the note's counts use the full P2 @ R0_rect @ Tr; pykitti's T2 keeps only P2's x baseline term
     for count, expected in zip(inside, (20285, 18630, 20210)):
         assert abs(count - expected) <= 0.01 * expected, inside
+
+
+# ---------------------------------------------------------------------------------------------- damaged stores
+def flip_positions(size: int) -> list[int]:
+    """Bytes of a chunk file to flip: the first 24 (the zstd frame header and the first block's header), the last 4
+    (zstd's content checksum, or the crc32c of an uncompressed chunk) and 40 spread over the rest."""
+    spread = np.linspace(24, size - 5, 40).astype(int).tolist()
+    return sorted({*range(min(24, size)), *spread, *range(size - 4, size)})
+
+
+def one_line_corrupt_error(error: BaseException, chunk_file: Path, stage: str) -> str:
+    """The message of a damaged-chunk error, checked: one line naming the chunk file and the stage to force."""
+    message = str(error)
+    assert "\n" not in message, message
+    assert str(chunk_file) in message and f"`calibpipe {stage} --force`" in message, message
+    return message
+
+
+def _write_small_store(synthetic: Path, path: Path) -> Path:
+    write_store(path, index_rellis3d(synthetic, "vel", rf.RELLIS_DISTORTION), jobs=1, skip_errors=False)
+    return path
+
+
+@pytest.mark.parametrize(("array", "chunk", "read"), [
+    ("points", ("c", "0", "0"), lambda group: frame_points(group, 0)),
+    ("ring", ("c", "0"), lambda group: frame_points(group, 0)),
+    ("image_bytes", ("c", "0"), lambda group: frame_image_bytes(group, 0)),
+])
+def test_every_flipped_byte_of_a_chunk_is_an_error_naming_the_chunk(synthetic: Path, tmp_path: Path, array: str,
+                                                                    chunk: tuple[str, ...], read) -> None:
+    """Without checksums most single-byte flips of a points chunk decoded to other points, silently; with zstd's
+    content checksum (and crc32c for the uncompressed image bytes) every flip is the one-line error."""
+    path = _write_small_store(synthetic, tmp_path / "store.zarr")
+    chunk_file = path / array / Path(*chunk)
+    good = chunk_file.read_bytes()
+    group = open_store(path)
+    silent, internal = [], []
+    for position in flip_positions(len(good)):
+        damaged = bytearray(good)
+        damaged[position] ^= 0xFF
+        chunk_file.write_bytes(bytes(damaged))
+        try:
+            read(group)
+        except InputError as exc:
+            message = one_line_corrupt_error(exc, chunk_file, "ingest")
+            assert f"{array} of frame 0" in message, message
+        except Exception as exc:  # noqa: BLE001 - an internal error is a failure of this test, reported below
+            internal.append(f"{position}: {type(exc).__name__}")
+        else:
+            silent.append(position)
+    assert not silent and not internal, (f"{chunk_file}: flipped bytes read without an error at {silent}, "
+                                         f"with an internal error at {internal}")
+
+
+@pytest.mark.parametrize("keep", [0, 3, 1000, -1])  # bytes of the chunk file left: none, a few, part, all but one
+def test_a_truncated_chunk_is_the_one_line_error(synthetic: Path, tmp_path: Path, keep: int) -> None:
+    path = _write_small_store(synthetic, tmp_path / "store.zarr")
+    group = open_store(path)
+    for chunk_file, read in ((path / "points" / "c" / "0" / "0", lambda: frame_points(group, 0)),
+                             (path / "image_bytes" / "c" / "0", lambda: frame_image(group, 0))):
+        good = chunk_file.read_bytes()
+        chunk_file.write_bytes(good[:keep])
+        with pytest.raises(InputError) as excinfo:
+            read()
+        one_line_corrupt_error(excinfo.value, chunk_file, "ingest")
+        chunk_file.write_bytes(good)
+
+
+def test_a_frame_across_two_chunks_names_the_damaged_one(synthetic: Path, tmp_path: Path) -> None:
+    path = _write_small_store(synthetic, tmp_path / "store.zarr")
+    group = open_store(path)
+    offsets = group["offsets"][:]
+    frame = int(np.flatnonzero((offsets[:-1] < store.POINTS_CHUNK) & (offsets[1:] > store.POINTS_CHUNK))[0])
+    chunk_file = path / "points" / "c" / "1" / "0"
+    chunk_file.write_bytes(chunk_file.read_bytes()[:-10])
+    with pytest.raises(InputError, match=rf"points of frame {frame}\b") as excinfo:
+        frame_points(group, frame)
+    message = one_line_corrupt_error(excinfo.value, chunk_file, "ingest")
+    assert str(path / "points" / "c" / "0" / "0") not in message
+
+
+def _arrays_without_checksum(group: zarr.Group) -> list[str]:
+    """Arrays of a group whose chunks carry no checksum (neither zstd's content checksum nor a crc32c)."""
+    from zarr.codecs import Crc32cCodec, ZstdCodec
+
+    def checked(codec) -> bool:
+        return isinstance(codec, Crc32cCodec) or (isinstance(codec, ZstdCodec) and codec.checksum)
+
+    return sorted(name for name, array in group.arrays() if not any(checked(c) for c in array.metadata.codecs)) + [
+        f"{name}/{inner}" for name, sub in group.groups() for inner in _arrays_without_checksum(sub)]
+
+
+def test_every_array_of_the_store_carries_a_checksum(synthetic: Path, tmp_path: Path) -> None:
+    from stages import ingest as ingest_stage
+
+    path = _write_small_store(synthetic, tmp_path / "store.zarr")
+    assert _arrays_without_checksum(open_store(path)) == []
+    assert ingest_stage.VERSION >= 3  # version 2 wrote chunks without checksums: those stores are rebuilt once
+
+
+def test_a_deleted_store_with_its_manifest_kept_is_missing_and_rebuilt(tmp_path: Path) -> None:
+    import subprocess
+    import sys
+
+    overrides = ["synth.sequences=1", "synth.split=frames", "synth.frames=6", "synth.drives=0", "synth.width=96",
+                 "synth.height=60"]
+    small = [arg for override in overrides for arg in ("--set", override)]
+
+    def calibpipe(*args: str) -> subprocess.CompletedProcess:
+        command = [sys.executable, "-m", "pipeline", "--config", "tiny", "--workdir", "work", *small, *args]
+        result = subprocess.run(command, cwd=tmp_path, capture_output=True, text=True, timeout=300)
+        assert result.returncode == 0, result.stderr
+        return result
+
+    def states() -> dict[str, str]:
+        return {line.split()[0]: line.split(maxsplit=1)[1] for line in calibpipe("status").stdout.splitlines()}
+
+    calibpipe("ingest")
+    assert states()["ingest"].startswith("cached")
+    (entry,) = [p for p in (tmp_path / "work" / "ingest").iterdir() if p.is_dir()]
+    shutil.rmtree(entry / "store.zarr")
+    assert (entry / "manifest.json").is_file()
+    assert states()["ingest"].startswith("missing") and states()["synth"].startswith("cached")
+    again = calibpipe("ingest")
+    assert "ingest: running (missing" in again.stderr and "synth: cached" in again.stderr
+    assert open_store(entry / "store.zarr").attrs["complete"]
+    assert states()["ingest"].startswith("cached")

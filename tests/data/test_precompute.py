@@ -216,3 +216,56 @@ def test_precompute_key_names_the_depth_encoding_only_away_from_linear(tmp_path)
     assert keys(["precompute.depth_encoding=linear"]) == keys([])
     near = keys(["precompute.depth_encoding=near"])
     assert near[0] != keys([])[0] and near[1] != keys([])[1]
+
+
+@pytest.fixture(scope="module")
+def small_inputs(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """``inputs.zarr`` of a one-sequence synthetic world of six frames (written once for the module's tests)."""
+    from pipeline.config import PrecomputeConfig, StageRange, SynthConfig
+    from pipeline.data.ingest import write_store
+    from pipeline.data.inputs import write_inputs
+    from pipeline.data.rellis3d import index_rellis3d
+    from pipeline.io import rellis_files as rf
+    from pipeline.synth.dataset import write_world
+
+    out = tmp_path_factory.mktemp("inputs")
+    write_world(out, SynthConfig(sequences=1, frames=6, drives=0, lidar="both", width=96, height=60), jobs=2)
+    write_store(out / "store.zarr", index_rellis3d(out, "vel", rf.RELLIS_DISTORTION), jobs=1, skip_errors=False)
+    write_inputs(out / "inputs.zarr", out / "store.zarr", PrecomputeConfig(input_height=32, input_width=48),
+                 [StageRange("50cm_5deg", 0.5, 5.0, 1)])
+    return out / "inputs.zarr"
+
+
+def test_every_array_of_the_inputs_carries_a_checksum(small_inputs: Path) -> None:
+    from stages import precompute as precompute_stage
+    from tests.data.test_ingest import _arrays_without_checksum
+
+    assert _arrays_without_checksum(zarr.open_group(str(small_inputs), mode="r")) == []
+    assert precompute_stage.VERSION >= 2  # version 1 wrote chunks without checksums: those inputs are rebuilt once
+
+
+@pytest.mark.parametrize("damage", ["flip", "truncate"])
+def test_a_damaged_inputs_chunk_is_a_one_line_error_naming_it(small_inputs: Path, tmp_path: Path, damage: str) -> None:
+    import shutil
+
+    from pipeline.data.inputs import NetworkInputs
+    from tests.data.test_ingest import one_line_corrupt_error
+
+    path = shutil.copytree(small_inputs, tmp_path / "inputs.zarr")
+    inputs = NetworkInputs(path)
+    rows = inputs.rows("train")
+    reads = {"rgb": (("c", "1", "0", "0", "0"), lambda: inputs.rgb(rows)),
+             "points": (("c", "0", "0"), lambda: inputs.clouds(rows)),
+             "eval/50cm_5deg/test/depth": (("c", "0", "0", "0"), lambda: inputs.depth("50cm_5deg", "test"))}
+    for array, (chunk, read) in reads.items():
+        chunk_file = path / array / Path(*chunk)
+        good = chunk_file.read_bytes()
+        if damage == "flip":
+            chunk_file.write_bytes(good[:100] + bytes([good[100] ^ 0x01]) + good[101:])
+        else:
+            chunk_file.write_bytes(good[: len(good) // 2])
+        with pytest.raises(InputError) as excinfo:
+            read()
+        message = one_line_corrupt_error(excinfo.value, chunk_file, "precompute")
+        assert f"inputs.zarr/{array}/" in message and f"{array.rsplit('/', 1)[-1]} of " in message, message
+        chunk_file.write_bytes(good)
