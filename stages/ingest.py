@@ -86,6 +86,7 @@ def specs(config: Config) -> list[StageSpec]:
         run=run,
         upstream=("synth",) if root is None else (),
         inputs=(lambda: _inputs(config)) if root is not None else None,
+        outputs=(STORE,),
         resumable=True,
         description="dataset on disk -> chunked Zarr store",
     )]

@@ -26,7 +26,7 @@ from pipeline.config import Config, StageRange, keyed_plain, pretraining_ranges
 from pipeline.core.device import device_for
 from pipeline.data.inputs import INPUTS
 from pipeline.learn.model_file import MODEL_FILE, check_fits, model_file_digest
-from pipeline.learn.training import train_stage
+from pipeline.learn.training import METRICS, train_stage
 from pipeline.workflow.runner import StageRun, StageSpec
 from stages.ingest import STORE
 
@@ -95,6 +95,7 @@ def specs(config: Config) -> list[StageSpec]:
             upstream=("ingest", "precompute") + ((previous,) if previous else ()),
             inputs=(lambda: model_file_digest(Path(config.train.init_weights)))
             if first and config.train.init_weights else None,
+            outputs=(MODEL_FILE, METRICS),  # the checkpoint and the curves may go: the model stays a hit
             resumable=True,
             distributed=True,
             description=(f"pretrain on offsets alone ({stage.name})" if stage in pretraining

@@ -106,16 +106,18 @@ def load_frames(inputs_path: Path, store_path: Path, split: str) -> FrameSet:
     frames = inputs.frames(rows)
     clouds = inputs.clouds(rows)
     offsets = np.cumsum([0] + [len(c) for c in clouds])
-    sequence = source["sequence"][:][frames] if len(frames) else np.zeros(0, np.int64)
-    sizes = {tuple(int(v) for v in source["image_size"][int(f)]) for f in frames}
+    sequence = store.read(source["sequence"], slice(None), "sequence ids")[frames] if len(frames) else np.zeros(
+        0, np.int64)
+    image_sizes = store.read(source["image_size"], slice(None), "image sizes")
+    sizes = {tuple(int(v) for v in image_sizes[int(f)]) for f in frames}
     if len(sizes) > 1:
         raise ValueError(f"training needs one native image size per split, found {sorted(sizes)}")
     return FrameSet(
         rgb=inputs.rgb(rows),
         points=torch.from_numpy(np.concatenate(clouds) if clouds else np.zeros((0, 3), np.float32)),
         offsets=np.asarray(offsets, dtype=np.int64),
-        K=torch.from_numpy(source["sequences/K"][:][sequence]),
-        D=torch.from_numpy(source["sequences/D"][:][sequence]),
+        K=torch.from_numpy(store.read(source["sequences/K"], slice(None), "camera matrices")[sequence]),
+        D=torch.from_numpy(store.read(source["sequences/D"], slice(None), "distortion coefficients")[sequence]),
         native_size=next(iter(sizes)) if sizes else (1, 1),
         rows=rows,
     )

@@ -249,7 +249,8 @@ def _calibpipe(*args: str, cwd: Path) -> subprocess.CompletedProcess:
     [
         (["synth", "--frames", "0"], 2, "error: Invalid value for '--frames'"),
         (["synth", "--lidar", "hdl64"], 2, "error: Invalid value for '--lidar'"),
-        (["--set", "synth.frames=0", "synth"], 2, "error: synth.frames: expected an integer with 1 <= value <= 10000000, got 0"),
+        (["--set", "synth.frames=0", "synth"], 2,
+         "error: synth.frames: expected an integer with 1 <= value <= 10000000, got 0"),
         (
             ["synth", "--out", "/proc/calibpipe-cannot-write-here"],
             1,
