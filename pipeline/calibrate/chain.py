@@ -27,9 +27,10 @@ import numpy as np
 import torch
 
 from pipeline.core.camera import PinholeCamera
+from pipeline.core.geometry import AXES
 from pipeline.data.precompute import resize_rgb
 from pipeline.learn.evaluation import chain
-from pipeline.learn.model_file import AXES, ModelFileError, TrainedModel
+from pipeline.learn.model_file import ModelFileError, TrainedModel
 
 
 class ModelChain:

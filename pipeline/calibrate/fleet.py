@@ -28,7 +28,7 @@ from mcap.reader import make_reader
 
 from pipeline.calibrate.report import correction_section
 from pipeline.config import FleetConfig
-from pipeline.learn.model_file import AXES
+from pipeline.core.geometry import AXES
 
 __all__ = ["vehicle_of", "fleet_section"]
 

@@ -34,8 +34,7 @@ from pipeline.calibrate.edge_score import frame_scores
 from pipeline.calibrate.gate import drive_frames, edge_sigma_px, view_scores
 from pipeline.config import CalibrateConfig
 from pipeline.core.camera import PinholeCamera
-from pipeline.core.geometry import euler_xyz_to_matrix, make_transform, matrix_to_euler_xyz, transform_points
-from pipeline.learn.model_file import AXES
+from pipeline.core.geometry import AXES, euler_xyz_to_matrix, make_transform, matrix_to_euler_xyz, transform_points
 
 STEP_OF_SIGMA = 1.0 / 3.0  # finite-difference steps move the image by this fraction of the edge fall-off
 SIGMA_FLOOR = 1e-3  # the least noise assumed of a drive's mean score

@@ -69,8 +69,7 @@ from pipeline.calibrate.observability import (
 )
 from pipeline.config import CalibrateConfig, RefineConfig
 from pipeline.core.camera import PinholeCamera
-from pipeline.core.geometry import transform_points
-from pipeline.learn.model_file import AXES
+from pipeline.core.geometry import AXES, transform_points
 
 __all__ = ["EdgeFrame", "edge_frames", "SilhouetteObjective", "search_directions", "pattern_search", "grid_start",
            "Level", "Search", "search", "Refinement", "refine_drive", "held_warnings"]

@@ -24,13 +24,13 @@ from pipeline.calibrate.observability import Observability
 from pipeline.calibrate.refine import Refinement, Search
 from pipeline.calibrate.selection import DriveSelection
 from pipeline.core.geometry import (
+    AXES,
     describe_transform,
     invert_transform,
     matrix_to_euler_xyz,
     matrix_to_quaternion_xyzw,
     rotation_angle,
 )
-from pipeline.learn.model_file import AXES
 
 __all__ = ["SCHEMA_VERSION", "result_section", "correction_section", "ros_snippets", "build_report"]
 

@@ -20,7 +20,7 @@ import cv2
 import numpy as np
 
 from pipeline.core.atomic_files import write_text_atomic
-from pipeline.learn.model_file import AXES
+from pipeline.core.geometry import AXES
 
 __all__ = ["PAGE", "write_summary_page"]
 

@@ -12,8 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
-from pipeline.core.geometry import invert_transform, matrix_to_euler_xyz
-from pipeline.learn.model_file import AXES
+from pipeline.core.geometry import AXES, invert_transform, matrix_to_euler_xyz
 
 
 def axis_errors(T_estimate: np.ndarray, T_true: np.ndarray) -> dict:

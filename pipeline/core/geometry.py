@@ -33,8 +33,12 @@ from __future__ import annotations
 import numpy as np
 
 TRANSLATION_AXES = ("x", "y", "z")  # names of the camera-frame offset axes, in array order
+ROTATION_AXES = ("roll", "pitch", "yaw")  # names of the rotations about the camera's x, y, z (XYZ Euler order)
+AXES = TRANSLATION_AXES + ROTATION_AXES  # the six names in the order of every per-axis array (masks, errors, steps)
 
 __all__ = [
+    "AXES",
+    "ROTATION_AXES",
     "TRANSLATION_AXES",
     "axis_mask",
     "make_transform",

@@ -27,14 +27,14 @@ import zarr
 
 from pipeline.config import PrecomputeConfig, StageRange
 from pipeline.core.depth import CameraTensor, network_depth
-from pipeline.core.geometry import TRANSLATION_AXES, keep_axes, transform_error
+from pipeline.core.geometry import ROTATION_AXES, TRANSLATION_AXES, keep_axes, transform_error
 from pipeline.data import precompute as pc
 from pipeline.data.inputs import NetworkInputs
 from pipeline.learn.losses import quaternion_xyzw_to_matrix
 from pipeline.learn.model.lccnet import LCCNet
 
 AXES_T = TRANSLATION_AXES
-AXES_R = ("roll", "pitch", "yaw")
+AXES_R = ROTATION_AXES
 
 
 def corrections(model: LCCNet, rgb: torch.Tensor, depth: torch.Tensor, batch_size: int) -> np.ndarray:

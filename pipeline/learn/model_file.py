@@ -31,12 +31,11 @@ import torch
 from pipeline.config import Config, StageRange, config_from_dict, to_plain
 from pipeline.core.atomic_files import replacing
 from pipeline.core.depth import DEPTH_ENCODINGS
+from pipeline.core.geometry import AXES
 from pipeline.errors import ConfigError, InputError
-from pipeline.learn.evaluation import AXES_R, AXES_T
 from pipeline.learn.model.lccnet import LCCNet
 
 MODEL_FILE = "model.pt"
-AXES = AXES_T + AXES_R  # x, y, z, roll, pitch, yaw: the order of the six booleans of an axis mask
 
 
 class ModelFileError(InputError):

@@ -29,8 +29,9 @@ import torch
 from pipeline.calibrate.batch import calibrate_batch
 from pipeline.calibrate.user_inputs import DriveOptions
 from pipeline.config import RefineConfig, SynthConfig, load_config
+from pipeline.core.geometry import AXES
 from pipeline.learn.model.lccnet import LCCNet
-from pipeline.learn.model_file import AXES, model_contents
+from pipeline.learn.model_file import model_contents
 from pipeline.synth.drive import write_drive
 
 REPO = Path(__file__).resolve().parents[2]

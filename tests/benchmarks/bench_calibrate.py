@@ -31,9 +31,10 @@ from pipeline.calibrate.drive import calibrate_drive
 from pipeline.calibrate.pairing import pair_nearest
 from pipeline.calibrate.user_inputs import DriveOptions
 from pipeline.config import load_config
+from pipeline.core.geometry import AXES
 from pipeline.io.mcap_reader import DriveReader
 from pipeline.learn.model.lccnet import LCCNet
-from pipeline.learn.model_file import AXES, load_model, model_contents
+from pipeline.learn.model_file import load_model, model_contents
 from pipeline.synth.drive import write_drive
 
 REPO = Path(__file__).resolve().parents[2]

@@ -33,7 +33,7 @@ from pipeline.calibrate.selection import select_frames
 from pipeline.calibrate.truth import axis_errors
 from pipeline.calibrate.user_inputs import DriveOptions
 from pipeline.config import CalibrateConfig, SynthConfig
-from pipeline.learn.model_file import AXES
+from pipeline.core.geometry import AXES
 from pipeline.synth.drive import write_drive
 
 
