@@ -32,3 +32,9 @@ class StageError(CalibpipeError):
 class CacheCorruptError(InputError):
     """A cached output was damaged after it was written: a chunk of a Zarr store fails its checksum or does not
     decode. The message names the chunk file, what was read from it and the stage to rerun with ``--force``."""
+
+
+def first_line(exc: BaseException) -> str:
+    """The first line of an exception's message for a one-line error (its type's name when the message is empty)."""
+    text = str(exc).strip()
+    return text.splitlines()[0] if text else type(exc).__name__

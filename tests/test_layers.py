@@ -92,3 +92,53 @@ def test_help_loads_no_torch(argv):
             "print('torch' in sys.modules, 'zarr' in sys.modules, 'cv2' in sys.modules)")
     result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT, check=True)
     assert result.stdout.strip().splitlines()[-1] == "False False False"
+
+
+def import_cycles(modules: list[tuple[str, str]]) -> list[list[str]]:
+    """The import cycles among ``(module name, source)`` pairs, imports at any depth (a lazy import inside a function
+    hides a cycle from Python, not from this): each a sorted list of the modules that import each other. Package
+    ``__init__`` modules are left out (they gather their submodules' names by design)."""
+    names = {name for name, _ in modules}
+    packages = {name for name, source in modules if any(
+        other.startswith(name + ".") for other in names)}
+    graph = {name: {target for _, target in imported_modules(source) if target in names and target not in packages}
+             for name, source in modules if name not in packages}
+    index: dict[str, int] = {}
+    low: dict[str, int] = {}
+    stack: list[str] = []
+    cycles = []
+
+    def visit(node: str) -> None:  # Tarjan's strongly connected components
+        index[node] = low[node] = len(index)
+        stack.append(node)
+        for target in sorted(graph.get(node, ())):
+            if target not in index:
+                visit(target)
+                low[node] = min(low[node], low[target])
+            elif target in stack:
+                low[node] = min(low[node], index[target])
+        if low[node] == index[node]:
+            component = []
+            while True:
+                member = stack.pop()
+                component.append(member)
+                if member == node:
+                    break
+            if len(component) > 1 or node in graph.get(node, ()):
+                cycles.append(sorted(component))
+
+    for node in sorted(graph):
+        if node not in index:
+            visit(node)
+    return cycles
+
+
+def test_the_cycle_finder_sees_a_lazy_import():
+    found = import_cycles([("pipeline.calibrate.batch", "from pipeline.calibrate.executors import run\n"),
+                           ("pipeline.calibrate.executors", "def f():\n    from pipeline.calibrate.batch import g\n"),
+                           ("pipeline.calibrate.drive", "import numpy\n")])
+    assert found == [["pipeline.calibrate.batch", "pipeline.calibrate.executors"]]
+
+
+def test_no_modules_import_each_other():
+    assert import_cycles(project_modules()) == []

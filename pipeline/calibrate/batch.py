@@ -2,10 +2,11 @@
 
 Drives are given as files, folders (every ``*.mcap`` inside, sorted) or glob patterns (:func:`expand_drives`). Each
 drive is calibrated in its own task (``calibrate.jobs`` workers on ``calibrate.backend``, :mod:`.executors`: loky
-processes by default, or a dask cluster) into ``OUT/<name>/report.json`` with its overlays beside it, written by
-the caller from what the task returns. A drive that fails, whose worker process dies, whose outputs cannot be written
-(a file where its folder goes) or whose vehicle id cannot be read records its one-line error in the summary and never
-stops the others.
+processes by default, threads, a dask cluster or a Ray cluster; each task runs :func:`.drive_work.calibrate_one`, as
+the single-drive command does) into ``OUT/<name>/report.json`` with its overlays (and ``--write-tf`` file) beside it,
+written by the caller from what the task returns. A drive that fails, whose worker process dies, whose outputs cannot
+be written (a file where its folder goes) or whose vehicle id cannot be read records its one-line error in the summary
+and never stops the others.
 
 Folder names (:func:`folder_names`): the drive's file stem, unique under OUT and inside it whatever the file names:
 leading dots become ``_`` (``...mcap`` is ``__``, never the parent folder), a name already taken (compared
@@ -35,26 +36,21 @@ from collections.abc import Callable, Iterator
 from dataclasses import replace
 from pathlib import Path
 
-import torch
 from mcap.exceptions import McapError
 
-from pipeline.calibrate.chain import ModelChain
-from pipeline.calibrate.drive import calibrate_drive
-from pipeline.calibrate.executors import DriveTask, ModelBytes, run_drive_task, run_tasks, write_outputs
+from pipeline.calibrate.executors import DriveTask, run_drive_task, run_tasks, write_outputs
 from pipeline.calibrate.fleet import fleet_section, vehicle_of
 from pipeline.calibrate.report import SCHEMA_VERSION
 from pipeline.calibrate.summary_page import PAGE, write_summary_page
-from pipeline.calibrate.tf_result import check_tf_name, write_tf_result
+from pipeline.calibrate.tf_result import check_tf_name
 from pipeline.calibrate.user_inputs import CalibrationError, DriveOptions
 from pipeline.config import CalibrateConfig, FleetConfig
 from pipeline.core.atomic_files import write_json_atomic
-from pipeline.core.device import device_for
 from pipeline.core.file_lock import exclusive_lock
-from pipeline.errors import CalibpipeError
-from pipeline.learn.model_file import load_model
+from pipeline.errors import CalibpipeError, first_line
 
 __all__ = ["LOCK", "REPORT", "SUMMARY", "DriveOutputError", "OutDirBusy", "expand_drives", "folder_names",
-           "report_paths", "calibrate_one", "calibrate_batch"]
+           "report_paths", "calibrate_batch"]
 
 REPORT = "report.json"
 SUMMARY = "summary.json"
@@ -138,34 +134,10 @@ def report_paths(drives: list[Path], out_dir: Path) -> list[Path]:
     return [out_dir / name / REPORT for name in folder_names(drives)]
 
 
-def calibrate_one(drive: Path, report_path: Path, model_files: list[Path | ModelBytes], settings: CalibrateConfig,
-                  options: DriveOptions) -> dict:
-    """Calibrate one drive (in a worker); the report, raising :class:`CalibpipeError` for a user error. Models by path
-    or by value; none: the refinement alone (``--no-chain``)."""
-    if settings.threads:
-        torch.set_num_threads(settings.threads)
-    device = device_for(settings.device, "calibrate.device")
-    chain = (ModelChain([_load(model, device) for model in model_files], settings.min_axis_gain,
-                        settings.start_stage) if model_files else None)
-    report_path.parent.mkdir(parents=True, exist_ok=True)
-    return calibrate_drive(drive, report_path, chain, settings, options, device)
-
-
-def _load(model: Path | ModelBytes, device: torch.device):
-    if isinstance(model, ModelBytes):
-        return load_model(model.name, device, model.data)
-    return load_model(model, device)
-
-
 def _absolute(options: DriveOptions) -> DriveOptions:
     """The options with their files as absolute paths: a worker's working directory need not be the caller's."""
     return replace(options, **{name: Path(value).absolute() for name in ("initial", "intrinsics")
                                if (value := getattr(options, name)) is not None})
-
-
-def _first_line(exc: BaseException) -> str:
-    text = str(exc).strip()
-    return text.splitlines()[0] if text else type(exc).__name__
 
 
 def _remove_summary(out_dir: Path) -> None:
@@ -217,24 +189,21 @@ def _vehicle(drive: Path, report: dict, fleet: FleetConfig) -> str | None:
         return vehicle_of(Path(drive), report["drive"]["lidar_topic"], fleet)
     except (CalibpipeError, McapError, OSError, ValueError, EOFError, struct.error) as exc:
         raise DriveOutputError(f"{drive}: calibrate.fleet.vehicle_from {fleet.vehicle_from}: cannot read the drive's "
-                               f"vehicle id ({type(exc).__name__}: {_first_line(exc)})") from None
+                               f"vehicle id ({type(exc).__name__}: {first_line(exc)})") from None
 
 
-def _write_drive(report_path: Path, files: dict[str, bytes], report: dict, write_tf: str | None,
-                 tf_with_initial: bool) -> None:
-    """Write a drive's ``--write-tf`` file, then its overlays and report (the report last); a path in the way or a
-    failed write is a :class:`DriveOutputError`."""
+def _write_drive(report_path: Path, files: dict[str, bytes]) -> None:
+    """Write a drive's files (its overlays and ``--write-tf`` file, then the report); a path in the way or a failed
+    write is a :class:`DriveOutputError`."""
     folder = report_path.parent
     if folder.exists() and not folder.is_dir():
         raise DriveOutputError(f"{folder}: a file is where this drive's report folder goes (expected a folder or "
                                "nothing; move it away)")
     try:
-        if write_tf is not None:
-            write_tf_result(report, folder / write_tf, tf_with_initial)
         write_outputs(folder, files)
     except OSError as exc:
         raise DriveOutputError(f"{exc.filename or folder}: cannot write this drive's outputs "
-                               f"({exc.strerror or _first_line(exc)})") from None
+                               f"({exc.strerror or first_line(exc)})") from None
 
 
 def calibrate_batch(drives: list[Path], out_dir: Path, model_files: list[Path], settings: CalibrateConfig,
@@ -249,8 +218,8 @@ def calibrate_batch(drives: list[Path], out_dir: Path, model_files: list[Path], 
     if write_tf is not None:
         check_tf_name(write_tf, paths)
     models = tuple(Path(m).absolute() for m in model_files)
-    tasks = [DriveTask(str(Path(drive).absolute()), path.name, models, settings, _absolute(options))
-             for drive, path in zip(drives, paths)]
+    tasks = [DriveTask(str(Path(drive).absolute()), path.name, models, settings, _absolute(options), write_tf,
+                       tf_with_initial) for drive, path in zip(drives, paths)]
 
     reports: list[dict | None] = [None] * len(drives)
     vehicles: list[str | None] = [None] * len(drives)
@@ -263,7 +232,7 @@ def calibrate_batch(drives: list[Path], out_dir: Path, model_files: list[Path], 
         report = json.loads(files[paths[i].name])
         try:
             vehicle = _vehicle(drives[i], report, settings.fleet)
-            _write_drive(paths[i], files, report, write_tf, tf_with_initial)
+            _write_drive(paths[i], files)
         except DriveOutputError as exc:
             return {"drive": row["drive"], "status": "failed", "error": str(exc)}
         reports[i] = {key: report[key] for key in ("drive", "result", "uncertainty")}

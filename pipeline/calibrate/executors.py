@@ -42,10 +42,11 @@ from pathlib import Path
 
 import torch
 
+from pipeline.calibrate.drive_work import ModelBytes, calibrate_one
 from pipeline.calibrate.user_inputs import CalibrationError, DriveOptions
 from pipeline.config import CalibrateConfig
 from pipeline.core.atomic_files import write_bytes_atomic
-from pipeline.errors import CalibpipeError, ConfigError
+from pipeline.errors import CalibpipeError, ConfigError, first_line
 
 __all__ = ["BACKENDS", "DriveTask", "ModelBytes", "SCHEDULER_TIMEOUT_S", "run_drive_task", "run_tasks",
            "write_outputs"]
@@ -64,34 +65,29 @@ log = logging.getLogger("calibpipe")
 
 
 @dataclass(frozen=True)
-class ModelBytes:
-    """One ``model.pt`` by value: its file name (for messages) and contents."""
-
-    name: str
-    data: bytes
-
-
-@dataclass(frozen=True)
 class DriveTask:
     """One drive of a batch: ``drive`` absolute, ``report_name`` the report's file name (overlays are named after it),
-    ``models`` the chain's model files widest first, by path or by value (empty: the refinement alone)."""
+    ``models`` the chain's model files widest first, by path or by value (empty: the refinement alone), ``tf_name``
+    the ``--write-tf`` file written beside the report (none: not written)."""
 
     drive: str
     report_name: str
     models: tuple[Path | ModelBytes, ...]
     settings: CalibrateConfig
     options: DriveOptions
+    tf_name: str | None = None
+    tf_with_initial: bool = False
 
 
 def run_drive_task(task: DriveTask) -> dict:
-    """Calibrate one drive in a temporary folder (in a worker); its summary row, with ``files``: the report and
-    overlays by name and bytes, the report last. A user error or a bug fails the row, never the batch."""
-    from pipeline.calibrate.batch import calibrate_one  # the batch module imports this one
-
+    """Calibrate one drive in a temporary folder (in a worker); its summary row, with ``files``: the overlays and the
+    tf file by name and bytes, the report last. A user error or a bug fails the row, never the batch."""
     with tempfile.TemporaryDirectory(prefix="calibpipe-drive-") as folder:
         report_path = Path(folder) / task.report_name
+        tf_path = Path(folder) / task.tf_name if task.tf_name is not None else None
         try:
-            report = calibrate_one(Path(task.drive), report_path, list(task.models), task.settings, task.options)
+            report = calibrate_one(Path(task.drive), report_path, list(task.models), task.settings, task.options,
+                                   tf_path, task.tf_with_initial)
         except CalibpipeError as exc:
             return {"drive": task.drive, "status": "failed", "error": str(exc)}
         except Exception as exc:  # a bug must not stop the other drives either; keep its traceback for -v
@@ -139,13 +135,8 @@ def run_tasks(tasks: Sequence[DriveTask], settings: CalibrateConfig, deliver: De
     return [rows[i] for i in range(len(tasks))]
 
 
-def _first_line(exc: BaseException) -> str:
-    text = str(exc).strip()
-    return text.splitlines()[0] if text else type(exc).__name__
-
-
 def _died(task: DriveTask, exc: BaseException) -> dict:
-    why = _first_line(exc)
+    why = first_line(exc)
     return {"drive": task.drive, "status": "failed",
             "error": f"{task.drive}: the worker process died while calibrating this drive ({type(exc).__name__}: "
                      f"{why})"}
@@ -233,7 +224,7 @@ def _probe_scheduler(address: str) -> None:
         answer = asyncio.run(asyncio.wait_for(identity(), SCHEDULER_TIMEOUT_S))
     except (OSError, TimeoutError) as exc:
         raise CalibrationError(f"calibrate.scheduler {address}: no dask scheduler answered within "
-                               f"{SCHEDULER_TIMEOUT_S:g} s ({_first_line(exc)})") from None
+                               f"{SCHEDULER_TIMEOUT_S:g} s ({first_line(exc)})") from None
     except Exception as exc:  # dask's framing read another server's bytes (an SSH banner) as a message length
         raise CalibrationError(f"calibrate.scheduler {address}: something answered that does not speak dask's "
                                f"protocol; is this the scheduler's port? ({type(exc).__name__})") from None
@@ -292,7 +283,7 @@ def _run_ray(tasks: Sequence[DriveTask], jobs: int, address: str | None, run: Ca
                      log_to_driver=False, logging_level=logging.ERROR)
         except (ConnectionError, RuntimeError, ValueError) as exc:
             raise CalibrationError(f"calibrate.scheduler {address}: cannot join the Ray cluster "
-                                   f"({_first_line(exc)})") from None
+                                   f"({first_line(exc)})") from None
     try:
         shared = _shared_models(tasks, ray.put)
         remote = ray.remote(num_cpus=1, max_retries=0)(_with_models)

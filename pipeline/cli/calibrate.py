@@ -107,9 +107,9 @@ def calibrate_command(session: Session, drives: tuple[str, ...], out: Path | Non
     """Calibrate logged MCAP drives (files, folders or glob patterns) into reports."""
     import torch
 
-    from pipeline.calibrate.batch import calibrate_batch, calibrate_one, expand_drives
+    from pipeline.calibrate.batch import calibrate_batch, expand_drives
     from pipeline.calibrate.chain import ModelChain
-    from pipeline.calibrate.tf_result import write_tf_result
+    from pipeline.calibrate.drive_work import calibrate_one
     from pipeline.calibrate.user_inputs import CalibrationError, DriveOptions
     from pipeline.config import config_from_dict, to_plain
     from pipeline.learn.model_file import find_model_files, load_model
@@ -151,9 +151,8 @@ def calibrate_command(session: Session, drives: tuple[str, ...], out: Path | Non
         )
     options = DriveOptions(lidar_topic, image_topic, camera_info_topic, initial, intrinsics)
     if out is not None:
-        report = calibrate_one(paths[0], out, model_files, settings, options)
-        if write_tf is not None:
-            write_tf_result(report, Path(write_tf), tf_initial)
+        report = calibrate_one(paths[0], out, model_files, settings, options,
+                               Path(write_tf) if write_tf is not None else None, tf_initial)
         _print_report(report, out)
         if write_tf is not None:
             click.echo(f"tf: {write_tf}")
