@@ -23,6 +23,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from pipeline.calibrate.axis_hold import hold
 from pipeline.calibrate.chain import ModelChain
 from pipeline.calibrate.estimate import beyond_widest_range, estimate
 from pipeline.calibrate.gate import (
@@ -33,7 +34,7 @@ from pipeline.calibrate.gate import (
     verdict_warnings,
     view_groups,
 )
-from pipeline.calibrate.observability import drive_observability, hold, unobserved_warnings
+from pipeline.calibrate.observability import drive_observability, unobserved_warnings
 from pipeline.calibrate.overlays import write_overlays
 from pipeline.calibrate.refine import edge_frames, held_warnings, refine_drive
 from pipeline.calibrate.report import build_report, correction_section

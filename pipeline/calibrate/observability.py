@@ -1,11 +1,11 @@
 """Which axes a drive constrains: the curvature of its edge-alignment score around an extrinsic.
 
-A correction ``delta = [tx, ty, tz, rx, ry, rz]`` (metres, radians) moves the extrinsic in the camera frame:
-``T(delta) = [R | t] @ T`` with ``R`` the XYZ Euler rotation of :mod:`pipeline.core.geometry`, so the six are the
-report's x, y, z, roll, pitch, yaw. The mean drive score ``f`` (:func:`pipeline.calibrate.edge_score.frame_scores`)
-has, around a maximum, ``f(delta) ~ f0 + delta^T H delta / 2``. The curvature is measured on edge maps of the
-Gaussian profile (:func:`pipeline.calibrate.edge_score.edge_map`, ``profile="gaussian"``): the gate's exponential
-profile has a cusp on every edge, where finite differences depend on their step. ``H`` comes from central
+A correction ``delta = [tx, ty, tz, rx, ry, rz]`` (metres, radians) moves the extrinsic in the camera frame
+(:func:`pipeline.calibrate.axis_hold.moved`; the six are the report's x, y, z, roll, pitch, yaw). The mean drive
+score ``f`` (:func:`pipeline.calibrate.edge_score.frame_scores`) has, around a maximum, ``f(delta) ~ f0 + delta^T H
+delta / 2``. The curvature is measured on edge maps of the Gaussian profile
+(:func:`pipeline.calibrate.edge_score.edge_map`, ``profile="gaussian"``): the gate's exponential profile has a cusp
+on every edge, where finite differences depend on their step. ``H`` comes from central
 differences (``1 + 2 * 6 + 4 * 15 = 73`` evaluations of ``f``) with steps that move the image alike on every axis,
 :data:`STEP_OF_SIGMA` of the fall-off ``sigma_px``: an angle of ``step_px / f`` radians and an offset of ``step_px / f``
 times the median depth of the points in view.
@@ -30,11 +30,12 @@ from itertools import combinations
 
 import numpy as np
 
+from pipeline.calibrate.axis_hold import moved
 from pipeline.calibrate.edge_score import frame_scores
 from pipeline.calibrate.gate import drive_frames, edge_sigma_px, view_scores
 from pipeline.config import CalibrateConfig
 from pipeline.core.camera import PinholeCamera
-from pipeline.core.geometry import AXES, euler_xyz_to_matrix, make_transform, matrix_to_euler_xyz, transform_points
+from pipeline.core.geometry import AXES, transform_points
 
 STEP_OF_SIGMA = 1.0 / 3.0  # finite-difference steps move the image by this fraction of the edge fall-off
 SIGMA_FLOOR = 1e-3  # the least noise assumed of a drive's mean score
@@ -51,22 +52,6 @@ class Observability:
     def observable(self, max_std_m: float, max_std_rad: float) -> np.ndarray:
         """Six booleans: the axes whose standard deviation is within the limits."""
         return self.std <= np.array([max_std_m] * 3 + [max_std_rad] * 3)
-
-
-def moved(T: np.ndarray, delta: np.ndarray) -> np.ndarray:
-    """``T(delta) = [R(rx, ry, rz) | t] @ T`` (the module docstring)."""
-    return make_transform(euler_xyz_to_matrix(*delta[3:]), delta[:3]) @ T
-
-
-def correction_of(T_initial: np.ndarray, T: np.ndarray) -> np.ndarray:
-    """The ``delta`` with ``moved(T_initial, delta) == T``."""
-    C = T @ np.linalg.inv(T_initial)
-    return np.concatenate([C[:3, 3], matrix_to_euler_xyz(C[:3, :3])])
-
-
-def hold(T_initial: np.ndarray, T: np.ndarray, keep: np.ndarray) -> np.ndarray:
-    """``T`` with the correction from ``T_initial`` zeroed on the axes where ``keep`` is False."""
-    return moved(T_initial, np.where(keep, correction_of(T_initial, T), 0.0))
 
 
 def finite_difference_steps(frames: list[tuple[np.ndarray, np.ndarray]], camera: PinholeCamera, T: np.ndarray,

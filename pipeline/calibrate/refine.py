@@ -57,16 +57,10 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from pipeline.calibrate.axis_hold import correction_of, hold, moved
 from pipeline.calibrate.edge_score import _sample, depth_edge_points, image_edges, scan_top_ring
 from pipeline.calibrate.gate import MAX_FOLDS, Unit, edge_sigma_px
-from pipeline.calibrate.observability import (
-    STEP_OF_SIGMA,
-    Observability,
-    correction_of,
-    curvature_observability,
-    hold,
-    moved,
-)
+from pipeline.calibrate.observability import STEP_OF_SIGMA, Observability, curvature_observability
 from pipeline.config import CalibrateConfig, RefineConfig
 from pipeline.core.camera import PinholeCamera
 from pipeline.core.geometry import AXES, transform_points

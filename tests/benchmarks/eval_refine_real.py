@@ -22,8 +22,8 @@ from pathlib import Path
 
 import numpy as np
 
+from pipeline.calibrate.axis_hold import correction_of, moved
 from pipeline.calibrate.gate import decide_held_out, drive_frames, held_out_units, view_groups
-from pipeline.calibrate.observability import correction_of, moved
 from pipeline.calibrate.refine import edge_frames, refine_drive
 from pipeline.config import CalibrateConfig
 

@@ -5,8 +5,9 @@ from __future__ import annotations
 
 import numpy as np
 
+from pipeline.calibrate.axis_hold import correction_of, hold, moved
 from pipeline.calibrate.edge_score import edge_map
-from pipeline.calibrate.observability import correction_of, finite_difference_steps, hold, moved, observability
+from pipeline.calibrate.observability import finite_difference_steps, observability
 from pipeline.core.camera import PinholeCamera
 from pipeline.core.geometry import euler_xyz_to_matrix, make_transform
 

@@ -8,9 +8,9 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
+from pipeline.calibrate.axis_hold import correction_of, moved
 from pipeline.calibrate.edge_score import depth_edge_points, scan_top_ring
 from pipeline.calibrate.gate import Unit, decide_held_out, drive_frames, held_out_units
-from pipeline.calibrate.observability import correction_of, moved
 from pipeline.calibrate.refine import (
     SilhouetteObjective,
     edge_frames,
