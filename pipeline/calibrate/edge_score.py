@@ -19,8 +19,9 @@ Conventions:
 Image edges (:func:`edge_map`): grey image, Gaussian blur (sigma :data:`BLUR_SIGMA_PX`), Canny with thresholds set
 from the image's own gradient magnitudes (high = the :data:`CANNY_HIGH_PERCENTILE` th percentile of the Sobel
 magnitude, at least :data:`CANNY_MIN_HIGH`; low = :data:`CANNY_LOW_RATIO` x high, so the map adapts to contrast),
-then the Euclidean distance ``d`` of every pixel to the nearest edge pixel and ``exp(-d / sigma_px)``: 1 on an edge,
-decaying with distance (a smooth, bounded version of Levinson–Thrun's inverse distance transform).
+then the Euclidean distance ``d`` of every pixel to the nearest edge pixel (:func:`edge_distance`) and
+``exp(-d / sigma_px)`` (:func:`edge_fall_off`): 1 on an edge, decaying with distance (a smooth, bounded version of
+Levinson–Thrun's inverse distance transform).
 
 Depth edges (:func:`depth_discontinuities`), Levinson–Thrun's comparison of a point with its neighbours along the
 scan line, moved to the image so that it needs no ring indices: the points in view are z-buffered into a sparse
@@ -49,11 +50,13 @@ Only the *foreground* side of a jump is marked: the silhouette belongs to the ne
 while the background next to it may be hidden from the camera by the parallax between the sensors.
 
 Score (:func:`alignment_score`): the weighted mean of the edge map at the depth-edge points (bilinear, at their
-sub-pixel positions), in [0, 1], higher is better; NaN when no point is in view or none is on a depth edge.
+sub-pixel positions: :func:`sample_bilinear`), in [0, 1], higher is better; NaN when no point is in view or none is
+on a depth edge.
 :func:`drive_score` is the mean of the per-frame scores over the frames where it is defined.
 
 Resolution: ``sigma_px`` is in pixels (3 px suits network-size images of 384-512 px width; at 1920 x 1200 larger
-values such as 10-12 px tolerate the small residual errors of a good calibration better); the depth-edge windows
+values such as 10-12 px tolerate the small residual errors of a good calibration better): calibrate's edge maps use
+:func:`edge_sigma_px`, width / :data:`EDGE_SIGMA_DIVISOR` (12 px at 1920), at least 3 px. The depth-edge windows
 are angles converted with the camera's focal lengths, so the depth-edge test does not depend on the image size.
 """
 
@@ -67,13 +70,21 @@ import numpy as np
 from pipeline.core.camera import PinholeCamera
 from pipeline.core.geometry import transform_points
 
-__all__ = ["edge_map", "image_edges", "depth_edge_points", "depth_discontinuities", "scan_top_ring", "alignment_score",
-           "drive_score"]
+__all__ = ["EDGE_SIGMA_DIVISOR", "edge_sigma_px", "edge_map", "image_edges", "edge_distance", "edge_fall_off",
+           "depth_edge_points", "depth_discontinuities", "scan_top_ring", "sample_bilinear", "alignment_score",
+           "frame_scores", "drive_score"]
 
 BLUR_SIGMA_PX = 1.0  #: Gaussian blur before Canny, pixels
 CANNY_HIGH_PERCENTILE = 90.0  #: Canny's high threshold: this percentile of the image's Sobel gradient magnitude
 CANNY_MIN_HIGH = 20.0  #: ... but at least this (a 5-grey-level step), so flat images give no noise edges
 CANNY_LOW_RATIO = 0.4  #: Canny's low threshold as a fraction of the high one
+EDGE_SIGMA_DIVISOR = 160.0  #: calibrate's image-edge fall-off: width / 160 px (12 px at 1920), at least 3 px
+
+
+def edge_sigma_px(camera: PinholeCamera) -> float:
+    """The fall-off of calibrate's edge maps for this camera, pixels: width / :data:`EDGE_SIGMA_DIVISOR`, at least
+    3 px."""
+    return max(3.0, camera.width / EDGE_SIGMA_DIVISOR)
 
 
 def edge_map(image_bgr: np.ndarray, *, sigma_px: float = 3.0, profile: str = "exponential") -> np.ndarray:
@@ -87,15 +98,7 @@ def edge_map(image_bgr: np.ndarray, *, sigma_px: float = 3.0, profile: str = "ex
                          f"{image.shape}")
     if not sigma_px > 0:
         raise ValueError(f"edge_map: sigma_px must be positive, got {sigma_px}")
-    edges = image_edges(image)
-    if not edges.any():
-        return np.zeros(edges.shape, np.float32)
-    distance = cv2.distanceTransform((edges == 0).astype(np.uint8), cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
-    if profile == "gaussian":
-        return np.exp(-(distance**2) / np.float32(2 * sigma_px**2)).astype(np.float32)
-    if profile != "exponential":
-        raise ValueError(f"edge_map: profile must be 'exponential' or 'gaussian', got {profile!r}")
-    return np.exp(-distance / np.float32(sigma_px)).astype(np.float32)
+    return edge_fall_off(edge_distance(image), sigma_px, profile)
 
 
 def image_edges(image: np.ndarray) -> np.ndarray:
@@ -106,6 +109,25 @@ def image_edges(image: np.ndarray) -> np.ndarray:
     magnitude = np.hypot(cv2.Sobel(grey, cv2.CV_32F, 1, 0), cv2.Sobel(grey, cv2.CV_32F, 0, 1))
     high = max(float(np.percentile(magnitude, CANNY_HIGH_PERCENTILE)), CANNY_MIN_HIGH)
     return cv2.Canny(grey, CANNY_LOW_RATIO * high, high, L2gradient=True)
+
+
+def edge_distance(image: np.ndarray) -> np.ndarray:
+    """``(H, W)`` float32 pixels from each pixel to the nearest :func:`image_edges` edge of a uint8 BGR or grey image
+    (exact Euclidean distance transform; inf everywhere when the image has no edge)."""
+    edges = image_edges(image)
+    if not edges.any():
+        return np.full(edges.shape, np.inf, np.float32)
+    return cv2.distanceTransform((edges == 0).astype(np.uint8), cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
+
+
+def edge_fall_off(distance: np.ndarray, sigma_px: float, profile: str = "exponential") -> np.ndarray:
+    """``(H, W)`` float32 edge map in [0, 1] of an :func:`edge_distance` map ``d`` (float32, pixels):
+    ``exp(-d / sigma_px)``, or with ``profile="gaussian"`` ``exp(-d^2 / (2 sigma_px^2))``."""
+    if profile == "gaussian":
+        return np.exp(-(distance**2) / np.float32(2 * sigma_px**2)).astype(np.float32)
+    if profile != "exponential":
+        raise ValueError(f"edge_fall_off: profile must be 'exponential' or 'gaussian', got {profile!r}")
+    return np.exp(-distance / np.float32(sigma_px)).astype(np.float32)
 
 
 def _pixels(angle_deg: float, focal_px: float) -> int:
@@ -228,8 +250,10 @@ def scan_top_ring(xyz_lidar: np.ndarray, ring_deg: float = 1.0) -> np.ndarray:
     return elevation >= elevation.max() - ring_deg
 
 
-def _sample(edges: np.ndarray, uv: np.ndarray) -> np.ndarray:
-    """Bilinear values of ``edges`` at pixel coordinates ``uv`` (``(m, 2)``), borders replicated."""
+def sample_bilinear(edges: np.ndarray, uv: np.ndarray) -> np.ndarray:
+    """``(m,)`` float32 bilinear values of the float32 map ``edges`` (``(H, W)``, e.g. an :func:`edge_map`) at the
+    pixel coordinates ``uv`` (``(m, 2)``, ``m >= 1``; pixel centres at integers, as in the module docstring), the
+    border replicated beyond the image (OpenCV's ``remap``, coordinates rounded to float32)."""
     map_u = uv[:, 0].astype(np.float32)[None]
     map_v = uv[:, 1].astype(np.float32)[None]
     return cv2.remap(edges, map_u, map_v, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)[0]
@@ -251,7 +275,7 @@ def alignment_score(edges: np.ndarray, points_cam: np.ndarray, camera: PinholeCa
         uv, weight = uv[inside], weight[inside]
     if weight.size == 0:
         return float("nan")
-    return float(np.sum(weight * _sample(edges, uv)) / np.sum(weight))
+    return float(np.sum(weight * sample_bilinear(edges, uv)) / np.sum(weight))
 
 
 def frame_scores(

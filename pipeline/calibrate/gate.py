@@ -33,7 +33,7 @@ from dataclasses import dataclass, field
 import cv2
 import numpy as np
 
-from pipeline.calibrate.edge_score import edge_map, frame_scores
+from pipeline.calibrate.edge_score import edge_map, edge_sigma_px, frame_scores
 from pipeline.core.camera import PinholeCamera
 from pipeline.core.geometry import invert_transform
 from pipeline.core.se3_stats import so3_exp, so3_log
@@ -43,7 +43,6 @@ __all__ = ["CANDIDATES", "STEP_FRACTIONS", "GateDecision", "Unit", "refinement_c
 
 STEP_FRACTIONS = (0.75, 0.5, 0.25)  # shorter steps along the refinement that are scored too
 CANDIDATES = ("full", *(f"step_{s:g}" for s in STEP_FRACTIONS), "rotation_only", "translation_only")
-EDGE_SIGMA_DIVISOR = 160.0  # image-edge fall-off: width / 160 px (12 px at 1920), at least 3 px
 MAX_FOLDS = 5  # cross-validation folds at most (fewer with fewer distinct frames)
 SINGLE_VIEW_STRIPS = 4  # held-out units of a drive of one distinct view: vertical image strips
 SAME_VIEW_GREY = 2.0  # frames whose 32x20 grey thumbnails differ by less than this (mean, of 255) are one view
@@ -230,14 +229,10 @@ def _shown(score: float) -> str:
 
 def drive_frames(images: list[np.ndarray], clouds_xyz: list[np.ndarray], camera: PinholeCamera,
                  profile: str = "exponential") -> list[tuple[np.ndarray, np.ndarray]]:
-    """``(edge_map, xyz_lidar)`` of a drive's frames, the edge maps at the image's scale (:func:`edge_sigma_px`)."""
+    """``(edge_map, xyz_lidar)`` of a drive's frames, the edge maps at the image's scale
+    (:func:`~pipeline.calibrate.edge_score.edge_sigma_px`)."""
     sigma_px = edge_sigma_px(camera)
     return [(edge_map(image, sigma_px=sigma_px, profile=profile), xyz) for image, xyz in zip(images, clouds_xyz)]
-
-
-def edge_sigma_px(camera: PinholeCamera) -> float:
-    """The edge maps' fall-off for this camera: width / :data:`EDGE_SIGMA_DIVISOR`, at least 3 px."""
-    return max(3.0, camera.width / EDGE_SIGMA_DIVISOR)
 
 
 def gate_drive(frames: list[tuple[np.ndarray, np.ndarray]], groups: np.ndarray, camera: PinholeCamera,

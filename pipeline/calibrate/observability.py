@@ -31,8 +31,8 @@ from itertools import combinations
 import numpy as np
 
 from pipeline.calibrate.axis_hold import moved
-from pipeline.calibrate.edge_score import frame_scores
-from pipeline.calibrate.gate import drive_frames, edge_sigma_px, view_scores
+from pipeline.calibrate.edge_score import edge_sigma_px, frame_scores
+from pipeline.calibrate.gate import drive_frames, view_scores
 from pipeline.config import CalibrateConfig
 from pipeline.core.camera import PinholeCamera
 from pipeline.core.geometry import AXES, transform_points

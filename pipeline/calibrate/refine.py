@@ -58,8 +58,14 @@ import cv2
 import numpy as np
 
 from pipeline.calibrate.axis_hold import correction_of, hold, moved
-from pipeline.calibrate.edge_score import _sample, depth_edge_points, image_edges, scan_top_ring
-from pipeline.calibrate.gate import MAX_FOLDS, Unit, edge_sigma_px
+from pipeline.calibrate.edge_score import (
+    depth_edge_points,
+    edge_sigma_px,
+    image_edges,
+    sample_bilinear,
+    scan_top_ring,
+)
+from pipeline.calibrate.gate import MAX_FOLDS, Unit
 from pipeline.calibrate.observability import STEP_OF_SIGMA, Observability, curvature_observability
 from pipeline.config import CalibrateConfig, RefineConfig
 from pipeline.core.camera import PinholeCamera
@@ -132,7 +138,7 @@ class SilhouetteObjective:
         for k, (i, xyz, weight) in enumerate(self.entries):
             uv, z = self.camera.project(transform_points(T, xyz))
             seen = self.camera.in_view_mask(uv + 0.5, z)
-            value = _sample(self.maps[i], uv[seen]) if seen.any() else np.zeros(0)
+            value = sample_bilinear(self.maps[i], uv[seen]) if seen.any() else np.zeros(0)
             out[k] = float(np.sum(weight[seen] * value) / np.sum(weight))
         return out
 

@@ -9,7 +9,16 @@ import cv2
 import numpy as np
 import pytest
 
-from pipeline.calibrate.edge_score import alignment_score, depth_discontinuities, drive_score, edge_map
+from pipeline.calibrate.edge_score import (
+    alignment_score,
+    depth_discontinuities,
+    drive_score,
+    edge_distance,
+    edge_fall_off,
+    edge_map,
+    edge_sigma_px,
+    sample_bilinear,
+)
 from pipeline.core.camera import PinholeCamera
 from pipeline.core.geometry import (
     euler_xyz_to_matrix,
@@ -73,6 +82,31 @@ def test_edge_map_without_edges_is_zero():
     assert not edge_map(np.full((40, 50, 3), 90, np.uint8)).any()
     noise = np.random.default_rng(0).integers(100, 103, (40, 50, 3)).astype(np.uint8)  # +-1 grey level: no edge
     assert not edge_map(noise).any()
+
+
+def test_the_edge_map_is_the_fall_off_of_the_edge_distance_and_none_without_edges():
+    image = np.zeros((60, 80), np.uint8)
+    image[:, 40:] = 200
+    distance = edge_distance(image)
+    assert distance.dtype == np.float32 and distance.min() == 0.0
+    for profile in ("exponential", "gaussian"):
+        np.testing.assert_array_equal(edge_map(image, sigma_px=4.0, profile=profile),
+                                      edge_fall_off(distance, 4.0, profile))
+    flat = edge_distance(np.full((40, 50), 90, np.uint8))
+    assert np.isinf(flat).all() and not edge_fall_off(flat, 3.0, "gaussian").any()
+    with pytest.raises(ValueError, match="profile must be 'exponential' or 'gaussian'"):
+        edge_fall_off(distance, 4.0, "box")
+
+
+def test_calibrate_edge_fall_off_is_width_over_160_and_at_least_3_px():
+    assert edge_sigma_px(PinholeCamera.from_intrinsics(1000.0, 1000.0, 959.5, 599.5, None, 1920, 1200)) == 12.0
+    assert edge_sigma_px(CAMERA) == 3.0  # 320 / 160 = 2 px, raised to 3
+
+
+def test_bilinear_samples_interpolate_between_pixel_centres_and_replicate_the_border():
+    edges = np.array([[0.0, 1.0, 2.0], [10.0, 11.0, 12.0]], np.float32)
+    uv = np.array([[0.5, 0.0], [1.0, 0.5], [0.25, 0.75], [-3.0, 0.0], [2.0, 9.0]])
+    np.testing.assert_allclose(sample_bilinear(edges, uv), [0.5, 6.0, 7.75, 0.0, 12.0], atol=1e-2)
 
 
 @pytest.mark.parametrize(
