@@ -2,7 +2,9 @@
 
 Every variant is the ordinary pipeline under the current config plus the row's overrides (and, with ``seeds`` > 1,
 ``train.seed`` = the config's seed + 0, 1, ...), so variants share every cached stage they can, and an interrupted
-experiment resumes where it stopped. A ``widest``-scope experiment (Table 3) trains the config's widest range alone.
+experiment resumes where it stopped. Each run is the experiment's stage, and its figures are read from that stage's
+metrics file (``Experiment.stage``, ``Experiment.metrics``). A ``widest``-scope experiment (Table 3) trains the config's
+widest range alone.
 """
 
 from __future__ import annotations
@@ -20,7 +22,7 @@ from pipeline.errors import ConfigError
 from pipeline.workflow.cache import read_manifest
 from pipeline.workflow.experiment_tables import Variant, comparisons, render_experiment, section_figures, sections_of
 from pipeline.workflow.experiments import EXPERIMENTS, equal_sample_overrides
-from pipeline.workflow.paper_figures import paper_table
+from pipeline.workflow.paper_figures import paper_of
 from pipeline.workflow.runner import Pipeline, StageSpec
 
 __all__ = ["run_experiment"]
@@ -78,9 +80,9 @@ def run_experiment(name: str, config_path: Path | None, overrides: tuple[str, ..
             run_config = _config(config_path, (*overrides, *variant.overrides, *seed_overrides), experiment.scope)
             announce(f"{name}: {variant.label}" + (f", seed {seed}" if seeds > 1 else "")
                      + f" ({', '.join(variant.overrides)})")
-            outputs = Pipeline(run_config, workdir, build_specs(run_config)).run(["evaluate"], dry_run=dry_run)
+            outputs = Pipeline(run_config, workdir, build_specs(run_config)).run([experiment.stage], dry_run=dry_run)
             if not dry_run:
-                variant.metrics.append(json.loads((outputs["evaluate"] / "metrics.json").read_text()))
+                variant.metrics.append(json.loads((outputs[experiment.stage] / experiment.metrics).read_text()))
                 variant.training_s.append(training_seconds(outputs))
         variants.append(variant)
     if dry_run:
@@ -98,6 +100,7 @@ def run_experiment(name: str, config_path: Path | None, overrides: tuple[str, ..
 
 def _record(name: str, config: Config, variants: list[Variant], equal_samples: bool, seeds: int) -> dict:
     experiment = EXPERIMENTS[name]
+    paper = paper_of(experiment)
     figures = {s.title: section_figures(variants, s) for s in sections_of(experiment, config)}
 
     def plain(aggregated: dict) -> dict:
@@ -111,5 +114,6 @@ def _record(name: str, config: Config, variants: list[Variant], equal_samples: b
                   "figures": {title: plain(section[v.row.label]) for title, section in figures.items()}}
                  for v in variants],
         "differences": {title: comparisons(experiment, section, seeds) for title, section in figures.items()},
-        "paper": [{"row": r.row, "range": r.range, "rate": r.rate, **r.figures} for r in paper_table(name).rows],
+        "paper": [] if paper is None else [{"row": r.row, "range": r.range, "rate": r.rate, **r.figures}
+                                           for r in paper.rows],
     }

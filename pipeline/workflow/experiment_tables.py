@@ -1,4 +1,5 @@
-"""An experiment's table over seeds, beside the paper's figures, and the differences it can call.
+"""An experiment's table over seeds, beside the paper's figures (ours alone where the paper has no table of it), and
+the differences it can call.
 
 Figures are mean absolute errors, translation in cm (x, y, z and their mean) and rotation in degrees (roll, pitch,
 yaw and their mean), as the paper prints them. A variant trained with several seeds gets, per column, the mean over
@@ -7,7 +8,8 @@ seeds and the *spread*, the largest minus the smallest seed's figure. A differen
 ``within the spread``; with one seed there is no spread and nothing is called.
 
 A *section* is what one block of the table scores: one range's single-stage model (each range of ``scl``, the widest
-of ``interpolation``) or the chain after its last range (``channels``, ``chain``, ``subsample``).
+of ``interpolation``) or the chain after its last range (``channels``, ``chain``, ``subsample``). Its figures are read
+from the experiment's metrics file, laid out as the evaluate stage's ``metrics.json``.
 """
 
 from __future__ import annotations
@@ -17,7 +19,7 @@ from dataclasses import dataclass
 from pipeline.config import Config
 from pipeline.learn.tables import COLUMNS, HEADER, column_values
 from pipeline.workflow.experiments import Experiment, Row
-from pipeline.workflow.paper_figures import PaperRow, paper_table
+from pipeline.workflow.paper_figures import PaperRow, paper_of
 
 __all__ = ["Section", "Variant", "aggregate", "comparisons", "differences", "render_experiment",
            "section_figures", "sections_of"]
@@ -30,7 +32,7 @@ COLUMN_NAMES = dict(zip(COLUMNS, ("x", "y", "z", "mean (cm)", "roll", "pitch", "
 class Section:
     title: str  # the block's heading
     range_: tuple[float, float] | None  # (cm, deg) of a single-stage section, None for the chain
-    path: tuple[str, ...]  # where its model summary is in metrics.json
+    path: tuple[str, ...]  # where its model summary is in the experiment's metrics
     baseline: tuple[str, ...]  # where its no-correction summary is
 
 
@@ -40,7 +42,7 @@ class Variant:
     label: str  # the label printed (the row's, or with ", equal samples")
     overrides: tuple[str, ...]  # the row's overrides as run (with --equal-samples' epochs)
     seeds: list[int]  # train.seed of each run
-    metrics: list[dict]  # metrics.json of each run, in the order of seeds
+    metrics: list[dict]  # the experiment's metrics of each run, in the order of seeds
     training_s: list[float]  # seconds of training (the sum over its ranges) of each run
 
 
@@ -102,7 +104,9 @@ def _paper_line(label: str, row: PaperRow) -> str:
 
 
 def _paper_rows(experiment: Experiment, section: Section) -> list[tuple[str, PaperRow]]:
-    paper = paper_table(experiment.name)
+    paper = paper_of(experiment)
+    if paper is None:
+        return []
     if section.range_ is None:
         return [(f"paper: {row.row}" + (f", rate {row.rate}" if row.rate else ""), row) for row in paper.rows]
     here = [row for row in paper.rows if row.range == section.range_]
@@ -156,14 +160,17 @@ def _baseline_lines(variants: list[Variant], section: Section) -> list[str]:
 
 def render_experiment(experiment: Experiment, config: Config, variants: list[Variant], equal_samples: bool) -> str:
     """The Markdown table of ``experiment`` from its ``variants`` (in row order; ``config`` is the first row's)."""
-    paper = paper_table(experiment.name)
+    paper = paper_of(experiment)
     seeds = len(variants[0].seeds)
     spread = ("Figures: mean ± spread (largest minus smallest) over " if seeds > 1 else "One run each, ") + \
         f"train.seed {', '.join(map(str, variants[0].seeds))}"
-    lines = [f"# Table {paper.table} of the paper: {paper.title} (`experiment {experiment.name}`)", "",
-             dataset_line(config, frames_text(variants)) + f" {spread}."
-             + (" SCL at equal samples." if equal_samples else ""),
-             f"Paper: RELLIS-3D, {paper.setup}.", ""]
+    heading = (f"`experiment {experiment.name}`: {experiment.summary} (the paper has no table of it)" if paper is None
+               else f"Table {experiment.table} of the paper: {paper.title} (`experiment {experiment.name}`)")
+    lines = [f"# {heading}", "", dataset_line(config, frames_text(variants)) + f" {spread}."
+             + (" SCL at equal samples." if equal_samples else "")]
+    if paper is not None:
+        lines.append(f"Paper: RELLIS-3D, {paper.setup}.")
+    lines.append("")
     for section in sections_of(experiment, config):
         lines += [f"## {section.title}", "", HEADER]
         lines += _baseline_lines(variants, section)

@@ -1,13 +1,15 @@
 """The paper's experiments as config variants run through the stage cache: Tables 2 to 6 of the MPSCL paper.
 
-An experiment is a list of rows; each row is a label and ``--set`` overrides applied on top of the current config,
-and the paper's row it is printed beside (``paper_tables.yaml``). Every variant runs ``evaluate`` (and whatever it
-needs) through the normal cache, so stages a variant shares with another (the synthetic world, the ingest, a
-precompute with the same interpolation, a range trained with the same settings, in this experiment or another) are
-computed once, and an interrupted experiment resumes where it stopped. The tables give, like the paper, mean absolute
-x, y, z (cm) and roll, pitch, yaw (degrees) and their averages, always beside the no-correction baseline of the same
-perturbations. "original" is LCCNet's input (``precompute.interpolation: none``) with SCL off, trained with the
-config's recipe.
+An experiment describes itself: its name (the command's NAME), a few words on what it compares (the command's help), the
+paper's table number where the paper has one (``None``: our figures are printed alone; where it is a number,
+``paper_tables.yaml`` holds what the paper prints under the experiment's name), the stage it scores and the metrics file
+of that stage it reads. Its rows are each a label and ``--set`` overrides applied on top of the current config, and the
+paper's row it is printed beside. Every variant runs the experiment's stage (and whatever it needs) through the normal
+cache, so stages a variant shares with another (the synthetic world, the ingest, a precompute with the same
+interpolation, a range trained with the same settings, in this experiment or another) are computed once, and an
+interrupted experiment resumes where it stopped. The tables give, like the paper, mean absolute x, y, z (cm) and roll,
+pitch, yaw (degrees) and their averages, always beside the no-correction baseline of the same perturbations. "original"
+is LCCNet's input (``precompute.interpolation: none``) with SCL off, trained with the config's recipe.
 
 - ``channels`` (Table 2): the original model's chain on the 64-beam Ouster against the 32-beam Velodyne.
 - ``interpolation`` (Table 3): depth interpolation ``none`` (original), ``linear``, ``avgpool``, ``maxpool``,
@@ -44,18 +46,22 @@ __all__ = ["EXPERIMENTS", "Experiment", "Row", "equal_sample_overrides"]
 class Row:
     label: str  # the table's row label
     overrides: tuple[str, ...]  # --set assignments on top of the current config
-    paper_row: str  # the paper's label of the row printed beside this one (paper_tables.yaml)
+    paper_row: str | None = None  # the paper's label of the row printed beside this one (paper_tables.yaml); None in
+    # an experiment the paper has no table of
     rate: int | None = None  # the subsampling rate, for the paper's Table 6 rows
 
 
 @dataclass(frozen=True)
 class Experiment:
     name: str  # the command's NAME
-    table: int  # the paper's table number
+    summary: str  # what it compares, in a few words (the command's help; the heading of a table the paper lacks)
     scope: Literal["widest", "every", "chain"]  # what is scored: the widest range trained alone, each range alone,
     # or the chain from the widest range after the last
     rows: tuple[Row, ...]
-    comparisons: tuple[tuple[str, str], ...]  # (row, against row): the differences the paper's table claims
+    comparisons: tuple[tuple[str, str], ...]  # (row, against row): the differences it calls (the paper's claims)
+    table: int | None = None  # the paper's table number; None where the paper has no table of it
+    stage: str = "evaluate"  # the stage every variant runs and is scored by
+    metrics: str = "metrics.json"  # the file of that stage's output the figures are read from
 
 
 ORIGINAL = ("precompute.interpolation=none", "scl.enabled=false")  # LCCNet's input, SCL off
@@ -73,22 +79,22 @@ def _subsample_rows() -> tuple[Row, ...]:
 
 
 EXPERIMENTS = {e.name: e for e in (
-    Experiment("channels", 2, "chain",
+    Experiment("channels", "64 against 32 beams", "chain",
                (Row("64 (Ouster)", ("dataset.lidar=os1", *ORIGINAL), "64"),
                 Row("32 (Velodyne)", ("dataset.lidar=vel", *ORIGINAL), "32")),
-               (("32 (Velodyne)", "64 (Ouster)"),)),
-    Experiment("interpolation", 3, "widest",
+               (("32 (Velodyne)", "64 (Ouster)"),), table=2),
+    Experiment("interpolation", "depth interpolation", "widest",
                tuple(Row(label, (f"precompute.interpolation={mode}", "scl.enabled=false"), paper)
                      for label, mode, paper in INTERPOLATIONS),
-               tuple(("maxpool", label) for label, _, _ in INTERPOLATIONS if label != "maxpool")),
-    Experiment("scl", 4, "every",
+               tuple(("maxpool", label) for label, _, _ in INTERPOLATIONS if label != "maxpool"), table=3),
+    Experiment("scl", "SCL per range", "every",
                (Row("original", ORIGINAL, "original"), Row("MP", MP, "MP"), Row("MPSCL", MPSCL, "MPSCL")),
-               (("MP", "original"), ("MPSCL", "MP"))),
-    Experiment("chain", 5, "chain",
+               (("MP", "original"), ("MPSCL", "MP")), table=4),
+    Experiment("chain", "the chain, MPSCL against LCCNet", "chain",
                (Row("LCCNet", ORIGINAL, "LCCNet"), Row("MPSCL", MPSCL, "MPSCL")),
-               (("MPSCL", "LCCNet"),)),
-    Experiment("subsample", 6, "chain", _subsample_rows(),
-               tuple((f"MPSCL, rate {rate}", f"LCCNet, rate {rate}") for rate in SUBSAMPLE_RATES)),
+               (("MPSCL", "LCCNet"),), table=5),
+    Experiment("subsample", "subsampled point clouds", "chain", _subsample_rows(),
+               tuple((f"MPSCL, rate {rate}", f"LCCNet, rate {rate}") for rate in SUBSAMPLE_RATES), table=6),
 )}
 
 

@@ -2,7 +2,9 @@
 # ours by `calibpipe experiment NAME`. The paper's figures are on RELLIS-3D's official split (7800 training, 3343
 # test samples), 32-channel Velodyne unless a row says otherwise, at the paper's network input (LCCNet's 256x512).
 #
-# One entry per experiment (the key is its name); each row gives what the paper prints, in the paper's units:
+# One entry per experiment with a paper table (the key is its name; the table's number is the experiment's `table`
+# in pipeline/workflow/experiments.py): `title`, `setup` and `rows`; each row gives what the paper prints, in the
+# paper's units:
 #   row:            the paper's label for the method or setting
 #   range:          [translation cm, rotation deg] of a single-stage row (Tables 3 and 4); absent for a chain
 #   rate:           the subsampling rate (Table 6)
@@ -11,7 +13,6 @@
 # A figure the paper does not print is left out (Tables 3, 4 and 6 print only the two averages).
 
 channels:
-  table: 2
   title: "Quantified performance degradation on low-resolution (32-channel) LiDAR"
   setup: "multi-stage LCCNet (five ranges from 150 cm / 20 deg), trained and tested on each LiDAR"
   rows:
@@ -19,7 +20,6 @@ channels:
     - {row: "32", x: 2.6, y: 2.6, z: 2.78, roll: 0.22, pitch: 0.16, yaw: 0.27}
 
 interpolation:
-  table: 3
   title: "Comparison against various image interpolation methods"
   setup: "single-stage LCCNet at 150 cm / 20 deg, SCL off"
   rows:
@@ -30,7 +30,6 @@ interpolation:
     - {row: nearest neighbour, range: [150, 20], mean_cm: 57.99, mean_deg: 4.23}
 
 scl:
-  table: 4
   title: "Calibration performance comparison at different miscalibration ranges"
   setup: "single-stage models, each on its own range"
   rows:
@@ -51,7 +50,6 @@ scl:
     - {row: MPSCL, range: [10, 1], mean_cm: 0.84, mean_deg: 0.12}
 
 chain:
-  table: 5
   title: "The performance evaluation of MPSCL against reference methods"
   setup: "five-range chain tested at 150 cm / 20 deg (CalibDNN at 20 cm / 10 deg, as in its own paper)"
   rows:
@@ -61,7 +59,6 @@ chain:
     - {row: MPSCL, x: 0.23, y: 0.45, z: 0.30, mean_cm: 0.33, roll: 0.14, pitch: 0.13, yaw: 0.17, mean_deg: 0.15}
 
 subsample:
-  table: 6
   title: "Performance evaluation on subsampled point clouds"
   setup: "the chain tested at 150 cm / 20 deg on uniformly subsampled point clouds"
   rows:

@@ -10,7 +10,7 @@ from pipeline.cli import main
 from pipeline.config import load_config, to_plain
 from pipeline.workflow.experiment_runs import results_folder, run_experiment, training_seconds
 from pipeline.workflow.experiment_tables import aggregate, differences
-from pipeline.workflow.experiments import EXPERIMENTS, equal_sample_overrides
+from pipeline.workflow.experiments import EXPERIMENTS, Experiment, Row, equal_sample_overrides
 from pipeline.workflow.paper_figures import paper_table
 from pipeline.workflow.runner import StageSpec
 
@@ -167,6 +167,26 @@ def test_the_scl_table_prints_the_paper_row_of_each_range(tmp_path):
     text = table.read_text()
     below = text.split("## 20cm_2deg, single stage")[1]
     assert "| paper: MPSCL | — | — | — | 1.75 | — | — | — | 0.18 |" in below and "3.17 | — | — | — | 0.25" not in below
+
+
+def test_an_experiment_the_paper_has_no_table_of_prints_ours_alone_from_the_stage_it_names(tmp_path, monkeypatch):
+    mpscl = Row("MPSCL", ("precompute.interpolation=maxpool", "scl.enabled=true"))
+    monkeypatch.setitem(EXPERIMENTS, "ours", Experiment("ours", "MPSCL alone", "chain", (mpscl,), (), stage="score",
+                                                        metrics="scores.json"))
+
+    def specs(config):
+        def score(stage):  # evaluate's figures on 5 frames, in a file of another name
+            metrics = json.loads((stage.upstream["evaluate"] / "metrics.json").read_text())
+            (stage.out_dir / "scores.json").write_text(json.dumps({**metrics, "frames": 5}))
+        return [*_toy_specs(config, []), StageSpec("score", "score", 1, {}, score, ("evaluate",))]
+
+    table = run_experiment("ours", CONFIGS / "tiny.yaml", (), tmp_path, False, False, specs, announce=lambda line: None)
+    text = table.read_text()
+    assert text.startswith("# `experiment ours`: MPSCL alone (the paper has no table of it)\n\nOurs: ")
+    assert "5 test frames." in text and "| MPSCL | 0.50 | 0.50 | 0.50 | 0.50 | 0.10 |" in text  # (2 + 0) / 4
+    assert "Paper:" not in text and "| paper" not in text
+    record = json.loads(table.with_suffix(".json").read_text())
+    assert record["table"] is None and record["paper"] == [] and record["rows"][0]["paper_row"] is None
 
 
 def test_overrides_get_their_own_results_folder(tmp_path):
