@@ -54,7 +54,16 @@ def evaluate_command(session: Session, names: tuple[str, ...], chain: bool, forc
         click.echo(f"evaluate: {outputs['evaluate'] / 'metrics.json'}")
 
 
-@cli.command("experiment")
+def _experiment_help() -> str:
+    """The ``experiment`` command's help, naming every experiment of the registry in its order."""
+    names = ", ".join(f"{e.name} ({'' if e.table is None else f'Table {e.table}: '}{e.summary})"
+                      for e in EXPERIMENTS.values())
+    return ("Run an experiment through the cache, our figures beside the paper's.\n\n"
+            f"NAME is the experiment: {names}. The table goes to experiments/CONFIG/NAME.md, its numbers to "
+            "NAME.json.")
+
+
+@cli.command("experiment", help=_experiment_help())
 @click.argument("name", type=click.Choice(list(EXPERIMENTS)))
 @click.option("--seeds", type=click.IntRange(min=1), default=1, show_default=True,
               help="Train every variant with this many seeds (train.seed, +1, ...); the table gives mean and spread.")
@@ -64,10 +73,6 @@ def evaluate_command(session: Session, names: tuple[str, ...], chain: bool, forc
 @click.option("--dry-run", is_flag=True, help="Print what each variant would run; change nothing.")
 @click.pass_obj
 def experiment_command(session: Session, name: str, seeds: int, equal_samples: bool, dry_run: bool) -> None:
-    """Run one of the paper's result tables and write it beside the paper's figures.
-
-    NAME is the table: channels (Table 2: 64 against 32 beams), interpolation (3), scl (4), chain (5: the chain,
-    MPSCL against LCCNet), subsample (6). The table goes to experiments/CONFIG/NAME.md, its numbers to NAME.json."""
     from pipeline.workflow.experiment_runs import run_experiment
     from stages import build_specs
 
