@@ -14,10 +14,9 @@ from __future__ import annotations
 import hashlib
 from pathlib import Path
 
-from pipeline.calibrate.fleet_dataset import index_mcap_drives
 from pipeline.config import Config, keyed_plain, to_plain
 from pipeline.data.ingest import write_store
-from pipeline.data.sources import fingerprint, index_dataset
+from pipeline.data.sources import dataset_kind, fingerprint, index_dataset
 from pipeline.workflow.runner import StageRun, StageSpec
 from stages.synth import DATASET_DIR
 
@@ -37,10 +36,7 @@ def run(stage: StageRun) -> dict:
     config = stage.config
     skip = config.ingest.on_error == "skip"
     root = source_root(stage.upstream, config)
-    if config.dataset.kind == "mcap":
-        index = index_mcap_drives(root, config.dataset, config.calibrate.fleet, config.ingest.split_seed)
-    else:
-        index = index_dataset(root, config.dataset, config.ingest)
+    index = index_dataset(root, config)
     for message in index.warnings:
         stage.warn(message)
     result = write_store(stage.out_dir / STORE, index, config.ingest.jobs, skip_errors=skip)
@@ -73,11 +69,8 @@ def _inputs(config: Config) -> dict:
 def specs(config: Config) -> list[StageSpec]:
     ingest = {k: v for k, v in to_plain(config.ingest).items() if k not in UNKEYED}
     root = config.dataset.root
-    key = {"dataset": keyed_plain(config.dataset, DATASET_KEYED_WHEN_SET), "ingest": ingest}
-    if config.dataset.kind == "mcap":  # a drive's vehicle id picks its trusted extrinsic
-        fleet = config.calibrate.fleet
-        key["fleet"] = {"vehicle_from": fleet.vehicle_from,
-                        **({"metadata_key": fleet.metadata_key} if fleet.vehicle_from == "metadata" else {})}
+    key = {"dataset": keyed_plain(config.dataset, DATASET_KEYED_WHEN_SET), "ingest": ingest,
+           **dataset_kind(config.dataset.kind).key_material(config)}
     return [StageSpec(
         name="ingest",
         folder="ingest",

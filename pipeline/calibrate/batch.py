@@ -39,7 +39,7 @@ from pathlib import Path
 from mcap.exceptions import McapError
 
 from pipeline.calibrate.executors import DriveTask, run_drive_task, run_tasks, write_outputs
-from pipeline.calibrate.fleet import fleet_section, vehicle_of
+from pipeline.calibrate.fleet import fleet_section
 from pipeline.calibrate.report import SCHEMA_VERSION
 from pipeline.calibrate.summary_page import PAGE, write_summary_page
 from pipeline.calibrate.tf_result import check_tf_name
@@ -47,6 +47,7 @@ from pipeline.calibrate.user_inputs import CalibrationError, DriveOptions
 from pipeline.config import CalibrateConfig, FleetConfig
 from pipeline.core.atomic_files import write_json_atomic
 from pipeline.core.file_lock import exclusive_lock
+from pipeline.data.vehicles import vehicle_of
 from pipeline.errors import CalibpipeError, first_line
 
 __all__ = ["LOCK", "REPORT", "SUMMARY", "DriveOutputError", "OutDirBusy", "expand_drives", "folder_names",

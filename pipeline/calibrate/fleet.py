@@ -1,10 +1,8 @@
 """A batch seen per vehicle: drives grouped by vehicle, ordered by time, each accepted result judged against the
 vehicle's earlier ones.
 
-Vehicle id (``calibrate.fleet.vehicle_from``): ``folder``, the name of the folder holding the drive; ``topic``, the
-first component of the drive's LiDAR topic (``/truck_07/velodyne_points`` -> ``truck_07``); ``metadata``, the value of
-``calibrate.fleet.metadata_key`` in the drive's MCAP metadata records (the first record that has it). A drive without
-one is grouped under ``null`` and listed in ``unassigned``.
+Vehicle ids are read as :func:`pipeline.data.vehicles.vehicle_of` reads them; a drive without one is grouped
+under ``null`` and listed in ``unassigned``.
 
 Conventions: a result is compared with another as the report's correction is read (:mod:`.report`): ``Delta =
 T_b @ inv(T_a)``, a transform of the camera frame, as x, y, z in cm and roll, pitch, yaw in degrees about the camera
@@ -21,30 +19,14 @@ changed once is flagged once. Results that were not accepted are listed, never j
 from __future__ import annotations
 
 import math
-from pathlib import Path
 
 import numpy as np
-from mcap.reader import make_reader
 
 from pipeline.calibrate.report import correction_section
 from pipeline.config import FleetConfig
 from pipeline.core.geometry import AXES
 
-__all__ = ["vehicle_of", "fleet_section"]
-
-
-def vehicle_of(drive: Path, lidar_topic: str | None, settings: FleetConfig) -> str | None:
-    """The vehicle id of ``drive`` under ``settings.vehicle_from`` (``None`` when the drive does not name one)."""
-    if settings.vehicle_from == "folder":
-        return drive.absolute().parent.name or None
-    if settings.vehicle_from == "topic":
-        parts = [p for p in (lidar_topic or "").split("/") if p]
-        return parts[0] if len(parts) > 1 else None
-    with open(drive, "rb") as f:
-        for record in make_reader(f).iter_metadata():
-            if settings.metadata_key in record.metadata:
-                return record.metadata[settings.metadata_key]
-    return None
+__all__ = ["fleet_section"]
 
 
 def _offset(T_first: np.ndarray, T: np.ndarray) -> np.ndarray:

@@ -17,10 +17,10 @@ import cv2
 import numpy as np
 
 from pipeline.calibrate.edge_score import depth_discontinuities, image_edges
-from pipeline.calibrate.pairing import select_evenly
 from pipeline.core.camera import PinholeCamera
 from pipeline.core.geometry import transform_points
 from pipeline.core.overlay import draw_depth_overlay, side_by_side
+from pipeline.data.pairing import select_evenly
 
 OVERLAY_FRAMES = 3
 LARGE_IMAGE_WIDTH = 1280  # from this width on, points are drawn 3 pixels wide

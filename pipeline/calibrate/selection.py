@@ -1,7 +1,7 @@
 """Reading a drive for calibration: the camera, the initial guess, the scan-image pairs and the frames to use.
 
 Every scan is paired with the camera frame nearest in time within ``calibrate.pair_tolerance_ms``
-(:func:`pipeline.calibrate.pairing.pair_nearest`); pairs with fewer than ``calibrate.min_points_in_view`` LiDAR points
+(:func:`pipeline.data.pairing.pair_nearest`); pairs with fewer than ``calibrate.min_points_in_view`` LiDAR points
 in the image under the initial guess are skipped; at most ``calibrate.max_frames`` are taken evenly over the drive;
 a drive left with fewer than ``calibrate.min_frames`` is a :class:`CalibrationError`. Reading is two passes over the
 cloud topic (count the points in view, then read the chosen scans and images), so a long drive never sits in memory.
@@ -18,11 +18,12 @@ from pathlib import Path
 
 import numpy as np
 
-from pipeline.calibrate.pairing import Pairs, pair_nearest, select_evenly
-from pipeline.calibrate.user_inputs import CalibrationError, DriveOptions, read_initial_guess, read_intrinsics
+from pipeline.calibrate.user_inputs import CalibrationError, DriveOptions
 from pipeline.config import CalibrateConfig
 from pipeline.core.camera import PinholeCamera
 from pipeline.core.geometry import transform_points
+from pipeline.data.pairing import Pairs, pair_nearest, select_evenly
+from pipeline.io.calibration_files import read_initial_guess, read_intrinsics
 from pipeline.io.mcap_reader import DriveError, DriveInventory, DriveReader, Stamp
 from pipeline.io.tf_tree import lookup, normalise_frame
 

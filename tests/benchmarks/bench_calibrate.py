@@ -28,10 +28,10 @@ from mcap.reader import make_reader
 
 from pipeline.calibrate.chain import ModelChain
 from pipeline.calibrate.drive import calibrate_drive
-from pipeline.calibrate.pairing import pair_nearest
 from pipeline.calibrate.user_inputs import DriveOptions
 from pipeline.config import load_config
 from pipeline.core.geometry import AXES
+from pipeline.data.pairing import pair_nearest
 from pipeline.io.mcap_reader import DriveReader
 from pipeline.learn.model.lccnet import LCCNet
 from pipeline.learn.model_file import load_model, model_contents

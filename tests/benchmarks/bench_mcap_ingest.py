@@ -24,9 +24,9 @@ from pathlib import Path
 
 import yaml
 
-from pipeline.calibrate.fleet_dataset import index_mcap_drives
 from pipeline.config import DatasetConfig, FleetConfig, SynthConfig
 from pipeline.data import mcap_frames
+from pipeline.data.mcap_dataset import index_mcap_drives
 from pipeline.io.mcap_reader import DriveReader
 from pipeline.synth.drive import write_drive
 

@@ -8,9 +8,10 @@ import numpy as np
 import pytest
 from mcap.writer import Writer
 
-from pipeline.calibrate.fleet import fleet_section, vehicle_of
+from pipeline.calibrate.fleet import fleet_section
 from pipeline.config import FleetConfig
 from pipeline.core.geometry import euler_xyz_to_matrix, make_transform
+from pipeline.data.vehicles import vehicle_of
 
 T_TRUE = make_transform(euler_xyz_to_matrix(-1.5, 0.02, -1.55), np.array([0.05, -0.3, -0.1]))  # a camera-LiDAR mount
 

@@ -13,11 +13,11 @@ from pathlib import Path
 
 import pytest
 
-from pipeline.calibrate.user_inputs import InitialGuessError, read_initial_guess
 from pipeline.config import load_config, parse_yaml
 from pipeline.core import user_yaml
 from pipeline.core.user_yaml import MAX_ALIAS_NODES, YamlRefused, preview
 from pipeline.errors import ConfigError
+from pipeline.io.calibration_files import InitialGuessError, read_initial_guess
 
 GIB = 1 << 30
 BOMB_LINE = "refused: its YAML aliases expand beyond 100,000 nodes"
@@ -62,7 +62,7 @@ def test_an_alias_bomb_as_an_initial_file_is_refused_in_one_line(drive, tmp_path
 FLOW_BOMB = "[" + ", ".join(["&l0 [x, x, x, x, x, x, x, x, x]"]
                             + [f"&l{k} [{', '.join([f'*l{k - 1}'] * 9)}]" for k in range(1, 9)]) + "]"
 READ_AND_PRINT = """import sys
-from pipeline.calibrate.user_inputs import read_initial_guess, read_intrinsics
+from pipeline.io.calibration_files import read_initial_guess, read_intrinsics
 from pipeline.errors import CalibpipeError
 try:
     {call}(sys.argv[1])

@@ -14,11 +14,11 @@ import pytest
 import torch
 import yaml
 
-from pipeline.calibrate.fleet_dataset import index_mcap_drives
 from pipeline.cli import main
 from pipeline.config import DatasetConfig, FleetConfig, find_config, load_config
 from pipeline.data import store
 from pipeline.data.inputs import INPUTS, NetworkInputs
+from pipeline.data.mcap_dataset import index_mcap_drives
 from pipeline.data.mcap_frames import KEEP_OPEN, _open_drives, read_mcap_frame
 from pipeline.io.mcap_reader import DriveReader
 from pipeline.learn.evaluation import evaluate_models

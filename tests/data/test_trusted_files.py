@@ -12,10 +12,10 @@ import numpy as np
 import pytest
 import yaml
 
-from pipeline.calibrate.fleet_dataset import index_mcap_drives, trusted_extrinsic, trusted_file
 from pipeline.cli import main
 from pipeline.config import DatasetConfig, FleetConfig
-from pipeline.core.vehicle_id import VehicleIdError, checked_vehicle_id
+from pipeline.data.mcap_dataset import index_mcap_drives, trusted_extrinsic, trusted_file
+from pipeline.data.vehicles import VehicleIdError, checked_vehicle_id
 from pipeline.errors import InputError
 from tests.calibrate.drives import rewrite_drive
 

@@ -2,21 +2,20 @@
 
 ``dataset.root`` is a folder of ROS 2 MCAP drives (every ``*.mcap`` below it, sorted); each drive is one sequence,
 named by its path below the root. A drive's camera comes from its ``CameraInfo`` and its scan-image pairs are made as
-calibrate makes them (:func:`pipeline.calibrate.pairing.pair_nearest` on header stamps, ``dataset.pair_tolerance_ms``).
-Its extrinsic, the truth a model is trained towards, is *trusted*: ``dataset.trusted`` is either one file for every
-drive or a folder holding one file per vehicle, ``VEHICLE.yaml`` (``.yml``, ``.json``), the vehicle id read as the
-batch reads it (``calibrate.fleet``, :func:`pipeline.calibrate.fleet.vehicle_of`); the id must be a plain file name
-(:mod:`pipeline.core.vehicle_id`), one file per vehicle, inside the folder (no link out of it). A file is anything
-``calibrate --initial`` reads (a 4x4 ``T_cam_lidar``, its inverse, translation + quaternion), or a calibpipe
-``report.json`` whose result was accepted (``quality.accepted``; one that was not is refused). A drive with several
-topics of a kind reads the one ``dataset.lidar_topic`` (``image_topic``, ``camera_info_topic``) names. Drives are
-split train / val / test by a seeded shuffle of the drives (``ingest.split_seed``), so no drive is in two splits when
-there are 3 or more; with fewer, each drive is cut into contiguous train, val and test blocks
+calibrate makes them (:func:`pipeline.data.pairing.pair_nearest` on header stamps, ``dataset.pair_tolerance_ms``). Its
+extrinsic, the truth a model is trained towards, is *trusted*: ``dataset.trusted`` is either one file for every drive
+or a folder holding one file per vehicle, ``VEHICLE.yaml`` (``.yml``, ``.json``), the vehicle id read as the batch
+reads it (``calibrate.fleet``, :func:`pipeline.data.vehicles.vehicle_of`); the id must be a plain file name
+(:func:`~pipeline.data.vehicles.checked_vehicle_id`), one file per vehicle, inside the folder (no link out of it). A
+file is anything ``calibrate --initial`` reads (a 4x4 ``T_cam_lidar``, its inverse, translation + quaternion), or a
+calibpipe ``report.json`` whose result was accepted (``quality.accepted``; one that was not is refused). A drive with
+several topics of a kind reads the one ``dataset.lidar_topic`` (``image_topic``, ``camera_info_topic``) names. Drives
+are split train / val / test by a seeded shuffle of the drives (``ingest.split_seed``), so no drive is in two splits
+when there are 3 or more; with fewer, each drive is cut into contiguous train, val and test blocks
 (:func:`pipeline.data.rellis3d.fallback_splits`).
 
 Conventions: ``T_cam_lidar`` maps LiDAR points into the camera optical frame. Ingest reads each frame from its drive
-(:mod:`pipeline.data.mcap_frames`). This index lives in the calibrate layer because it reads vehicles and reports as a
-batch does; the data layer below it only reads frames.
+(:mod:`pipeline.data.mcap_frames`); the pairing and the vehicle ids are the data layer's, shared with calibrate.
 """
 
 from __future__ import annotations
@@ -26,14 +25,13 @@ from pathlib import Path
 
 import numpy as np
 
-from pipeline.calibrate.fleet import vehicle_of
-from pipeline.calibrate.pairing import pair_nearest
-from pipeline.calibrate.user_inputs import read_initial_guess
 from pipeline.config import DatasetConfig, FleetConfig
-from pipeline.core.vehicle_id import checked_vehicle_id
 from pipeline.data.frames import DatasetIndex, FrameRef, McapFrame, SequenceCalibration
+from pipeline.data.pairing import pair_nearest
 from pipeline.data.rellis3d import fallback_splits
+from pipeline.data.vehicles import checked_vehicle_id, vehicle_of
 from pipeline.errors import InputError
+from pipeline.io.calibration_files import read_initial_guess
 from pipeline.io.mcap_reader import DriveError, DriveReader
 
 __all__ = ["index_mcap_drives", "trusted_extrinsic", "trusted_file"]
@@ -44,7 +42,7 @@ TRUSTED_SUFFIXES = (".yaml", ".yml", ".json")
 def trusted_file(trusted: Path, vehicle: str | None, drive: Path) -> Path:
     """The file of ``dataset.trusted`` that holds ``drive``'s extrinsic: ``trusted`` itself when it is a file, else
     its one ``VEHICLE.yaml`` (``.yml``, ``.json``). The id must be a plain file name
-    (:func:`~pipeline.core.vehicle_id.checked_vehicle_id`), exactly one such file must exist, and it must lie inside
+    (:func:`~pipeline.data.vehicles.checked_vehicle_id`), exactly one such file must exist, and it must lie inside
     the folder (a link out of it is refused)."""
     if not trusted.is_dir():
         return trusted

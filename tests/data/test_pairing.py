@@ -2,7 +2,7 @@
 
 import numpy as np
 
-from pipeline.calibrate.pairing import pair_nearest, select_evenly
+from pipeline.data.pairing import pair_nearest, select_evenly
 
 MS = 1_000_000
 T0 = 1_700_000_000 * 1_000_000_000

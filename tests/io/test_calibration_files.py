@@ -5,8 +5,8 @@ import json
 import numpy as np
 import pytest
 
-from pipeline.calibrate.user_inputs import InitialGuessError, IntrinsicsError, read_initial_guess, read_intrinsics
 from pipeline.core.geometry import euler_xyz_to_matrix, invert_transform, make_transform, matrix_to_quaternion_xyzw
+from pipeline.io.calibration_files import InitialGuessError, IntrinsicsError, read_initial_guess, read_intrinsics
 
 T = make_transform(euler_xyz_to_matrix(-1.55, 0.02, -1.6), [0.1, -0.3, 0.05])
 
