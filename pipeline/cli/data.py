@@ -45,7 +45,8 @@ def synth_command(session: Session, out: Path | None, jobs: int | None, force: b
 @stage_options
 @click.pass_obj
 def ingest_command(session: Session, root: str | None, force: bool, dry_run: bool) -> None:
-    """Ingest RELLIS-3D (or KITTI odometry) into a chunked Zarr store."""
+    """Ingest a dataset (dataset.kind: RELLIS-3D, KITTI odometry, or a folder of logged MCAP drives) into a chunked
+    Zarr store."""
     from stages.ingest import STORE
 
     if root is not None:

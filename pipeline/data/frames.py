@@ -55,7 +55,7 @@ class FrameRef:
 
 @dataclass
 class DatasetIndex:
-    kind: str  # "rellis3d" or "kitti_odometry"
+    kind: str  # dataset.kind: "rellis3d", "kitti_odometry" or "mcap" (pipeline.data.sources.DATASET_KINDS)
     lidar: str  # which LiDAR the scans come from ("vel", "os1", "hdl64")
     root: Path  # the dataset root that was read
     sequences: list[SequenceCalibration]

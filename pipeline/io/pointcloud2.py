@@ -26,7 +26,8 @@ PointField datatypes (the ROS numbering; foxglove's ``PackedElementField`` numbe
   drop them with :func:`finite_mask`. (Some drivers, Ouster among them, write ``(0, 0, 0)`` for "no
   return" instead; that is a valid float and not masked here.)
 
-Layouts of real drivers (offset:type; see ``notes/mcap-reading.md`` section 7):
+Layouts of real drivers (offset:type, as each driver's point struct declares it and as its PointCloud2 ``fields``
+list it):
 
 - Velodyne ``PointcloudXYZIRT``: x0 y4 z8 intensity12 f32, ring16 u16, time18 f32; point_step 22, packed
   (:data:`VELODYNE_XYZIRT`).

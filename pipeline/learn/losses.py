@@ -15,8 +15,8 @@ Conventions (see :mod:`pipeline.core.geometry`)
   therefore the translation and quaternion of ``H^-1`` (:func:`correction_targets`); note that the target
   translation ``-R^T t`` depends on the rotation of ``H`` as well as its translation.
 
-Losses (as LCCNet's ``CombinedLoss``; facts in ``shared/notes/lccnet-facts.md`` section 4)
-------------------------------------------------------------------------------------------
+Losses (as LCCNet's ``CombinedLoss``; defined in the LCCNet paper, Lv et al. 2021, which MPSCL cites for them)
+---------------------------------------------------------------------------------------------------------------
 - Calibration loss (:func:`calibration_loss`)::
 
       L_cal = lambda_t * mean_b sum_xyz SmoothL1_beta=1(pred_t - target_t)  +  lambda_r * mean_b d(pred_q, target_q)

@@ -35,7 +35,7 @@ What is in a scene (all drawn from the ``numpy.random.Generator`` given to :func
   poles and signs are retro-reflective.
 - **Lighting**: a sun direction with Lambertian shading plus a hemispherical ambient term, a sky gradient with
   faint clouds, and haze (see :mod:`pipeline.synth.sensors`, which renders).
-- **Semantic classes**: RELLIS-3D class ids (``notes/rellis3d-format.md`` §2.2) per object and per ground point
+- **Semantic classes**: RELLIS-3D class ids (the dataset's ontology file) per object and per ground point
   (dirt/grass), so label images and ``.label`` files can be written.
 """
 
@@ -80,7 +80,7 @@ SKY_ID = -1  # object id where nothing was hit
 # Texture kinds.
 TEX_NOISE, TEX_BANDS, TEX_STRIPES, TEX_CHECKER, TEX_BARK = 0, 1, 2, 3, 4
 
-# RELLIS-3D semantic class ids used by the synthetic world (notes/rellis3d-format.md §2.2).
+# RELLIS-3D semantic class ids used by the synthetic world (as the dataset's ontology numbers them).
 RELLIS_CLASS = {
     "void": 0,
     "dirt": 1,

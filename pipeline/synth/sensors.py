@@ -8,7 +8,8 @@ at -90 deg there). Per-beam azimuth offsets of the real sensors and the beam ori
 Where the sensor is mounted (e.g. RELLIS's Ouster frame has x pointing *backward* relative to the vehicle) is the
 caller's ``T_world_lidar``, not a property of the model.
 
-Scan layout follows the real ``.bin`` files (``notes/rellis3d-format.md`` §2.1):
+Scan layout follows the real RELLIS-3D ``.bin`` files (float32 x y z intensity rows, as the dataset's sample scans
+``000104.bin`` and ``vel000104.bin`` hold them):
 
 - Ouster OS1-64 (``organised=True``): 64 x 2048 = 131,072 rows, column-major (point ``i`` is ring ``i % 64``,
   column ``i // 64``); no-return rows are exact zeros (x, y, z and intensity; the real files sometimes keep a small
