@@ -28,7 +28,9 @@ barely sees the change, such as a forward offset, needs many distinct frames.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
+from functools import partial
 
 import cv2
 import numpy as np
@@ -38,14 +40,21 @@ from pipeline.core.camera import PinholeCamera
 from pipeline.core.geometry import invert_transform
 from pipeline.core.se3_stats import so3_exp, so3_log
 
-__all__ = ["CANDIDATES", "STEP_FRACTIONS", "GateDecision", "Unit", "refinement_candidates", "view_groups",
-           "held_out_units", "unit_scores", "decide", "decide_held_out", "gate_drive", "verdict_warnings"]
+__all__ = ["CANDIDATES", "STEP_FRACTIONS", "FrameScores", "GateDecision", "Unit", "refinement_candidates",
+           "view_groups", "held_out_units", "unit_scores", "decide", "decide_held_out", "gate_drive",
+           "verdict_warnings"]
 
 STEP_FRACTIONS = (0.75, 0.5, 0.25)  # shorter steps along the refinement that are scored too
 CANDIDATES = ("full", *(f"step_{s:g}" for s in STEP_FRACTIONS), "rotation_only", "translation_only")
 MAX_FOLDS = 5  # cross-validation folds at most (fewer with fewer distinct frames)
 SINGLE_VIEW_STRIPS = 4  # held-out units of a drive of one distinct view: vertical image strips
 SAME_VIEW_GREY = 2.0  # frames whose 32x20 grey thumbnails differ by less than this (mean, of 255) are one view
+
+FrameScores = Callable[[np.ndarray, tuple[float, float] | None], np.ndarray]
+"""``scores(T_cam_lidar, columns)``: ``(frames,)`` the score of each of a drive's frames under the extrinsic, within
+the image columns ``[u_min, u_max)`` (None: whole images), NaN where undefined: the candidate gate's
+:func:`~pipeline.calibrate.edge_score.frame_scores`, or a refinement objective's verdict score
+(:meth:`pipeline.calibrate.objective.Objective.frame_scores`)."""
 
 
 def refinement_candidates(T_initial: np.ndarray, T_refined: np.ndarray) -> dict[str, np.ndarray]:
@@ -131,16 +140,16 @@ def held_out_units(groups: np.ndarray, width: int) -> tuple[str, list[Unit]]:
     return "image strips", [Unit(view, (float(a), float(b))) for view in views for a, b in zip(edges[:-1], edges[1:])]
 
 
-def unit_scores(frames, camera: PinholeCamera, T: np.ndarray, units: list[Unit],
+def unit_scores(scores: FrameScores, T: np.ndarray, units: list[Unit],
                 per_frame: np.ndarray | None = None) -> np.ndarray:
-    """``(len(units),)`` the score of each unit under ``T``: the mean :func:`frame_scores` of its frames within its
+    """``(len(units),)`` the score of each unit under ``T``: the mean of the ``scores`` of its frames within its
     columns (``per_frame``: those scores over whole images, when already known)."""
     whole = (-np.inf, np.inf)
     known = {} if per_frame is None else {whole: np.asarray(per_frame)}
     out = []
     for unit in units:
         if unit.columns not in known:
-            known[unit.columns] = frame_scores(frames, camera, T, None if unit.columns == whole else unit.columns)
+            known[unit.columns] = scores(T, None if unit.columns == whole else unit.columns)
         out.append(_nanmean(known[unit.columns][list(unit.frames)]))
     return np.array(out, dtype=np.float64)
 
@@ -151,7 +160,7 @@ def _groups(groups: np.ndarray) -> int:
 
 def view_scores(frames, camera: PinholeCamera, T: np.ndarray, groups: np.ndarray) -> np.ndarray:
     """The score of each distinct view of ``frames`` under ``T`` (the gate's held-out units)."""
-    return unit_scores(frames, camera, T, held_out_units(groups, camera.width)[1])
+    return unit_scores(partial(frame_scores, frames, camera), T, held_out_units(groups, camera.width)[1])
 
 
 def _nanmean(values: np.ndarray) -> float:
@@ -164,10 +173,11 @@ def decide(frames: list[tuple[np.ndarray, np.ndarray]], camera: PinholeCamera, T
     docstring); ``groups`` (:func:`view_groups`) marks near-identical frames, None: every frame distinct."""
     transforms = refinement_candidates(T_initial, T_refined)
     groups = np.arange(len(frames)) if groups is None else np.asarray(groups, dtype=np.int64)
-    scores = {name: frame_scores(frames, camera, T) for name, T in transforms.items()}
+    score = partial(frame_scores, frames, camera)
+    scores = {name: score(T) for name, T in transforms.items()}
     stats = {name: _paired(scores[name], scores["initial"]) for name in CANDIDATES}
     unit, held_units = held_out_units(groups, camera.width)
-    units = {name: unit_scores(frames, camera, T, held_units, scores[name]) for name, T in transforms.items()}
+    units = {name: unit_scores(score, T, held_units, scores[name]) for name, T in transforms.items()}
     n_units = len(held_units)
     n_folds = min(n_units, MAX_FOLDS)
     fold_of = np.arange(n_units) % max(n_folds, 1)
@@ -200,23 +210,24 @@ def _decision(choice: str | None, transforms: dict[str, np.ndarray], initial_sco
                         validation)
 
 
-def decide_held_out(frames: list[tuple[np.ndarray, np.ndarray]], camera: PinholeCamera, groups: np.ndarray,
-                    T_initial: np.ndarray, T_refined: np.ndarray, folds: list[tuple[list[int], np.ndarray]],
-                    min_gain: float, min_t: float) -> GateDecision:
-    """The verdict on a refinement searched on the drive itself (:mod:`pipeline.calibrate.refine`): ``folds`` are
-    ``(held-out unit indices, T)`` pairs, ``T`` found without those units (:func:`held_out_units`). Each held-out unit's
-    gain is its score under its fold's ``T`` less its score under the initial guess; ``T_refined`` (the search on all
-    units, candidate ``refined``) is accepted when those gains pass as in :func:`decide`."""
+def decide_held_out(scores: FrameScores, width: int, groups: np.ndarray, T_initial: np.ndarray,
+                    T_refined: np.ndarray, folds: list[tuple[list[int], np.ndarray]], min_gain: float,
+                    min_t: float) -> GateDecision:
+    """The verdict on a refinement searched on the drive itself (:mod:`pipeline.calibrate.refine`), scored with
+    ``scores`` (the refinement objective's own) on the held-out units (:func:`held_out_units` of ``groups``, images
+    ``width`` pixels wide): ``folds`` are ``(held-out unit indices, T)`` pairs, ``T`` found without those units. Each
+    held-out unit's gain is its score under its fold's ``T`` less its score under the initial guess; ``T_refined``
+    (the search on all units, candidate ``refined``) is accepted when those gains pass as in :func:`decide`."""
     groups = np.asarray(groups, dtype=np.int64)
-    unit, units = held_out_units(groups, camera.width)
-    initial_scores, refined_scores = frame_scores(frames, camera, T_initial), frame_scores(frames, camera, T_refined)
-    initial_units = unit_scores(frames, camera, T_initial, units, initial_scores)
+    unit, units = held_out_units(groups, width)
+    initial_scores, refined_scores = scores(T_initial, None), scores(T_refined, None)
+    initial_units = unit_scores(scores, T_initial, units, initial_scores)
     held_out = np.full(len(units), np.nan)
     for test, T in folds:
-        held_out[test] = unit_scores(frames, camera, T, [units[u] for u in test]) - initial_units[test]
+        held_out[test] = unit_scores(scores, T, [units[u] for u in test]) - initial_units[test]
     held = _paired(held_out, np.zeros(len(units)))
     stats = {"refined": _paired(refined_scores, initial_scores)}
-    validation = {"units": unit, "frames": len(frames), "effective_frames": _groups(groups), "folds": len(folds),
+    validation = {"units": unit, "frames": len(groups), "effective_frames": _groups(groups), "folds": len(folds),
                   "fold_choices": None, "held_out_gain": held["gain"], "held_out_t": held["t"],
                   "held_out_units": held["frames"]}
     choice = "refined" if _passes(held, min_gain, min_t) else None

@@ -1,17 +1,17 @@
-"""Refinement on the drive itself: the extrinsic that best lays the drive's LiDAR silhouettes on its image edges.
+"""Refinement on the drive itself: the extrinsic that best aligns the drive's LiDAR scans with its images, by the
+objective ``calibrate.refine.objective`` chooses.
 
 After the chain, calibrate searches the 6-DoF correction over all selected frames at the drive's full image
-resolution, bounded around where it starts (``calibrate.refine.*``).
+resolution, bounded around where it starts (``calibrate.refine.*``). Extrinsics are ``T_cam_lidar`` (``(4, 4)``,
+:mod:`pipeline.core.geometry`), corrections ``delta = [tx, ty, tz, rx, ry, rz]`` in the camera frame (metres,
+radians; :func:`pipeline.calibrate.axis_hold.moved`).
 
-Objective (:class:`SilhouetteObjective`). LiDAR silhouettes are found once per level, at the level's starting
-extrinsic, by :func:`pipeline.calibrate.edge_score.depth_edge_points`: the near side of depth jumps to the left and
-right (``sides``: trunks, poles, posts), above and below (``tops``: object tops and the skyline, found between rings;
-the scan's top ring is not a top, :func:`~pipeline.calibrate.edge_score.scan_top_ring`), or both. Keeping the points
-fixed within a level makes the objective a smooth function of the extrinsic (re-detecting them at every step makes it
-jump as points enter and leave the test). The objective of an extrinsic is the mean over the frames (units) of the
-weighted mean of the image's edge map ``exp(-d / sigma)`` (``d``: pixels to the nearest Canny edge,
-:func:`~pipeline.calibrate.edge_score.image_edges`) at the silhouette points projected with it; a point that leaves
-the image scores 0, so running out of view never pays.
+Objective (:class:`pipeline.calibrate.objective.Objective`, built by
+:func:`pipeline.calibrate.objective.drive_objective`). Everything below sees the drive through it: each level of the
+search climbs the objective with its selection fixed at the level's start
+(:meth:`~pipeline.calibrate.objective.Objective.fixed`), the curvature measures its smooth version, and the verdict
+scores with its own verdict score. The one so far, ``silhouette`` (:mod:`pipeline.calibrate.silhouette_objective`),
+lays the LiDAR silhouettes found at the level's start on the image's edges.
 
 Search (:func:`search`). A pyramid over the edge fall-off, not the image size: ``levels`` multiples of the gate's
 fall-off (width / 160 px; 4x, 2x, 1x by default: 48, 24, 12 px at 1920 wide), wide first so that the basin is wide,
@@ -19,30 +19,32 @@ narrow last so that the optimum is sharp. (Shrinking the image instead merges th
 edges pulled the real RELLIS-3D frame the wrong way in a prototype.) The coarsest level first scores a grid of turns
 (:func:`grid_start`: about each free rotation axis, one fall-off apart, within ``max_rotation_deg``), because the
 truth's basin may lie beside the start; then each level runs a compass search (:func:`pattern_search`) in the
-correction ``delta = [tx, ty, tz, rx, ry, rz]`` of :func:`pipeline.calibrate.observability.moved` (camera frame;
-metres, radians): each free direction is tried at +-step in turn and a move is kept when it raises the objective;
-when none does, the steps halve (``halvings`` times per level). Steps start at the level's fall-off: an angle of
-``sigma / f`` radians, and the offset that moves the median silhouette point as far. The sideways and vertical
-offsets move together with the turn that keeps the median point in place (:func:`search_directions`: ``x`` with
-``-x / depth`` about ``y``, ``y`` with ``+y / depth`` about ``x``), so that an offset changes only the parallax
-between near and far points and does not compete with a turn for the same image shift. Offsets are searched only on
-the finest ``offset_levels`` levels (0 by default: the refinement turns only, see docs/calibrate.md for the
-measurement). Moves beyond ``max_translation_cm`` / ``max_rotation_deg`` from the start are not tried.
+correction ``delta``: each free direction is tried at +-step in turn and a move is kept when it raises the
+objective; when none does, the steps halve (``halvings`` times per level). Steps start at the level's fall-off: an
+angle of ``sigma / f`` radians, and the offset that moves the point at the objective's median depth as far. The
+sideways and vertical offsets move together with the turn that keeps the median point in place
+(:func:`search_directions`: ``x`` with ``-x / depth`` about ``y``, ``y`` with ``+y / depth`` about ``x``), so that
+an offset changes only the parallax between near and far points and does not compete with a turn for the same image
+shift. Offsets are searched only on the finest ``offset_levels`` levels (0 by default: the refinement turns only,
+see docs/calibrate.md for the measurement). Moves beyond ``max_translation_cm`` / ``max_rotation_deg`` from the
+start are not tried.
 
-Axes (:func:`refine_drive`). At the optimum of that search, the curvature of the objective (Gaussian profile),
-:func:`pipeline.calibrate.observability.curvature_observability`, with the noise of its changes over the frames
-(:func:`change_noise`) gives each axis's marginal standard deviation; an axis beyond ``calibrate.max_axis_std_cm`` /
-``max_axis_std_deg``, or one not searched, keeps the **initial guess** (not the chain's proposal, which is reported
-beside it), and the other axes are searched again from there. The curvature is judged at the optimum because far
-from it (a 3 deg guess is 150 px off at 1920 wide) the objective's curvature says nothing about the drive.
+Axes (:func:`refine_drive`). At the optimum of that search, the curvature of the smooth objective (at the gate's
+fall-off; the silhouettes' Gaussian profile), :func:`pipeline.calibrate.observability.curvature_observability`, with
+the noise of its changes over its entries (:func:`change_noise`) gives each axis's marginal standard deviation; an
+axis beyond the limits (``calibrate.max_axis_std_cm`` / ``max_axis_std_deg``, passed in), or one not searched, keeps
+the **initial guess** (not the chain's proposal, which is reported beside it), and the other axes are searched again
+from there. The curvature is judged at the optimum because far from it (a 3 deg guess is 150 px off at 1920 wide)
+the objective's curvature says nothing about the drive.
 
 Honest verdict (:func:`refine_drive`). The held-out units are those of the score gate
 (:func:`pipeline.calibrate.gate.held_out_units`: groups of near-identical frames, or vertical image strips of each
 view when there are fewer than 4). For each fold the whole search runs again on the other units only, on the axes
-judged above, and its result is scored on the held-out ones with the gate's own score
-(:func:`pipeline.calibrate.edge_score.frame_scores`, silhouettes re-detected, as for any candidate);
-:func:`pipeline.calibrate.gate.decide_held_out` accepts the search on all units only when those held-out gains pass.
-The axes are judged once on all units (a fold does not judge them again): a small optimism of the verdict.
+judged above, and its result is scored on the held-out ones with the objective's verdict score
+(:meth:`~pipeline.calibrate.objective.Objective.frame_scores`, its selection made again, as for any candidate; the
+silhouettes': the gate's own score); :func:`pipeline.calibrate.gate.decide_held_out` accepts the search on all units
+only when those held-out gains pass. The axes are judged once on all units (a fold does not judge them again): a
+small optimism of the verdict.
 
 Uncertainty (:meth:`Refinement.std`): per axis the larger of the curvature's marginal standard deviation at the
 result and the delete-a-fold jackknife of the folds' results.
@@ -54,110 +56,18 @@ import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
-import cv2
 import numpy as np
 
 from pipeline.calibrate.axis_hold import correction_of, hold, moved
-from pipeline.calibrate.edge_score import (
-    depth_edge_points,
-    edge_sigma_px,
-    image_edges,
-    sample_bilinear,
-    scan_top_ring,
-)
+from pipeline.calibrate.edge_score import edge_sigma_px
 from pipeline.calibrate.gate import MAX_FOLDS, Unit
+from pipeline.calibrate.objective import FixedObjective, Objective
 from pipeline.calibrate.observability import STEP_OF_SIGMA, Observability, curvature_observability
-from pipeline.config import CalibrateConfig, RefineConfig
-from pipeline.core.camera import PinholeCamera
-from pipeline.core.geometry import AXES, transform_points
+from pipeline.config import RefineConfig
+from pipeline.core.geometry import AXES
 
-__all__ = ["EdgeFrame", "edge_frames", "SilhouetteObjective", "search_directions", "pattern_search", "grid_start",
-           "Level", "Search", "search", "Refinement", "refine_drive", "held_warnings"]
-
-KINDS = {"sides": ("sides",), "tops": ("tops",), "both": ("sides", "tops")}
-TOPS_GAP_DEG = 2.0  # neighbours above and below within this angle (beyond the ring spacing of 16-128 beam sensors)
-TOPS_BAND_DEG = 0.3  # ... in a band this wide across (beyond the horizontal spacing of 0.1-0.2 deg)
-
-
-@dataclass(frozen=True)
-class EdgeFrame:
-    """One frame prepared for the refinement."""
-
-    distance: np.ndarray  # (H, W) float32: pixels to the nearest image edge
-    xyz: np.ndarray  # (N, 3) float64 cloud in the LiDAR frame
-    scan_top: np.ndarray  # (N,) bool: the cloud's top ring
-
-
-def edge_frames(images: Sequence[np.ndarray], clouds_xyz: Sequence[np.ndarray]) -> list[EdgeFrame]:
-    """The :class:`EdgeFrame` of each BGR image and its LiDAR-frame cloud."""
-    frames = []
-    for image, xyz in zip(images, clouds_xyz):
-        edges = image_edges(image)
-        distance = (cv2.distanceTransform((edges == 0).astype(np.uint8), cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
-                    if edges.any() else np.full(edges.shape, np.float32(1e6)))
-        cloud = np.asarray(xyz, dtype=np.float64)
-        frames.append(EdgeFrame(distance.astype(np.float32), cloud, scan_top_ring(cloud)))
-    return frames
-
-
-class SilhouetteObjective:
-    """The objective of the module docstring on ``units`` of ``frames``, silhouettes found at ``T_select``.
-
-    Each unit's frames contribute their silhouette points whose pixel column at ``T_select`` lies in the unit's
-    columns; the objective is the mean over (unit, frame) entries that have points."""
-
-    def __init__(self, frames: Sequence[EdgeFrame], camera: PinholeCamera, units: Sequence[Unit],
-                 T_select: np.ndarray, sigma_px: float, silhouettes: str, profile: str = "exponential"):
-        self.camera = camera
-        self.entries: list[tuple[int, np.ndarray, np.ndarray]] = []  # (frame, xyz (m, 3), weights (m,))
-        self.maps: dict[int, np.ndarray] = {}
-        depths = []
-        for unit in units:
-            for i in unit.frames:
-                frame = frames[i]
-                points_cam = transform_points(T_select, frame.xyz)
-                index, weight = _silhouettes(points_cam, frame.scan_top, camera, KINDS[silhouettes])
-                uv, _ = camera.project(points_cam[index])
-                inside = (uv[:, 0] >= unit.columns[0]) & (uv[:, 0] < unit.columns[1])
-                if not inside.any():
-                    continue
-                self.entries.append((i, frame.xyz[index[inside]], weight[inside]))
-                depths.append(points_cam[index[inside], 2])
-                if i not in self.maps:
-                    d = frame.distance
-                    fall_off = (np.exp(-d / np.float32(sigma_px)) if profile == "exponential"
-                                else np.exp(-(d**2) / np.float32(2 * sigma_px**2)))
-                    self.maps[i] = fall_off.astype(np.float32)
-        self.median_depth = float(np.median(np.concatenate(depths))) if depths else float("nan")
-        self.evaluations = 0
-
-    def entry_scores(self, T: np.ndarray) -> np.ndarray:
-        """``(entries,)`` the weighted mean edge value of each entry's points under ``T``."""
-        self.evaluations += 1
-        out = np.empty(len(self.entries))
-        for k, (i, xyz, weight) in enumerate(self.entries):
-            uv, z = self.camera.project(transform_points(T, xyz))
-            seen = self.camera.in_view_mask(uv + 0.5, z)
-            value = sample_bilinear(self.maps[i], uv[seen]) if seen.any() else np.zeros(0)
-            out[k] = float(np.sum(weight[seen] * value) / np.sum(weight))
-        return out
-
-    def __call__(self, T: np.ndarray) -> float:
-        """The mean of :meth:`entry_scores`; NaN without entries."""
-        return float(self.entry_scores(T).mean()) if self.entries else float("nan")
-
-
-def _silhouettes(points_cam: np.ndarray, scan_top: np.ndarray, camera: PinholeCamera,
-                 kinds: tuple[str, ...]) -> tuple[np.ndarray, np.ndarray]:
-    """Indices and weights of the silhouette points of the given kinds (a point on both counts with its larger
-    weight)."""
-    weights = np.zeros(len(points_cam))
-    for kind in kinds:
-        extra = {} if kind == "sides" else {"gap_deg": TOPS_GAP_DEG, "band_deg": TOPS_BAND_DEG, "scan_top": scan_top}
-        index, weight = depth_edge_points(points_cam, camera, kind=kind, **extra)
-        weights[index] = np.maximum(weights[index], weight)
-    index = np.flatnonzero(weights > 0)
-    return index, weights[index]
+__all__ = ["search_directions", "pattern_search", "grid_start", "Level", "Search", "search", "Refinement",
+           "refine_drive", "held_warnings"]
 
 
 def search_directions(steps: np.ndarray, depth_m: float, free: np.ndarray) -> np.ndarray:
@@ -237,9 +147,11 @@ class Search:
         return sum(level.evaluations for level in self.levels)
 
 
-def search(frames: Sequence[EdgeFrame], camera: PinholeCamera, units: Sequence[Unit], T_start: np.ndarray,
-           free: np.ndarray, settings: RefineConfig) -> Search:
-    """The pyramid of :func:`pattern_search` levels on ``units`` from ``T_start`` (the module docstring)."""
+def search(objective: Objective, units: Sequence[Unit], T_start: np.ndarray, free: np.ndarray,
+           settings: RefineConfig) -> Search:
+    """The pyramid of :func:`pattern_search` levels of ``objective`` on ``units`` from ``T_start``, moving the axes
+    ``free`` (``(6,)`` bool; the module docstring)."""
+    camera = objective.camera
     bounds = np.array([settings.max_translation_cm / 100.0] * 3 + [np.deg2rad(settings.max_rotation_deg)] * 3)
     base = edge_sigma_px(camera)
     delta, levels = np.zeros(6), []
@@ -247,45 +159,45 @@ def search(frames: Sequence[EdgeFrame], camera: PinholeCamera, units: Sequence[U
     for k, multiple in enumerate(settings.levels):
         sigma = multiple * base
         axes = free if k >= len(settings.levels) - settings.offset_levels else free & turns_only
-        objective = SilhouetteObjective(frames, camera, units, moved(T_start, delta), sigma, settings.silhouettes)
-        if not objective.entries:
+        f = objective.fixed(units, moved(T_start, delta), sigma)
+        if not len(f):
             break
         angle = sigma / max(camera.fx, camera.fy)
-        steps = np.array([angle * objective.median_depth] * 3 + [angle] * 3)
-        directions = search_directions(steps, objective.median_depth, axes)
-        before = objective(moved(T_start, delta))
+        steps = np.array([angle * f.median_depth] * 3 + [angle] * 3)
+        directions = search_directions(steps, f.median_depth, axes)
+        before = f(moved(T_start, delta))
         grid_evaluations = 0
         if k == 0:  # the coarsest level looks at a grid of turns first: the basin of the truth may be beside the start
-            delta, grid_evaluations = grid_start(objective, T_start, delta, angle, axes & turns_only, bounds)
-        delta, after, evaluations = pattern_search(objective, T_start, delta, directions, bounds, settings.halvings,
+            delta, grid_evaluations = grid_start(f, T_start, delta, angle, axes & turns_only, bounds)
+        delta, after, evaluations = pattern_search(f, T_start, delta, directions, bounds, settings.halvings,
                                                    settings.max_evaluations)
         levels.append(Level(sigma, before, after, evaluations + grid_evaluations + 1))
     return Search(moved(T_start, delta), levels)
 
 
-def measure_observability(frames: Sequence[EdgeFrame], camera: PinholeCamera, units: Sequence[Unit], T: np.ndarray,
-                          silhouettes: str) -> Observability:
-    """The curvature observability of the objective (Gaussian profile, the gate's fall-off) on ``units`` at ``T``,
-    with the noise of its per-unit scores."""
+def measure_observability(objective: Objective, units: Sequence[Unit], T: np.ndarray) -> Observability:
+    """The curvature observability of the smooth ``objective`` (at the gate's fall-off) on ``units`` at ``T``, with
+    the noise of its entries' scores."""
+    camera = objective.camera
     sigma = edge_sigma_px(camera)
-    objective = SilhouetteObjective(frames, camera, units, T, sigma, silhouettes, profile="gaussian")
-    if not objective.entries:
+    f = objective.fixed(units, T, sigma, smooth=True)
+    if not len(f):
         return Observability(np.full(6, np.inf), np.full((6, 6), np.nan), float("nan"), 0)
     angle = STEP_OF_SIGMA * sigma / max(camera.fx, camera.fy)  # the observability module's steps
-    steps = np.array([angle * objective.median_depth] * 3 + [angle] * 3)
-    return curvature_observability(objective, T, steps, change_noise(objective, T, steps))
+    steps = np.array([angle * f.median_depth] * 3 + [angle] * 3)
+    return curvature_observability(f, T, steps, change_noise(f, T, steps))
 
 
-def change_noise(objective: SilhouetteObjective, T: np.ndarray, steps: np.ndarray) -> float:
+def change_noise(f: FixedObjective, T: np.ndarray, steps: np.ndarray) -> float:
     """The standard error of the objective's change over one step: the spread over its entries (frames) of their
     changes under each +-step on each axis, over sqrt(entries), averaged over the 12 moves (NaN below 2 entries)."""
-    if len(objective.entries) < 2:
+    if len(f) < 2:
         return float("nan")
-    here = objective.entry_scores(T)
+    here = f.entry_scores(T)
     errors = []
     for axis in range(6):
         for sign in (1.0, -1.0):
-            change = objective.entry_scores(moved(T, sign * steps[axis] * np.eye(6)[axis])) - here
+            change = f.entry_scores(moved(T, sign * steps[axis] * np.eye(6)[axis])) - here
             errors.append(np.std(change, ddof=1) / np.sqrt(len(change)))
     return float(np.mean(errors))
 
@@ -343,27 +255,29 @@ def searched_axes(settings: RefineConfig) -> np.ndarray:
     return np.array([settings.offset_levels > 0 and bool(settings.levels)] * 3 + [True] * 3)
 
 
-def refine_drive(frames: Sequence[EdgeFrame], camera: PinholeCamera, units: Sequence[Unit], T_initial: np.ndarray,
-                 T_chain: np.ndarray | None, settings: CalibrateConfig) -> Refinement:
-    """The refinement of the module docstring, from the chain's estimate (``T_chain``; None: the initial guess)."""
+def refine_drive(objective: Objective, units: Sequence[Unit], T_initial: np.ndarray, T_chain: np.ndarray | None,
+                 settings: RefineConfig, max_std_cm: float, max_std_deg: float) -> Refinement:
+    """The refinement of the module docstring by ``objective`` on the gate's held-out ``units``, from the chain's
+    estimate (``T_chain``; None: the initial guess); axes whose standard deviation exceeds ``max_std_cm`` /
+    ``max_std_deg`` (``calibrate.max_axis_std_*``) keep the initial guess."""
     started = time.perf_counter()
-    refine = settings.refine
     T_start = T_initial if T_chain is None else T_chain
-    full = search(frames, camera, units, T_start, searched_axes(refine), refine)
-    at_optimum = measure_observability(frames, camera, units, full.T, refine.silhouettes)
-    constrained = at_optimum.observable(settings.max_axis_std_cm / 100.0, np.deg2rad(settings.max_axis_std_deg))
-    observed = constrained & searched_axes(refine)
+    searched = searched_axes(settings)
+    full = search(objective, units, T_start, searched, settings)
+    at_optimum = measure_observability(objective, units, full.T)
+    constrained = at_optimum.observable(max_std_cm / 100.0, np.deg2rad(max_std_deg))
+    observed = constrained & searched
     held = {}
     for i, axis in enumerate(AXES):
-        if not searched_axes(refine)[i]:
+        if not searched[i]:
             held[axis] = "not searched: calibrate.refine.offset_levels is 0"
         elif not constrained[i]:
-            std, limit, unit = ((at_optimum.std[i] * 100.0, settings.max_axis_std_cm, "cm") if i < 3 else
-                                (np.rad2deg(at_optimum.std[i]), settings.max_axis_std_deg, "deg"))
+            std, limit, unit = ((at_optimum.std[i] * 100.0, max_std_cm, "cm") if i < 3 else
+                                (np.rad2deg(at_optimum.std[i]), max_std_deg, "deg"))
             held[axis] = (f"not constrained by the drive: std {std:.2f} {unit} > calibrate.max_axis_std_{unit} "
                           f"{limit:g}")
     if not observed.all():  # the axes the drive does not constrain go back to the initial guess; search the others
-        again = search(frames, camera, units, hold(T_initial, full.T, observed), observed, refine)
+        again = search(objective, units, hold(T_initial, full.T, observed), observed, settings)
         full = Search(again.T, full.levels + again.levels)
     T_from = hold(T_initial, T_start, observed)
     folds = []
@@ -371,9 +285,8 @@ def refine_drive(frames: Sequence[EdgeFrame], camera: PinholeCamera, units: Sequ
     for fold in range(n_folds):
         test = [u for u in range(len(units)) if u % n_folds == fold]
         train = [units[u] for u in range(len(units)) if u % n_folds != fold]
-        folds.append(Fold(test, search(frames, camera, train, T_from, observed, refine)))
-    at_result = measure_observability(frames, camera, units, full.T, refine.silhouettes) if not observed.all() \
-        else at_optimum
+        folds.append(Fold(test, search(objective, train, T_from, observed, settings)))
+    at_result = measure_observability(objective, units, full.T) if not observed.all() else at_optimum
     return Refinement(T_from, full.T, "initial" if T_chain is None else "chain", observed, at_optimum, at_result, full,
                       folds, time.perf_counter() - started, held, constrained)
 

@@ -311,6 +311,8 @@ class EvaluateConfig:
 @dataclass(frozen=True)
 class RefineConfig:
     enabled: bool = _field(True, help="refine the chain's estimate on the drive's own edges at full resolution")
+    objective: Literal["silhouette"] = _field("silhouette",
+        help="what the refinement maximises and its verdict scores: silhouette (LiDAR silhouettes on image edges)")
     silhouettes: Literal["sides", "tops", "both"] = _field("both",
         help="LiDAR depth edges the refinement aligns: sides (vertical silhouettes), tops (object tops, skyline), both")
     max_translation_cm: float = _field(20.0, NON_NEGATIVE,

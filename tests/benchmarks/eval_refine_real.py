@@ -23,8 +23,9 @@ from pathlib import Path
 import numpy as np
 
 from pipeline.calibrate.axis_hold import correction_of, moved
-from pipeline.calibrate.gate import decide_held_out, drive_frames, held_out_units, view_groups
-from pipeline.calibrate.refine import edge_frames, refine_drive
+from pipeline.calibrate.gate import decide_held_out, held_out_units, view_groups
+from pipeline.calibrate.objective import drive_objective
+from pipeline.calibrate.refine import refine_drive
 from pipeline.config import CalibrateConfig
 
 REPO = Path(__file__).resolve().parents[2]
@@ -34,11 +35,12 @@ from tests.calibrate.real_drives import agreement, read_kitti_frame, read_real_f
 
 
 def refine_once(images, clouds, camera, T_initial, settings):
-    frames = edge_frames(images, clouds)
+    objective = drive_objective(images, clouds, camera, settings.refine)
     groups = view_groups(images)
     units = held_out_units(groups, camera.width)[1]
-    refinement = refine_drive(frames, camera, units, T_initial, None, settings)
-    gate = decide_held_out(drive_frames(images, clouds, camera), camera, groups, T_initial, refinement.T,
+    refinement = refine_drive(objective, units, T_initial, None, settings.refine, settings.max_axis_std_cm,
+                              settings.max_axis_std_deg)
+    gate = decide_held_out(objective.frame_scores, camera.width, groups, T_initial, refinement.T,
                            [(fold.test, fold.T) for fold in refinement.folds], settings.min_score_gain,
                            settings.min_score_t)
     return refinement, gate

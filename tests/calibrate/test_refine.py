@@ -1,26 +1,23 @@
 """The refinement on the drive itself: silhouettes in both directions, the search's directions and bounds, the
-objective's optimum on a toy scene, and the whole refinement with its held-out verdict."""
+search on the objective it is given, the silhouette objective's optimum on a toy scene, and the whole refinement with
+its held-out verdict."""
 
 from __future__ import annotations
 
-from dataclasses import replace
+from typing import get_args, get_type_hints
 
 import numpy as np
 import pytest
 
 from pipeline.calibrate.axis_hold import correction_of, moved
-from pipeline.calibrate.edge_score import depth_edge_points, scan_top_ring
+from pipeline.calibrate.edge_score import depth_edge_points, frame_scores, scan_top_ring
 from pipeline.calibrate.gate import Unit, decide_held_out, drive_frames, held_out_units
-from pipeline.calibrate.refine import (
-    SilhouetteObjective,
-    edge_frames,
-    pattern_search,
-    refine_drive,
-    search,
-    search_directions,
-)
-from pipeline.config import CalibrateConfig, RefineConfig, config_from_dict
+from pipeline.calibrate.objective import OBJECTIVES, drive_objective
+from pipeline.calibrate.refine import pattern_search, refine_drive, search, search_directions
+from pipeline.calibrate.silhouette_objective import SilhouetteObjective
+from pipeline.config import Config, RefineConfig, config_from_dict, to_plain
 from pipeline.errors import ConfigError
+from stages.calibrate import specs
 from tests.calibrate.test_edge_score import CAMERA, V0, V1, rectangle_image, rectangle_points
 
 
@@ -94,17 +91,53 @@ def _toy_drive():
     return [rectangle_image()], [points @ LIDAR_TO_CAMERA[:3, :3]]
 
 
-def test_the_objective_is_highest_at_the_truth_and_a_turned_start_is_searched_back() -> None:
+class _Quadratic:
+    """A stand-in objective: ``-|correction_of(T_0, T) - target|^2`` whatever it is fixed at, recording each fixing."""
+
+    median_depth = 10.0
+
+    def __init__(self, T_0: np.ndarray, target: np.ndarray):
+        self.camera, self.T_0, self.target, self.fixings = CAMERA, T_0, target, []
+
+    def fixed(self, units, T_select, sigma_px, smooth=False):
+        self.fixings.append((len(units), sigma_px, smooth))
+        return self
+
+    def __len__(self) -> int:
+        return 1
+
+    def entry_scores(self, T: np.ndarray) -> np.ndarray:
+        return np.array([-float(np.sum((correction_of(self.T_0, T) - self.target) ** 2))])
+
+    def __call__(self, T: np.ndarray) -> float:
+        return float(self.entry_scores(T).mean())
+
+    def frame_scores(self, T, columns=None):
+        return self.entry_scores(T)
+
+
+def test_the_search_climbs_the_objective_it_is_given() -> None:
+    T_0 = moved(LIDAR_TO_CAMERA, np.array([0.1, 0.0, 0.0, 0.02, 0.0, 0.0]))
+    target = np.array([0.0, 0.0, 0.0, 0.012, -0.02, 0.007])  # turns (radians) well inside the 3 deg bounds
+    objective = _Quadratic(T_0, target)
+    result = search(objective, [Unit((0,)), Unit((1,))], T_0, np.ones(6, bool), RefineConfig(levels=(4.0, 2.0, 1.0)))
+    assert objective.fixings == [(2, 12.0, False), (2, 6.0, False), (2, 3.0, False)]  # a level per fall-off
+    last_step = 3.0 / CAMERA.fx / 4  # the finest level's fall-off angle, halved twice
+    np.testing.assert_allclose(correction_of(T_0, result.T), target, atol=last_step)
+    assert result.levels[-1].after == pytest.approx(objective(result.T)) and result.levels[-1].after > -1e-5
+
+
+def test_the_silhouette_objective_is_highest_at_the_truth_and_a_turned_start_is_searched_back() -> None:
     images, clouds = _toy_drive()
-    frames = edge_frames(images, clouds)
     units = [Unit((0,))]
     turned = moved(LIDAR_TO_CAMERA, np.array([0.0, 0.0, 0.0, 0.0, np.deg2rad(2.0), 0.0]))  # 10 px sideways
-    objective = SilhouetteObjective(frames, CAMERA, units, LIDAR_TO_CAMERA, 3.0, "both")
+    silhouettes = SilhouetteObjective(images, clouds, CAMERA, RefineConfig(silhouettes="both"))
+    objective = silhouettes.fixed(units, LIDAR_TO_CAMERA, 3.0)
     assert objective(LIDAR_TO_CAMERA) > 0.75  # silhouettes within a pixel of an edge
     assert objective(turned) < objective(LIDAR_TO_CAMERA) - 0.2  # the sides leave their edges (the tops stay)
     settings = RefineConfig(levels=(4.0, 2.0, 1.0), offset_levels=0)
     free = np.array([False] * 3 + [True] * 3)
-    result = search(frames, CAMERA, units, turned, free, settings)
+    result = search(silhouettes, units, turned, free, settings)
     assert np.abs(np.rad2deg(correction_of(LIDAR_TO_CAMERA, result.T)[3:])).max() < 0.15
     assert all(level.after >= level.before for level in result.levels) and result.evaluations > 0
     assert np.allclose(correction_of(LIDAR_TO_CAMERA, result.T)[:3], 0.0)  # offsets not searched at offset_levels 0
@@ -117,19 +150,43 @@ def test_refine_drive_and_its_held_out_verdict_on_image_strips_of_one_view() -> 
     kind, units = held_out_units(groups, CAMERA.width)
     assert kind == "image strips" and [u.columns for u in units] == [(-np.inf, 80.0), (80.0, 160.0), (160.0, 240.0),
                                                                      (240.0, np.inf)]
-    settings = replace(CalibrateConfig(max_axis_std_deg=5.0, max_axis_std_cm=100.0),
-                       refine=RefineConfig(offset_levels=0))
-    refinement = refine_drive(edge_frames(images, clouds), CAMERA, units, turned, None, settings)
+    objective = drive_objective(images, clouds, CAMERA, RefineConfig(offset_levels=0))
+    refinement = refine_drive(objective, units, turned, None, RefineConfig(offset_levels=0), max_std_cm=100.0,
+                              max_std_deg=5.0)
     assert refinement.start == "initial" and len(refinement.folds) == 4
     assert np.abs(np.rad2deg(correction_of(LIDAR_TO_CAMERA, refinement.T)[3:5])).max() < 0.4  # 2 px at f = 300 px
     assert refinement.evaluations == (refinement.at_optimum.evaluations + refinement.full.evaluations
                                       + sum(f.search.evaluations for f in refinement.folds)
                                       + (0 if refinement.at_result is refinement.at_optimum
                                          else refinement.at_result.evaluations))
-    gate = decide_held_out(drive_frames(images, clouds, CAMERA), CAMERA, groups, turned, refinement.T,
+    gate = decide_held_out(objective.frame_scores, CAMERA.width, groups, turned, refinement.T,
                            [(f.test, f.T) for f in refinement.folds], 0.0, 0.0)
     assert gate.validation["units"] == "image strips" and gate.validation["folds"] == 4
     assert gate.validation["held_out_gain"] > 0.1 and gate.choice == "refined" and gate.after > gate.before
+
+
+def test_the_silhouettes_verdict_is_the_score_gates_own() -> None:
+    images, clouds = _toy_drive()
+    objective = SilhouetteObjective(images, clouds, CAMERA, RefineConfig(silhouettes="tops"))
+    gate_frames = drive_frames(images, clouds, CAMERA)
+    turned = moved(LIDAR_TO_CAMERA, np.array([0.0, 0.0, 0.0, 0.0, np.deg2rad(1.0), 0.0]))
+    for T in (LIDAR_TO_CAMERA, turned):
+        for columns in (None, (80.0, 160.0)):
+            np.testing.assert_array_equal(objective.frame_scores(T, columns), frame_scores(gate_frames, CAMERA, T,
+                                                                                           columns))
+
+
+def test_every_configurable_objective_is_registered_and_an_unknown_one_is_a_config_error() -> None:
+    assert set(OBJECTIVES) == set(get_args(get_type_hints(RefineConfig)["objective"]))
+    with pytest.raises(ConfigError) as error:
+        config_from_dict({"calibrate": {"refine": {"objective": "mutual_information"}}})
+    assert str(error.value) == 'calibrate.refine.objective: expected one of "silhouette", got "mutual_information"'
+
+
+def test_the_default_objective_is_not_in_the_calibrate_stages_cache_key() -> None:
+    refine = specs(Config())[0].config["calibrate"]["refine"]
+    assert "objective" not in refine
+    assert refine == {k: v for k, v in to_plain(RefineConfig()).items() if k != "objective"}
 
 
 def test_refine_levels_must_be_positive() -> None:

@@ -1,0 +1,154 @@
+"""The silhouette objective of the refinement (``calibrate.refine.objective: silhouette``): the drive's LiDAR
+silhouettes on its image edges.
+
+It is an :class:`pipeline.calibrate.objective.Objective`; conventions there (extrinsics ``T_cam_lidar``, BGR images
+at native size, LiDAR-frame clouds, the gate's units). Pixels follow :mod:`pipeline.calibrate.edge_score`.
+
+Search objective (:meth:`SilhouetteObjective.fixed`, :class:`FixedSilhouettes`). LiDAR silhouettes are found once,
+at ``T_select`` (the start of a level of the search), by :func:`pipeline.calibrate.edge_score.depth_edge_points`: the
+near side of depth jumps to the left and right (``sides``: trunks, poles, posts), above and below (``tops``: object
+tops and the skyline, found between rings; the scan's top ring is not a top,
+:func:`~pipeline.calibrate.edge_score.scan_top_ring`), or both (``calibrate.refine.silhouettes``). Keeping the points
+fixed makes the objective a smooth function of the extrinsic (re-detecting them at every step makes it jump as
+points enter and leave the test). Each unit's frames contribute their silhouette points whose pixel column at
+``T_select`` lies in the unit's columns, an entry per (unit, frame) that has points. The objective of an extrinsic is
+the mean over the entries of the weighted mean of the image's edge map ``exp(-d / sigma)`` (``d``: pixels to the
+nearest Canny edge, :func:`~pipeline.calibrate.edge_score.edge_distance`; ``exp(-d^2 / (2 sigma^2))`` when
+``smooth``, :func:`~pipeline.calibrate.edge_score.edge_fall_off`) at the silhouette points projected with it; a point
+that leaves the image scores 0, so running out of view never pays.
+
+Verdict score (:meth:`SilhouetteObjective.frame_scores`): the score gate's own,
+:func:`pipeline.calibrate.edge_score.frame_scores` on the exponential edge maps at the gate's fall-off
+(:func:`~pipeline.calibrate.edge_score.edge_sigma_px`), side silhouettes re-detected under each extrinsic.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+from functools import cached_property
+
+import numpy as np
+
+from pipeline.calibrate.edge_score import (
+    depth_edge_points,
+    edge_distance,
+    edge_fall_off,
+    edge_sigma_px,
+    frame_scores,
+    sample_bilinear,
+    scan_top_ring,
+)
+from pipeline.calibrate.gate import Unit
+from pipeline.config import RefineConfig
+from pipeline.core.camera import PinholeCamera
+from pipeline.core.geometry import transform_points
+
+__all__ = ["EdgeFrame", "edge_frames", "SilhouetteObjective", "FixedSilhouettes"]
+
+KINDS = {"sides": ("sides",), "tops": ("tops",), "both": ("sides", "tops")}  # calibrate.refine.silhouettes
+TOPS_GAP_DEG = 2.0  # neighbours above and below within this angle (beyond the ring spacing of 16-128 beam sensors)
+TOPS_BAND_DEG = 0.3  # ... in a band this wide across (beyond the horizontal spacing of 0.1-0.2 deg)
+
+
+@dataclass(frozen=True)
+class EdgeFrame:
+    """One frame prepared for the objective."""
+
+    distance: np.ndarray  # (H, W) float32: pixels to the nearest image edge (inf without edges)
+    xyz: np.ndarray  # (N, 3) float64 cloud in the LiDAR frame
+    scan_top: np.ndarray  # (N,) bool: the cloud's top ring
+
+
+def edge_frames(images: Sequence[np.ndarray], clouds_xyz: Sequence[np.ndarray]) -> list[EdgeFrame]:
+    """The :class:`EdgeFrame` of each BGR image and its LiDAR-frame cloud."""
+    frames = []
+    for image, xyz in zip(images, clouds_xyz):
+        cloud = np.asarray(xyz, dtype=np.float64)
+        frames.append(EdgeFrame(edge_distance(image), cloud, scan_top_ring(cloud)))
+    return frames
+
+
+class SilhouetteObjective:
+    """The silhouette objective of the module docstring on a drive's frames (``images``, ``clouds_xyz``), with the
+    silhouettes of ``settings.silhouettes``."""
+
+    def __init__(self, images: Sequence[np.ndarray], clouds_xyz: Sequence[np.ndarray], camera: PinholeCamera,
+                 settings: RefineConfig):
+        self.camera = camera
+        self.frames = edge_frames(images, clouds_xyz)
+        self.kinds = KINDS[settings.silhouettes]
+
+    def fixed(self, units: Sequence[Unit], T_select: np.ndarray, sigma_px: float,
+              smooth: bool = False) -> FixedSilhouettes:
+        """The search objective on ``units``, silhouettes found at ``T_select``, fall-off ``sigma_px`` (Gaussian
+        profile when ``smooth``)."""
+        return FixedSilhouettes(self.frames, self.camera, units, T_select, sigma_px, self.kinds,
+                                "gaussian" if smooth else "exponential")
+
+    def frame_scores(self, T: np.ndarray, columns: tuple[float, float] | None = None) -> np.ndarray:
+        """``(frames,)`` the score gate's score of each frame under ``T`` (in the image ``columns`` only, when given);
+        NaN where it is undefined."""
+        return frame_scores(self._gate_frames, self.camera, T, columns)
+
+    @cached_property
+    def _gate_frames(self) -> list[tuple[np.ndarray, np.ndarray]]:
+        """``(edge_map, xyz_lidar)`` of each frame, the edge maps the score gate scores on."""
+        sigma_px = edge_sigma_px(self.camera)
+        return [(edge_fall_off(frame.distance, sigma_px), frame.xyz) for frame in self.frames]
+
+
+class FixedSilhouettes:
+    """The search objective of the module docstring on ``units`` of ``frames``, the silhouettes of ``kinds`` found at
+    ``T_select``, on edge maps of fall-off ``sigma_px`` and ``profile`` ("exponential" or "gaussian")."""
+
+    def __init__(self, frames: Sequence[EdgeFrame], camera: PinholeCamera, units: Sequence[Unit],
+                 T_select: np.ndarray, sigma_px: float, kinds: tuple[str, ...], profile: str):
+        self.camera = camera
+        self.entries: list[tuple[int, np.ndarray, np.ndarray]] = []  # (frame, xyz (m, 3), weights (m,))
+        self.maps: dict[int, np.ndarray] = {}  # frame -> (H, W) float32 edge map
+        depths = []
+        for unit in units:
+            for i in unit.frames:
+                frame = frames[i]
+                points_cam = transform_points(T_select, frame.xyz)
+                index, weight = _silhouettes(points_cam, frame.scan_top, camera, kinds)
+                uv, _ = camera.project(points_cam[index])
+                inside = (uv[:, 0] >= unit.columns[0]) & (uv[:, 0] < unit.columns[1])
+                if not inside.any():
+                    continue
+                self.entries.append((i, frame.xyz[index[inside]], weight[inside]))
+                depths.append(points_cam[index[inside], 2])
+                if i not in self.maps:
+                    self.maps[i] = edge_fall_off(frame.distance, sigma_px, profile)
+        self.median_depth = float(np.median(np.concatenate(depths))) if depths else float("nan")
+
+    def __len__(self) -> int:
+        return len(self.entries)
+
+    def entry_scores(self, T: np.ndarray) -> np.ndarray:
+        """``(entries,)`` the weighted mean edge value of each entry's points under ``T``."""
+        out = np.empty(len(self.entries))
+        for k, (i, xyz, weight) in enumerate(self.entries):
+            uv, z = self.camera.project(transform_points(T, xyz))
+            seen = self.camera.in_view_mask(uv + 0.5, z)
+            value = sample_bilinear(self.maps[i], uv[seen]) if seen.any() else np.zeros(0)
+            out[k] = float(np.sum(weight[seen] * value) / np.sum(weight))
+        return out
+
+    def __call__(self, T: np.ndarray) -> float:
+        """The mean of :meth:`entry_scores`; NaN without entries."""
+        return float(self.entry_scores(T).mean()) if self.entries else float("nan")
+
+
+def _silhouettes(points_cam: np.ndarray, scan_top: np.ndarray, camera: PinholeCamera,
+                 kinds: tuple[str, ...]) -> tuple[np.ndarray, np.ndarray]:
+    """Indices and weights of the silhouette points of the given kinds (a point on both counts with its larger
+    weight)."""
+    weights = np.zeros(len(points_cam))
+    for kind in kinds:
+        extra = {} if kind == "sides" else {"gap_deg": TOPS_GAP_DEG, "band_deg": TOPS_BAND_DEG, "scan_top": scan_top}
+        index, weight = depth_edge_points(points_cam, camera, kind=kind, **extra)
+        weights[index] = np.maximum(weights[index], weight)
+    index = np.flatnonzero(weights > 0)
+    return index, weights[index]
