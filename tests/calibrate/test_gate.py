@@ -1,9 +1,10 @@
 """The score gate: candidates split the correction exactly; a candidate passes on a clear paired gain only."""
 
 import numpy as np
+import pytest
 
 from pipeline.calibrate.edge_score import edge_map
-from pipeline.calibrate.gate import CANDIDATES, _paired, decide, refinement_candidates, view_groups
+from pipeline.calibrate.gate import CANDIDATES, _paired, decide, decide_held_out, refinement_candidates, view_groups
 from pipeline.core.geometry import euler_xyz_to_matrix, invert_transform, make_transform
 from tests.calibrate.test_edge_score import CAMERA, rectangle_image, rectangle_points
 
@@ -87,6 +88,26 @@ def test_an_overshooting_refinement_keeps_the_part_of_the_way_that_scores_best()
     decision = decide(_frames(np.eye(4)), CAMERA, T_initial, T_refined, min_gain=0.0, min_t=3.0)
     assert decision.choice == "step_0.5"
     np.testing.assert_allclose(decision.T, np.eye(4), atol=1e-12)
+
+
+def test_the_held_out_verdict_scores_with_the_scores_it_is_given():
+    """Five distinct frames whose stand-in score rises with the offset x: folds moved 10 cm pass, unmoved ones not."""
+    base, slope = np.array([0.5, 0.4, 0.6, 0.55, 0.45]), np.array([1.0, 1.2, 0.9, 1.1, 1.0])
+    asked = []
+
+    def scores(T: np.ndarray, columns) -> np.ndarray:
+        asked.append(columns)
+        return base + slope * T[0, 3]
+
+    moved = make_transform(np.eye(3), [0.1, 0.0, 0.0])
+    groups = np.arange(5)
+    gate = decide_held_out(scores, CAMERA.width, groups, np.eye(4), moved, [([k], moved) for k in range(5)], 0.0, 3.0)
+    assert gate.choice == "refined" and set(asked) == {None}  # distinct frames: whole images
+    assert gate.validation["held_out_gain"] == pytest.approx(0.104) and gate.validation["frames"] == 5
+    assert gate.after == pytest.approx(base.mean() + 0.104) and gate.before == pytest.approx(base.mean())
+    kept = decide_held_out(scores, CAMERA.width, groups, np.eye(4), moved, [([k], np.eye(4)) for k in range(5)], 0.0,
+                           3.0)
+    assert kept.choice is None and kept.validation["held_out_gain"] == 0.0
 
 
 def test_view_groups_put_near_identical_images_together():
