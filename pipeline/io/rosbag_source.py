@@ -56,9 +56,10 @@ Records and conventions:
   :mod:`pipeline.core.geometry`), composed along the static tree (:mod:`pipeline.io.tf_tree`: through intermediate
   frames, either way along an edge, ``/`` prefixes ignored). The tree is every transform on ``/tf_static`` (any
   ``tf2_msgs/TFMessage`` topic whose name ends in ``tf_static``; a child published again replaces the earlier one)
-  and, only when that joins no chain, the static edges of the other TFMessage topics (``/tf``): an edge published at
-  least twice whose transform never changes (every element within 1e-9 of its first), ``/tf_static`` winning a
-  child both give. No chain (or no transforms at all): None and a warning saying why.
+  and, only when that joins no chain, the static edges of the other TFMessage topics (``/tf``; ROS 1's older
+  ``tf/tfMessage`` too): an edge published at least twice whose transform never changes (every element within 1e-9
+  of its first), ``/tf_static`` winning a child both give. No chain (or no transforms at all): None and a warning
+  saying why.
 
 Every failure the bag or the user causes is one :class:`BagError` line starting with the bag's path and naming the
 topic and what was expected.
@@ -102,6 +103,7 @@ _STATIC_TOLERANCE = 1e-9
 _JPEG_SIGNATURE = b"\xff\xd8\xff"
 _PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 _COMPRESSED_IMAGE = "sensor_msgs/msg/CompressedImage"
+_ROS1_TF = "tf/msg/tfMessage"  # ROS 1 before tf2: the same layout as tf2_msgs/TFMessage
 
 _KIND_LABELS = {"cloud": "PointCloud2", "image": "Image/CompressedImage", "camera_info": "CameraInfo"}
 _KIND_OPTIONS = {"cloud": "--lidar-topic", "image": "--image-topic", "camera_info": "--camera-info-topic"}
@@ -213,6 +215,8 @@ def _is_packets(msgtype: str) -> bool:
 
 
 def _kind(msgtype: str) -> str:
+    if msgtype == _ROS1_TF:
+        return "transforms"
     kind = kind_of(msgtype)
     return "packets" if kind == "other" and _is_packets(msgtype) else kind
 
@@ -242,7 +246,7 @@ def _bag_path(path: str) -> tuple[Path, str]:
 
 
 def _field_column(points: np.ndarray, name: str) -> np.ndarray | None:
-    """Field ``name`` of a structured point array, one value per point (native byte order), or None without it."""
+    """Field ``name`` of a structured point array (the message's byte order), one value per point, or None."""
     if name not in (points.dtype.names or ()):
         return None
     column = points[name]
@@ -451,10 +455,10 @@ class BagSource:
         what = f"{self.path}: image {index} of topic {self.image_topic}"
         if msgtype == _COMPRESSED_IMAGE:
             data = bytes(msg.data)
-            format = _compressed_format(data)
-            if format is None:
+            image_format = _compressed_format(data)
+            if image_format is None:
                 raise BagError(f"{what}: {len(data)} bytes of format {str(msg.format)!r} are neither JPEG nor PNG")
-            return EncodedImage(index, log_time, stamp, frame_id, data, format, "compressed")
+            return EncodedImage(index, log_time, stamp, frame_id, data, image_format, "compressed")
         encoding = str(msg.encoding)
         try:
             bgr = image_bgr(msg, "sensor_msgs/Image")

@@ -47,6 +47,7 @@ EXTRA_MSGS = {  # not in the stores rosbags ships (the noetic one has no tf2_msg
     "velodyne_msgs/msg/VelodynePacket": "time stamp\nuint8[1206] data\n",
     "velodyne_msgs/msg/VelodyneScan": "std_msgs/Header header\nvelodyne_msgs/VelodynePacket[] packets\n",
     "tf2_msgs/msg/TFMessage": "geometry_msgs/TransformStamped[] transforms\n",
+    "tf/msg/tfMessage": "geometry_msgs/TransformStamped[] transforms\n",  # ROS 1 before tf2
 }
 
 
@@ -114,7 +115,8 @@ class Bag:
             binning_x=0, binning_y=0, roi=roi)
         self.add(topic, "sensor_msgs/msg/CameraInfo", stamp_ns + LATENCY, msg)
 
-    def tf(self, topic: str, stamp_ns: int, edges: list[tuple[str, str, np.ndarray]]) -> None:
+    def tf(self, topic: str, stamp_ns: int, edges: list[tuple[str, str, np.ndarray]],
+           msgtype: str = "tf2_msgs/msg/TFMessage") -> None:
         transforms = []
         for parent, child, T in edges:
             qx, qy, qz, qw = (float(v) for v in matrix_to_quaternion_xyzw(T[:3, :3]))
@@ -124,7 +126,7 @@ class Bag:
                 rotation=self.type("geometry_msgs/msg/Quaternion")(x=qx, y=qy, z=qz, w=qw))
             transforms.append(self.type("geometry_msgs/msg/TransformStamped")(
                 header=self.header(stamp_ns, parent), child_frame_id=child, transform=transform))
-        self.add(topic, "tf2_msgs/msg/TFMessage", stamp_ns, self.type("tf2_msgs/msg/TFMessage")(transforms=transforms))
+        self.add(topic, msgtype, stamp_ns, self.type(msgtype)(transforms=transforms))
 
     def velodyne_scan(self, topic: str, stamp_ns: int) -> None:
         Packet = self.type("velodyne_msgs/msg/VelodynePacket")
@@ -209,12 +211,12 @@ def full_bag(request, tmp_path_factory):
     return bag.write(tmp_path_factory.mktemp(request.param) / "drive"), truth
 
 
-@pytest.fixture(scope="module")
-def raw_bag(tmp_path_factory):
-    """A ROS 2 bag of raw Image topics (bgr8, rgb8 with row padding, mono8, an unsupported bayer one) and clouds of two
+@pytest.fixture(scope="module", params=["ros1", "db3"])
+def raw_bag(request, tmp_path_factory):
+    """A bag of raw Image topics (bgr8, rgb8 with row padding, mono8, an unsupported bayer one) and clouds of two
     other layouts (xyz only, padded; big-endian float64 with a uint16 intensity, organised 2 x 4)."""
     rng = np.random.default_rng(3)
-    bag = Bag("db3")
+    bag = Bag(request.param)
     image = smooth_image(rng)
     xyz_only = np.zeros(6, XYZ_ONLY)
     big = np.zeros(8, XYZ_F64_BIG)
@@ -230,7 +232,7 @@ def raw_bag(tmp_path_factory):
     bag.camera_info("/info", T0, "", K, D)
     bag.cloud("/xyz", T0 + 1, "lidar", xyz_only)
     bag.cloud("/big", T0 + 2, "lidar", big, height=2)
-    return bag.write(tmp_path_factory.mktemp("raw") / "raw"), {"image": image, "xyz_only": xyz_only, "big": big}
+    return bag.write(tmp_path_factory.mktemp(request.param) / "raw"), {"image": image, "xyz_only": xyz_only, "big": big}
 
 
 def small_bag(tmp_path: Path, format: str = "db3", tf: str | None = None, clouds: tuple[str, ...] = ("/points",),
@@ -411,6 +413,22 @@ def test_extrinsic_from_static_edges_on_tf(tmp_path, format):
         extrinsic = bag.extrinsic()
         assert bag.warnings == []
     assert extrinsic.topics == ("/tf",)
+    np.testing.assert_allclose(extrinsic.T_camera_lidar, T_CAMERA_LIDAR, atol=1e-9, rtol=0)
+
+
+def test_extrinsic_from_a_ros1_tf_message_of_the_older_tf_package(tmp_path):
+    rng = np.random.default_rng(4)
+    bag = Bag("ros1")
+    bag.cloud("/points", T0, "/velodyne", ring_points(rng, 5))
+    bag.compressed("/image", T0, "/camera", jpeg(smooth_image(rng)), "jpeg")
+    bag.camera_info("/info", T0, "/camera", K, D)
+    for i in range(2):
+        bag.tf("/tf", T0 + i, [("/base_link", "/velodyne", T_BASE_LIDAR), ("/base_link", "/camera", T_BASE_CAMERA)],
+               msgtype="tf/msg/tfMessage")
+    with open_bag(bag.write(tmp_path / "old_tf")) as source:
+        assert {t.topic: t.kind for t in source.topics}["/tf"] == "transforms"
+        extrinsic = source.extrinsic()
+    assert (extrinsic.lidar_frame, extrinsic.camera_frame, extrinsic.topics) == ("/velodyne", "/camera", ("/tf",))
     np.testing.assert_allclose(extrinsic.T_camera_lidar, T_CAMERA_LIDAR, atol=1e-9, rtol=0)
 
 
