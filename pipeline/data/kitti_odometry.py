@@ -7,9 +7,10 @@ Layout read (``ROOT`` holds ``sequences/``)::
     ROOT/sequences/NN/calib.txt              P0..P3 (3x4 projections), Tr (3x4: velodyne -> rectified camera 0)
     ROOT/sequences/NN/times.txt              optional: one time in seconds per frame
 
-Calibration as pykitti (and so LCCNet) derive it: ``K = P2[:3, :3]`` and ``T_cam2_velo = T2 @ Tr`` where ``T2`` is the
-identity with ``T2[0, 3] = P2[0, 3] / P2[0, 0]`` (camera 2's baseline along x; KITTI's tiny y and z terms in P2 are
-ignored, as there). Images and scans share the frame number, so pairing is by index. The LCCNet split: sequence 00
+Calibration (:func:`kitti_calibration`): ``K = P2[:, :3]`` and ``T_cam2_velo = [I | K^-1 P2[:, 3]] @ Tr``, the exact
+optical centre of rectified camera 2 (:func:`pipeline.io.kitti_files.rectified_extrinsic`), so that ``K`` and
+``T_cam2_velo`` project onto the pixels of ``P2 @ Tr`` (pykitti, and so LCCNet, take only ``P2[0, 3] / P2[0, 0]``
+along x: 2-4 mm off). Images and scans share the frame number, so pairing is by index. The LCCNet split: sequence 00
 for validation and for test, every other sequence for training; ``dataset.sequences`` selects sequences.
 """
 
@@ -21,38 +22,24 @@ import numpy as np
 
 from pipeline.data.frames import DatasetIndex, FrameRef, SequenceCalibration
 from pipeline.errors import InputError
-from pipeline.io.rellis_files import FormatError, read_calib_txt
+from pipeline.io.kitti_files import png_size, read_odometry_projection, read_odometry_times, rectified_extrinsic
+from pipeline.io.rellis_files import FormatError
 
 VALIDATION_SEQUENCE = "00"
 
 
-def kitti_calibration(calib_path: Path) -> tuple[np.ndarray, np.ndarray]:
-    """``(K_cam2, T_cam2_velo)`` from an odometry ``calib.txt``."""
-    matrices = read_calib_txt(calib_path)
-    if "P2" not in matrices or "Tr" not in matrices:
-        raise FormatError(calib_path, f"expected keys P2 and Tr, found {', '.join(matrices) or 'none'}")
-    P2, Tr = matrices["P2"], matrices["Tr"]
-    T2 = np.eye(4)
-    T2[0, 3] = P2[0, 3] / P2[0, 0]
-    return P2[:3, :3].copy(), T2 @ np.vstack([Tr, [0.0, 0.0, 0.0, 1.0]])
-
-
-def png_size(path: Path) -> tuple[int, int]:
-    """``(width, height)`` from a PNG header, without decoding the image."""
-    with open(path, "rb") as f:
-        header = f.read(24)
-    if len(header) < 24 or header[:8] != b"\x89PNG\r\n\x1a\n":
-        raise FormatError(path, "not a PNG file")
-    return int.from_bytes(header[16:20], "big"), int.from_bytes(header[20:24], "big")
+def kitti_calibration(calib_path: Path, camera: int = 2) -> tuple[np.ndarray, np.ndarray]:
+    """``(K, T_cam_velo)`` of rectified camera ``camera`` (2: the left colour one) from an odometry ``calib.txt``."""
+    P, Tr = read_odometry_projection(calib_path, camera)
+    try:
+        return P[:, :3].copy(), rectified_extrinsic(P, Tr)
+    except ValueError as exc:
+        raise FormatError(calib_path, f"P{camera} and Tr give no extrinsic: {exc}") from None
 
 
 def _times(path: Path) -> np.ndarray | None:
-    if not path.is_file():
-        return None
-    try:
-        return np.loadtxt(path, dtype=np.float64, ndmin=1)
-    except ValueError as exc:
-        raise FormatError(path, f"expected one time in seconds per line ({exc})") from None
+    """``times.txt`` in integer nanoseconds since the sequence start (None when the file is absent)."""
+    return read_odometry_times(path) if path.is_file() else None
 
 
 def index_kitti_odometry(root: Path, sequences: tuple[str, ...] = ()) -> DatasetIndex:
@@ -92,6 +79,6 @@ def index_kitti_odometry(root: Path, sequences: tuple[str, ...] = ()) -> Dataset
         times = _times(seq_dir / "times.txt")
         splits = ("val", "test") if name == VALIDATION_SEQUENCE else ("train",)
         for i in common:
-            stamp = int(round(times[i] * 1e9)) if times is not None and i < len(times) else None
+            stamp = int(times[i]) if times is not None and i < len(times) else None
             index.frames.append(FrameRef(name, images[i], scans[i], stamp, stamp, splits))
     return index
