@@ -16,6 +16,7 @@ from typing import TYPE_CHECKING
 
 import click
 
+from pipeline.cli.importing import import_group
 from pipeline.core.progress import set_quiet
 from pipeline.errors import CalibpipeError
 
@@ -104,6 +105,9 @@ def cli(
         force=True,
     )
     ctx.obj = Session(config_path, overrides, workdir)
+
+
+cli.add_command(import_group)
 
 
 def main(argv: list[str] | None = None) -> None:
