@@ -18,7 +18,7 @@ from pathlib import Path
 from pipeline.calibrate.batch import calibrate_batch
 from pipeline.calibrate.truth import truth_metrics, truth_row
 from pipeline.calibrate.user_inputs import DriveOptions
-from pipeline.config import Config, keyed_plain, to_plain
+from pipeline.config import Config, keyed_plain
 from pipeline.core.atomic_files import write_json_atomic
 from pipeline.errors import StageError
 from pipeline.learn.model_file import MODEL_FILE
@@ -29,7 +29,6 @@ VERSION = 7  # 2: held axes named, spread check skips them; 3: thin overlays, ed
 # 5: the refinement on the drive (calibrate.refine); 6: the report's ros section carries the tf edge's matrices;
 # 7: summary.json groups the drives by vehicle (fleet), summary.html
 UNHASHED = ("jobs", "backend", "scheduler", "threads")
-REFINE_KEYED_WHEN_SET = {"objective": "silhouette"}  # calibrate.refine options added after caches existed
 
 
 def trained_model_files(pipeline: Pipeline, config: Config) -> list[Path]:
@@ -65,8 +64,7 @@ def run(stage: StageRun) -> dict:
 
 
 def specs(config: Config) -> list[StageSpec]:
-    settings = {k: v for k, v in to_plain(config.calibrate).items() if k not in UNHASHED}
-    settings["refine"] = keyed_plain(config.calibrate.refine, REFINE_KEYED_WHEN_SET)
+    settings = {k: v for k, v in keyed_plain(config.calibrate).items() if k not in UNHASHED}
     return [StageSpec(
         name="calibrate",
         folder="calibrate",

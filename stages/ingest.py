@@ -23,8 +23,6 @@ from stages.synth import DATASET_DIR
 VERSION = 3  # 2: store schema 2 (source image bytes, decoded on read); 3: every chunk checksummed (zstd, crc32c)
 STORE = "store.zarr"
 UNKEYED = ("jobs",)  # ingest settings that do not change the store
-# added after stores existed: keyed only when given
-DATASET_KEYED_WHEN_SET = {"trusted": None, "lidar_topic": None, "image_topic": None, "camera_info_topic": None}
 
 
 def source_root(upstream: dict[str, Path], config: Config) -> Path:
@@ -69,7 +67,7 @@ def _inputs(config: Config) -> dict:
 def specs(config: Config) -> list[StageSpec]:
     ingest = {k: v for k, v in to_plain(config.ingest).items() if k not in UNKEYED}
     root = config.dataset.root
-    key = {"dataset": keyed_plain(config.dataset, DATASET_KEYED_WHEN_SET), "ingest": ingest,
+    key = {"dataset": keyed_plain(config.dataset), "ingest": ingest,
            **dataset_kind(config.dataset.kind).key_material(config)}
     return [StageSpec(
         name="ingest",

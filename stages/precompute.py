@@ -14,8 +14,6 @@ from pipeline.workflow.runner import StageRun, StageSpec
 from stages.ingest import STORE
 
 VERSION = 2  # 2: every chunk of inputs.zarr carries zstd's content checksum (a damaged chunk is an error)
-KEYED_WHEN_SET = {"depth_encoding": "linear"}
-# ^ options that join the key only away from these values (LCCNet's), so inputs made before they existed stay cached
 
 
 def run(stage: StageRun) -> dict:
@@ -35,7 +33,7 @@ def specs(config: Config) -> list[StageSpec]:
         name="precompute",
         folder="precompute",
         version=VERSION,
-        config={"precompute": keyed_plain(config.precompute, KEYED_WHEN_SET), "stages": stage_ranges(config)},
+        config={"precompute": keyed_plain(config.precompute), "stages": stage_ranges(config)},
         run=run,
         upstream=("ingest",),
         outputs=(INPUTS, LCCNET),

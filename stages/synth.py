@@ -17,9 +17,6 @@ from pipeline.workflow.runner import StageRun, StageSpec
 
 VERSION = 1
 DATASET_DIR = "Rellis-3D"  # the synthetic RELLIS-3D root inside the stage output
-KEYED_WHEN_SET = {"drive_frame_spacing_m": None, "drive_sensor_timing": "shared", "near_objects": 0.0,
-                  "compact_sequences": False, "split": "frames"}
-# ^ options that join the key only when they differ from these values, so worlds made before they existed stay cached
 
 
 def run(stage: StageRun) -> dict:
@@ -27,8 +24,8 @@ def run(stage: StageRun) -> dict:
 
 
 def synth_key(config: Config) -> dict:
-    """The ``synth`` section as the key reads it (see :data:`KEYED_WHEN_SET`)."""
-    return keyed_plain(config.synth, KEYED_WHEN_SET)
+    """The ``synth`` section as the key reads it (:func:`~pipeline.config.keyed_plain`)."""
+    return keyed_plain(config.synth)
 
 
 def specs(config: Config) -> list[StageSpec]:

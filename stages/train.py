@@ -31,11 +31,6 @@ from pipeline.workflow.runner import StageRun, StageSpec
 from stages.ingest import STORE
 
 # options that join the key only away from LCCNet's values, so models trained before they existed stay cached
-MODEL_KEYED_WHEN_SET = {"head": "lccnet"}
-TRAIN_KEYED_WHEN_SET = {"optimizer": "adam", "schedule": "milestones", "warmup_steps": 0, "loss": "lccnet",
-                        "scl_groups": 1, "tensorboard": False}
-SCL_KEYED_WHEN_SET = {"projection_dim": 0}
-STAGE_KEYED_WHEN_SET = {"scl_weight": None, "scl_temperature": None}
 VERSION = 3  # 2: model.pt carries its architecture and network input; 3: and its validation figures
 SCL_PHASE_VERSION = VERSION + 1  # a pretraining phase with SCL on composes b^2 inputs, not b^3 (b copies of each);
 # derived, so that a bump of VERSION retrains these phases too
@@ -80,9 +75,9 @@ def specs(config: Config) -> list[StageSpec]:
     unused = {"threads", "overlap_rendering"}  # how fast, never what is trained
     if not config.scl.enabled:
         unused |= {"scl_batch_size", "scl_groups"}
-    train = {k: v for k, v in keyed_plain(config.train, TRAIN_KEYED_WHEN_SET).items() if k not in unused}
-    scl = keyed_plain(config.scl, SCL_KEYED_WHEN_SET) if config.scl.enabled else {"enabled": False}
-    model = keyed_plain(config.model, MODEL_KEYED_WHEN_SET)
+    train = {k: v for k, v in keyed_plain(config.train).items() if k not in unused}
+    scl = keyed_plain(config.scl) if config.scl.enabled else {"enabled": False}
+    model = keyed_plain(config.model)
     out, pretraining = [], pretraining_ranges(config)
     for i, (stage, previous) in enumerate(training_order(config)):
         first = i == 0
@@ -90,7 +85,7 @@ def specs(config: Config) -> list[StageSpec]:
             name=stage_name(stage.name),
             folder="train",
             version=SCL_PHASE_VERSION if stage in pretraining and config.scl.enabled else VERSION,
-            config={"stage": keyed_plain(stage, STAGE_KEYED_WHEN_SET), "model": model, "scl": scl, "train": train},
+            config={"stage": keyed_plain(stage), "model": model, "scl": scl, "train": train},
             run=_runner(stage, previous, first),
             upstream=("ingest", "precompute") + ((previous,) if previous else ()),
             inputs=(lambda: model_file_digest(Path(config.train.init_weights)))

@@ -95,11 +95,13 @@ THREADS_OR_ZERO = Range(0, MAX_THREADS)
 POINTS = Range(0, MAX_POINTS)
 
 
-def _field(default: Any, check: Range | Distinct | None = None, *, help: str) -> Any:
-    """A config field: its default, an optional constraint, and the one line of help ``config show --doc`` prints."""
+def _field(default: Any, check: Range | Distinct | None = None, *, help: str, unkeyed_at_default: bool = False) -> Any:
+    """A config field: its default, an optional constraint, and the one line of help ``config show --doc`` prints.
+    ``unkeyed_at_default``: an option added after caches existed, left out of a stage's cache key while it holds its
+    default (:func:`keyed_plain`), so that entries made before it stay valid."""
     if isinstance(default, (list, dict)):
         raise TypeError("use tuples for sequence defaults (configs are frozen)")
-    return field(default=default, metadata={"check": check, "help": help})
+    return field(default=default, metadata={"check": check, "help": help, "unkeyed_at_default": unkeyed_at_default})
 
 
 def _section(cls: type, help: str) -> Any:
@@ -126,21 +128,26 @@ class SynthConfig:
     drive_miscalibration_deg: float = _field(3.0, NON_NEGATIVE, help="per-axis max angle of the initial-guess error")
     drive_miscalibration_m: float = _field(0.15, NON_NEGATIVE, help="per-axis max offset of the initial-guess error")
     drive_frame_spacing_m: float | None = _field(None, POSITIVE,
+        unkeyed_at_default=True,
         help="metres the vehicle drives between recorded scans (a throttled recording of distinct views); null = "
              "every scan of a 3 m/s drive, 0.3 m apart")
     drive_sensor_timing: Literal["shared", "own"] = _field("shared",
+        unkeyed_at_default=True,
         help="shared: scan and image rendered at one pose; own: each at the vehicle pose of its own stamp, so the "
              "camera-minus-LiDAR time offset moves the image as on a moving vehicle")
     time_offset_ms: float = _field(12.0, help="mean camera-minus-LiDAR header stamp offset in drives, ms")
     time_jitter_ms: float = _field(3.0, NON_NEGATIVE, help="std of the stamp offset's jitter, ms")
     recorder_delay_ms: float = _field(25.0, NON_NEGATIVE, help="mean log_time minus header.stamp, ms")
     near_objects: float = _field(0.0, NON_NEGATIVE,
+        unkeyed_at_default=True,
         help="bushes, trees, rocks and poles per 100 m of path just beside the road (reaching to 0-1.5 m from its "
              "edge), seen at 3-15 m by the forward camera; 0 = none")
     compact_sequences: bool = _field(False,
+        unkeyed_at_default=True,
         help="a sequence costs what it renders (for many short ones): its scene spans the road it drives plus 80 m "
              "ahead, and the LiDAR leads the camera by 1-2 scans (false: 3-9, and 60 m margins)")
     split: Literal["frames", "sequences"] = _field("frames",
+        unkeyed_at_default=True,
         help="pt_*.lst: frames = contiguous 70/15/15 blocks of each sequence; sequences = whole sequences to "
              "train/val/test (15 % each to val and test, at least one), so test scenes are never trained on")
 
@@ -156,14 +163,17 @@ class DatasetConfig:
         help="on-disk layout of the source dataset: RELLIS-3D, KITTI odometry, or a folder of logged MCAP drives")
     root: str | None = _field(None, help="dataset root folder; null = the synthetic world of this config")
     trusted: str | None = _field(None,
+        unkeyed_at_default=True,
         help="kind mcap: the drives' trusted extrinsic, one file for all or a folder of VEHICLE.yaml/.json files (an "
              "--initial file or an accepted report.json); the vehicle id as calibrate.fleet reads it")
     lidar: Literal["vel", "os1"] = _field("vel",
         help="RELLIS-3D LiDAR: vel (Ultra Puck, 32 beams, the paper's) or os1 (64)")
     lidar_topic: str | None = _field(None,
-        help="kind mcap: the drives' PointCloud2 topic; null = the single one each drive has")
-    image_topic: str | None = _field(None, help="kind mcap: the camera image topic; null = the single one")
-    camera_info_topic: str | None = _field(None, help="kind mcap: the CameraInfo topic; null = the single one")
+        unkeyed_at_default=True, help="kind mcap: the drives' PointCloud2 topic; null = the single one each drive has")
+    image_topic: str | None = _field(None, unkeyed_at_default=True,
+                                     help="kind mcap: the camera image topic; null = the single one")
+    camera_info_topic: str | None = _field(None, unkeyed_at_default=True,
+                                           help="kind mcap: the CameraInfo topic; null = the single one")
     sequences: tuple[str, ...] = _field((), help="sequences to ingest; empty = all found")
     distortion: tuple[float, float, float, float, float] = _field(RELLIS_DISTORTION,
         help="plumb_bob k1 k2 p1 p2 k3; RELLIS-3D does not ship it, this is its published value")
@@ -188,6 +198,7 @@ class PrecomputeConfig:
     subsample_mode: Literal["point", "ring"] = _field("point", help="uniform point subsampling or every k-th beam")
     max_depth_m: float = _field(80.0, POSITIVE, help="depth normalisation: value = z / max_depth_m (LCCNet: 80)")
     depth_encoding: Literal["linear", "near"] = _field("linear",
+        unkeyed_at_default=True,
         help="network depth value, set per point before the interpolation; empty pixels 0: linear = z / max_depth_m "
              "(LCCNet), near = 1 - z / max_depth_m clipped to [0, 1] (max-pooling keeps the nearest point)")
     cull_margin_deg: float = _field(5.0, NON_NEGATIVE,
@@ -207,8 +218,9 @@ class StageRange:
         help="this range's epochs at which the LR decays; null = train's")
     lr_gamma: float | None = _field(None, Range(0, 1, low_open=True), help="this range's decay factor; null = train's")
     scl_weight: float | None = _field(None, NON_NEGATIVE,
-        help="this range's factor on scl.weight_rotation and scl.weight_translation; null = 1")
-    scl_temperature: float | None = _field(None, POSITIVE, help="this range's SupCon temperature; null = scl's")
+        unkeyed_at_default=True, help="this range's factor on scl.weight_rotation and scl.weight_translation; null = 1")
+    scl_temperature: float | None = _field(None, POSITIVE, unkeyed_at_default=True,
+                                           help="this range's SupCon temperature; null = scl's")
 
 
 @dataclass(frozen=True)
@@ -242,6 +254,7 @@ class ModelConfig:
         help="local file with torchvision resnet18 ImageNet weights; null = random init")
     dropout: float = _field(0.0, FRACTION, help="dropout before the fully connected head (LCCNet: 0.0)")
     head: Literal["lccnet", "identity"] = _field("lccnet",
+        unkeyed_at_default=True,
         help="output layers: lccnet = raw metres and quaternion; identity = scaled to the range, starting at no "
              "correction")
 
@@ -255,6 +268,7 @@ class SclConfig:
     feature_layer: Literal["branch", "fc1"] = _field("branch",
         help="features: rotation/translation branch embeddings or fc1")
     projection_dim: int = _field(0, Range(0, MAX_SIDE),
+        unkeyed_at_default=True,
         help="SCL on a 2-layer projection of the features to this size (SupCon's practice); 0 = on the features")
 
 
@@ -264,17 +278,22 @@ class TrainConfig:
     scl_batch_size: int = _field(4, Range(1, 40),
         help="b of the b^3 composition (b^3 samples per SCL step, at most 40^3 = 64000; b^2 in a phase)")
     scl_groups: int = _field(1, Range(1, MAX_THREADS),
+        unkeyed_at_default=True,
         help="b^3 compositions stacked in one SCL step, each with its own pairs and draws (paper: 1)")
     lr: float = _field(3e-4, POSITIVE, help="Adam learning rate (LCCNet: 3e-4)")
     weight_decay: float = _field(5e-6, NON_NEGATIVE, help="Adam weight decay (LCCNet: 5e-6)")
     lr_milestones: tuple[int, ...] = _field((20, 50, 70), COUNT_OR_ZERO,
         help="epochs at which the LR is multiplied by lr_gamma")
     lr_gamma: float = _field(0.5, Range(0, 1, low_open=True), help="LR decay factor at each milestone")
-    optimizer: Literal["adam", "adamw"] = _field("adam", help="adam (LCCNet) or adamw (decoupled weight decay)")
+    optimizer: Literal["adam", "adamw"] = _field("adam", unkeyed_at_default=True,
+                                                 help="adam (LCCNet) or adamw (decoupled weight decay)")
     schedule: Literal["milestones", "cosine"] = _field("milestones",
+        unkeyed_at_default=True,
         help="milestones: lr_milestones/lr_gamma per epoch (LCCNet); cosine: per step, after warmup_steps, to 0")
-    warmup_steps: int = _field(0, COUNT_OR_ZERO, help="linear warm-up steps of the cosine schedule")
+    warmup_steps: int = _field(0, COUNT_OR_ZERO, unkeyed_at_default=True,
+                               help="linear warm-up steps of the cosine schedule")
     loss: Literal["lccnet", "range"] = _field("lccnet",
+        unkeyed_at_default=True,
         help="lccnet: SmoothL1 metres, radians, metres; range: L1 offsets, angle and cloud term in units of the range")
     weight_translation: float = _field(2.0, NON_NEGATIVE, help="lambda_t of the pose loss (LCCNet: 2.0)")
     weight_rotation: float = _field(1.0, NON_NEGATIVE, help="lambda_r of the pose loss (LCCNet: 1.0)")
@@ -293,6 +312,7 @@ class TrainConfig:
     device: Literal["auto", "cpu", "cuda"] = _field("auto", help="auto = CUDA when available")
     mixed_precision: bool = _field(False, help="autocast to bfloat16/float16 on CUDA")
     tensorboard: bool = _field(False,
+        unkeyed_at_default=True,
         help="also log each epoch's scalars to <train entry>/tensorboard/ (pip install 'calibpipe[tensorboard]')")
 
     def __post_init__(self) -> None:
@@ -312,6 +332,7 @@ class EvaluateConfig:
 class RefineConfig:
     enabled: bool = _field(True, help="refine the chain's estimate on the drive's own edges at full resolution")
     objective: Literal["silhouette"] = _field("silhouette",
+        unkeyed_at_default=True,
         help="what the refinement maximises and its verdict scores: silhouette (LiDAR silhouettes on image edges)")
     silhouettes: Literal["sides", "tops", "both"] = _field("both",
         help="LiDAR depth edges the refinement aligns: sides (vertical silhouettes), tops (object tops, skyline), both")
@@ -561,10 +582,15 @@ def config_from_dict(data: dict | None) -> Config:
     return _from_mapping(Config, data, "")
 
 
-def keyed_plain(section: Any, keyed_when_set: dict[str, Any]) -> dict:
-    """A config section as a stage's cache key reads it: :func:`to_plain`, less the fields of ``keyed_when_set`` that
-    hold the value given there (options added after caches existed, so entries made before them stay valid)."""
-    return {k: v for k, v in to_plain(section).items() if keyed_when_set.get(k, object()) != v}
+def keyed_plain(value: Any) -> Any:
+    """A config section (or any part of the config) as a stage's cache key reads it: :func:`to_plain`, less every
+    field marked ``unkeyed_at_default`` that holds its default, at any depth (lists of sections included)."""
+    if dataclasses.is_dataclass(value):
+        return {f.name: keyed_plain(getattr(value, f.name)) for f in dataclasses.fields(value)
+                if not (f.metadata.get("unkeyed_at_default") and getattr(value, f.name) == f.default)}
+    if isinstance(value, (tuple, list)):
+        return [keyed_plain(v) for v in value]
+    return value
 
 
 def to_plain(value: Any) -> Any:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 
 import pytest
@@ -286,3 +287,29 @@ def test_binary_and_set_values_are_not_strings(tmp_path: Path, text: str, messag
     with pytest.raises(ConfigError) as info:
         load_config(path)
     assert str(info.value).startswith(f"{path}: {message}")
+
+
+def test_fields_added_after_caches_existed_join_the_key_only_away_from_their_default():
+    from pipeline.config import (
+        DatasetConfig,
+        ModelConfig,
+        PrecomputeConfig,
+        RefineConfig,
+        SclConfig,
+        StageRange,
+        SynthConfig,
+        TrainConfig,
+        keyed_plain,
+    )
+
+    marked = {(cls.__name__, f.name) for cls in (SynthConfig, DatasetConfig, PrecomputeConfig, ModelConfig, TrainConfig,
+                                                  SclConfig, StageRange, RefineConfig)
+              for f in dataclasses.fields(cls) if f.metadata.get("unkeyed_at_default")}
+    assert ("TrainConfig", "optimizer") in marked and ("RefineConfig", "objective") in marked
+    default = config_from_dict({})
+    assert "optimizer" not in keyed_plain(default.train) and keyed_plain(default.train)["lr"] == default.train.lr
+    assert keyed_plain(config_from_dict({"train": {"optimizer": "adamw"}}).train)["optimizer"] == "adamw"
+    nested = keyed_plain(default.calibrate)  # at any depth: calibrate.refine.objective
+    assert "objective" not in nested["refine"] and "enabled" in nested["refine"]
+    ranges = keyed_plain(config_from_dict({"stages": [{"name": "a"}, {"name": "b", "scl_weight": 0.5}]}).stages)
+    assert "scl_weight" not in ranges[0] and ranges[1]["scl_weight"] == 0.5  # lists of sections too
