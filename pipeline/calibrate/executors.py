@@ -44,14 +44,14 @@ import torch
 
 from pipeline.calibrate.drive_work import ModelBytes, calibrate_one
 from pipeline.calibrate.user_inputs import CalibrationError, DriveOptions
-from pipeline.config import CalibrateConfig
+from pipeline.config import CalibrateConfig, field_choices
 from pipeline.core.atomic_files import write_bytes_atomic
 from pipeline.errors import CalibpipeError, ConfigError, first_line
 
-__all__ = ["BACKENDS", "DriveTask", "ModelBytes", "SCHEDULER_TIMEOUT_S", "run_drive_task", "run_tasks",
+__all__ = ["BACKENDS", "DriveTask", "SCHEDULER_TIMEOUT_S", "run_drive_task", "run_tasks",
            "write_outputs"]
 
-BACKENDS = ("loky", "threading", "dask", "ray")
+BACKENDS = field_choices(CalibrateConfig, "backend")  # calibrate.backend's values
 SCHEDULER_TIMEOUT_S = 4.0  # a dask scheduler that does not answer within this is an error
 # The local dask cluster's scheduler: a task survives one worker death (rescheduled once), and a worker holds one task
 # at a time, so that a drive queued behind a dying one on the same worker is never counted among its victims.

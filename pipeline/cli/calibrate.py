@@ -17,6 +17,7 @@ from pathlib import Path
 import click
 
 from pipeline.cli.app import Session, cli
+from pipeline.config import CalibrateConfig, field_choices
 
 log = logging.getLogger("calibpipe")
 
@@ -81,7 +82,7 @@ def _refuse_overwrites(drives: list[Path], out: Path | None, out_dir: Path | Non
 @click.option("--image-topic", help="Image or CompressedImage topic, when the drive has several.")
 @click.option("--camera-info-topic", help="CameraInfo topic, when the drive has several.")
 @click.option("--jobs", type=click.IntRange(min=1), help="Drives calibrated in parallel (calibrate.jobs).")
-@click.option("--backend", type=click.Choice(["loky", "threading", "dask", "ray"]),
+@click.option("--backend", type=click.Choice(field_choices(CalibrateConfig, "backend")),
               help="Where the drives run (calibrate.backend): loky processes here, threads, a dask or a Ray cluster.")
 @click.option("--scheduler", metavar="ADDRESS",
               help="Cluster address (calibrate.scheduler): a dask scheduler tcp://host:8786 (the default backend with "

@@ -8,6 +8,7 @@ from pathlib import Path
 import click
 
 from pipeline.cli.app import Session, cli, stage_options
+from pipeline.config import SynthConfig, field_choices
 
 
 @cli.command("synth")
@@ -16,7 +17,7 @@ from pipeline.cli.app import Session, cli, stage_options
 @click.option("--sequences", type=click.IntRange(min=1), help="Number of sequences (synth.sequences).")
 @click.option("--frames", type=click.IntRange(min=1), help="Camera frames per sequence (synth.frames).")
 @click.option("--drives", type=click.IntRange(min=0), help="Number of MCAP drives (synth.drives).")
-@click.option("--lidar", type=click.Choice(["os1", "vel", "both"]), help="Which LiDAR(s) (synth.lidar).")
+@click.option("--lidar", type=click.Choice(field_choices(SynthConfig, "lidar")), help="Which LiDAR(s) (synth.lidar).")
 @click.option("--width", type=click.IntRange(min=16), help="Image width in pixels (synth.width).")
 @click.option("--height", type=click.IntRange(min=16), help="Image height in pixels (synth.height).")
 @click.option("--jobs", type=click.IntRange(min=1), show_default="CPUs, at most 4",

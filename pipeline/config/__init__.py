@@ -28,6 +28,7 @@ from pipeline.config.schema import (
     SynthConfig,
     TrainConfig,
     config_from_dict,
+    field_choices,
     keyed_plain,
     pretraining_ranges,
     to_plain,
@@ -38,7 +39,7 @@ __all__ = [
     "CalibrateConfig", "Config", "ConfigSources", "DatasetConfig", "EvaluateConfig", "FleetConfig", "IngestConfig",
     "ModelConfig",
     "PrecomputeConfig", "PretrainPhase", "RefineConfig", "SclConfig", "StageRange", "SynthConfig", "TrainConfig",
-    "config_from_dict", "dump_yaml", "find_config", "keyed_plain", "load_config", "parse_yaml", "preset_names",
-    "pretraining_ranges", "render_doc",
+    "config_from_dict", "dump_yaml", "field_choices", "find_config", "keyed_plain", "load_config", "parse_yaml",
+    "preset_names", "pretraining_ranges", "render_doc",
     "resolve_config", "to_plain", "trained_ranges",
 ]

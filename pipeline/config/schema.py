@@ -582,6 +582,17 @@ def config_from_dict(data: dict | None) -> Config:
     return _from_mapping(Config, data, "")
 
 
+def field_choices(section: type, name: str) -> tuple[str, ...]:
+    """The values a ``Literal`` field of a config section allows, in the schema's order (the command line builds its
+    choice lists from them)."""
+    hint = typing.get_type_hints(section)[name]
+    values = [v for arg in (typing.get_args(hint) if typing.get_origin(hint) is not Literal else (hint,))
+              if typing.get_origin(arg) is Literal for v in typing.get_args(arg)]
+    if not values:
+        raise TypeError(f"{section.__name__}.{name} is not a Literal field")
+    return tuple(values)
+
+
 def keyed_plain(value: Any) -> Any:
     """A config section (or any part of the config) as a stage's cache key reads it: :func:`to_plain`, less every
     field marked ``unkeyed_at_default`` that holds its default, at any depth (lists of sections included)."""

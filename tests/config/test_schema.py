@@ -313,3 +313,18 @@ def test_fields_added_after_caches_existed_join_the_key_only_away_from_their_def
     assert "objective" not in nested["refine"] and "enabled" in nested["refine"]
     ranges = keyed_plain(config_from_dict({"stages": [{"name": "a"}, {"name": "b", "scl_weight": 0.5}]}).stages)
     assert "scl_weight" not in ranges[0] and ranges[1]["scl_weight"] == 0.5  # lists of sections too
+
+
+def test_the_command_line_choices_are_the_schemas_literals():
+    from click.testing import CliRunner
+
+    from pipeline.cli import cli
+    from pipeline.config import CalibrateConfig, SynthConfig, field_choices
+
+    assert field_choices(CalibrateConfig, "backend") == ("loky", "threading", "dask", "ray")
+    assert field_choices(SynthConfig, "lidar") == ("os1", "vel", "both")
+    with pytest.raises(TypeError, match="CalibrateConfig.jobs is not a Literal field"):
+        field_choices(CalibrateConfig, "jobs")
+    calibrate_help = CliRunner().invoke(cli, ["calibrate", "--help"]).output
+    synth_help = CliRunner().invoke(cli, ["synth", "--help"]).output
+    assert "[loky|threading|dask|ray]" in calibrate_help and "[os1|vel|both]" in synth_help
