@@ -143,3 +143,19 @@ def test_the_cycle_finder_sees_a_lazy_import():
 
 def test_no_modules_import_each_other():
     assert import_cycles(project_modules()) == []
+
+
+def test_the_development_guide_names_every_module_in_its_layers_row():
+    """docs/development.md's layer table names each module of ``pipeline/`` in the row of its package (a package below
+    a layer, such as ``data/importers``, in its layer's row)."""
+    rows = {line.split("|")[1].strip().strip("`").rstrip("/"): line
+            for line in (ROOT / "docs" / "development.md").read_text().splitlines() if line.startswith("| `pipeline/")}
+    missing = []
+    for path in sorted(ROOT.joinpath("pipeline").rglob("*.py")):
+        relative = path.relative_to(ROOT)
+        if path.name in ("__init__.py", "__main__.py") or len(relative.parts) < 3:
+            continue
+        row = rows.get("/".join(relative.parts[:2]), "")
+        if f"`{path.stem}`" not in row:
+            missing.append(str(relative))
+    assert missing == []
