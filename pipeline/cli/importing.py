@@ -63,6 +63,15 @@ def _period_ns(period: str | None) -> int | None:
     return int(seconds * 10**9)
 
 
+def _print_warnings(source: ImportSource, printed: int) -> int:
+    """Print the source's ``warnings`` (a list of one-line notes, where it keeps one) after the first ``printed``;
+    how many it holds now."""
+    notes = list(getattr(source, "warnings", ()))
+    for note in notes[printed:]:
+        click.echo(f"warning: {note}", err=True)
+    return len(notes)
+
+
 def _write(make_source: Callable[[], ImportSource], out: Path, force: bool, frames: str | None,
            vehicle: str | None, quiet: bool) -> None:
     """Check the shared options, build the source, stream it into ``out`` and say what was written."""
@@ -75,7 +84,12 @@ def _write(make_source: Callable[[], ImportSource], out: Path, force: bool, fram
     check_output(out, force)  # refused before the source is read
     check_vehicle(vehicle)
     started = time.perf_counter()
-    summary = write_drive(make_source(), out, selection, vehicle=vehicle, force=force)
+    source = make_source()
+    printed = _print_warnings(source, 0)
+    try:
+        summary = write_drive(source, out, selection, vehicle=vehicle, force=force)
+    finally:
+        _print_warnings(source, printed)
     seconds = time.perf_counter() - started
     span_s = (summary.end_ns - summary.start_ns) / 1e9
     click.echo(f"import: {summary.scans} scans, {summary.images} images ({span_s:.1f} s of drive) -> {summary.path} "
@@ -120,3 +134,27 @@ def kitti_odometry_command(seq_dir: Path, camera: str, period: str | None, out: 
         return KittiOdometrySource(seq_dir, camera, period_ns)
 
     _write(source, out, force, frames, vehicle, quiet)
+
+
+@import_group.command("frames")
+@click.argument("root", metavar="DIR", type=click.Path(path_type=Path))
+@click.option("--calib", required=True, type=click.Path(path_type=Path), metavar="FILE",
+              help="The extrinsic and camera: a CLAIM gt.json (rotation quaternion w, x, y, z) or one file of "
+                   "calibrate's --initial and --intrinsics keys.")
+@click.option("--period", metavar="SECONDS", help="Stamp frame k at k x SECONDS (this or --stamps).")
+@click.option("--stamps", type=click.Path(path_type=Path), metavar="FILE",
+              help="One time in seconds a line, line k for frame k in the stems' order (this or --period).")
+@output_options
+def frames_command(root: Path, calib: Path, period: str | None, stamps: Path | None, out: Path, force: bool,
+                   frames: str | None, vehicle: str | None, quiet: bool) -> None:
+    """Clouds and images of a folder, paired by name: DIR/pcd/ or DIR/velodyne/ (.pcd, .bin), DIR/img/ or
+    DIR/image/ (.png, .jpg)."""
+    period_ns = _period_ns(period)
+
+    def source() -> ImportSource:
+        from pipeline.data.importers.frames import FramesSource
+
+        return FramesSource(root, calib, period_ns, stamps)
+
+    _write(source, out, force, frames, vehicle, quiet)
+
