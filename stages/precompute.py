@@ -34,6 +34,7 @@ def specs(config: Config) -> list[StageSpec]:
         folder="precompute",
         version=VERSION,
         config={"precompute": keyed_plain(config.precompute), "stages": stage_ranges(config)},
+        reads=("train",),  # trained_ranges reads train.pretrain; the key holds the ranges it makes (stage_ranges)
         run=run,
         upstream=("ingest",),
         outputs=(INPUTS, LCCNET),

@@ -85,7 +85,8 @@ def specs(config: Config) -> list[StageSpec]:
             name=stage_name(stage.name),
             folder="train",
             version=SCL_PHASE_VERSION if stage in pretraining and config.scl.enabled else VERSION,
-            config={"stage": keyed_plain(stage), "model": model, "scl": scl, "train": train},
+            config={"stage": keyed_plain(stage), "model": model, "scl": scl, "train": train,
+                    "evaluate": {"batch_size": config.evaluate.batch_size}},  # the validation's batches
             run=_runner(stage, previous, first),
             upstream=("ingest", "precompute") + ((previous,) if previous else ()),
             inputs=(lambda: model_file_digest(Path(config.train.init_weights)))

@@ -56,13 +56,15 @@ def _mcap(root: Path, config: Config) -> DatasetIndex:
 def _mcap_key(config: Config) -> dict:
     """A drive's vehicle id picks its trusted extrinsic: how the id is read joins the key."""
     fleet = config.calibrate.fleet
-    return {"fleet": {"vehicle_from": fleet.vehicle_from,
-                      **({"metadata_key": fleet.metadata_key} if fleet.vehicle_from == "metadata" else {})}}
+    return {"calibrate": {"fleet": {"vehicle_from": fleet.vehicle_from,
+                                    **({"metadata_key": fleet.metadata_key} if fleet.vehicle_from == "metadata"
+                                       else {})}}}
 
 
 DATASET_KINDS = {kind.name: kind for kind in (
     DatasetKind("rellis3d", _rellis3d),
-    DatasetKind("kitti_odometry", _kitti_odometry),
+    DatasetKind("kitti_odometry", _kitti_odometry, lambda config: {"extrinsic": "exact"}),  # stores made before the
+    # exact rectified offset of T_cam2_velo ([I | K^-1 P2[:, 3]] Tr, issue 28) are ingested again
     DatasetKind("mcap", _mcap, _mcap_key),
 )}
 

@@ -38,6 +38,7 @@ from pipeline.config import Config
 from pipeline.errors import StageError
 from pipeline.learn import distributed
 from pipeline.workflow.cache import KEY_DIGITS, StageCache, entry_outputs, missing_outputs
+from pipeline.workflow.stage_config import declared_sections, stage_config
 
 log = logging.getLogger("calibpipe")
 
@@ -56,7 +57,7 @@ class StageRun:
     name: str  # the stage's name
     key: str  # its full cache key
     out_dir: Path  # the folder to write outputs into (the entry's .partial; resumable stages may find work in it)
-    config: Config  # the whole resolved config (a stage must only read what its spec declares)
+    config: Config  # the resolved config, less the sections its key does not hold (stage_config)
     upstream: dict[str, Path]  # finished output folder of each upstream stage
     warnings: list[str] = field(default_factory=list)  # recorded in the manifest and printed
 
@@ -77,6 +78,7 @@ class StageSpec:
     upstream: tuple[str, ...] = ()  # stages whose outputs this one reads
     inputs: Callable[[], dict] | None = None  # fingerprint of external inputs (e.g. source file paths and sizes)
     outputs: tuple[str, ...] = ()  # what it writes, relative to its entry (a hit needs each); () = all the run left
+    reads: tuple[str, ...] = ()  # config sections it reads whose values its key holds in another form (derived)
     resumable: bool = False  # keep a crashed run's partial folder so run() can continue it
     distributed: bool = False  # under torchrun every rank runs it together; rank 0 alone writes (learn/distributed.py)
     description: str = ""  # one line for --help and status
@@ -156,6 +158,13 @@ class Pipeline:
             "upstream": {u: self.key(u) for u in spec.upstream},
             "inputs": self.inputs(name),
         }
+
+    def run_config(self, name: str) -> Config:
+        """The config stage ``name``'s run receives: the sections its key or an upstream key names, the others
+        guarded (:mod:`pipeline.workflow.stage_config`)."""
+        closure = [self.specs[n] for n in self.closure([name])]
+        sections = declared_sections(spec.config for spec in closure) | {s for spec in closure for s in spec.reads}
+        return stage_config(self.config, name, sections)
 
     def key(self, name: str) -> str:
         if name not in self._keys:
@@ -277,7 +286,8 @@ class Pipeline:
                 distributed.barrier()  # the other ranks may now read the partial folder (a checkpoint to resume)
             log.info("%s: running (%s) -> %s", spec.name, item.reason, self.entry_dir(item.name))
             started, t0 = _now(), time.perf_counter()
-            stage_run = StageRun(spec.name, key, out_dir, self.config, {u: outputs[u] for u in spec.upstream})
+            stage_run = StageRun(spec.name, key, out_dir, self.run_config(spec.name),
+                                 {u: outputs[u] for u in spec.upstream})
             result = spec.run(stage_run) or {}
             manifest = {
                 "stage": spec.name,
@@ -302,7 +312,7 @@ class Pipeline:
     def _join_distributed(self, spec: StageSpec, key: str, outputs: dict[str, Path]) -> Path:
         """A rank other than 0 trains with rank 0 in its partial folder, writes nothing, returns after the commit."""
         distributed.barrier()
-        stage_run = StageRun(spec.name, key, self.cache.partial(spec.folder, key), self.config,
+        stage_run = StageRun(spec.name, key, self.cache.partial(spec.folder, key), self.run_config(spec.name),
                              {u: outputs[u] for u in spec.upstream})
         spec.run(stage_run)
         distributed.barrier()

@@ -13,12 +13,12 @@ def test_every_kind_the_config_allows_is_registered_and_no_other():
     assert list(DATASET_KINDS) == list(allowed) and all(DATASET_KINDS[k].name == k for k in allowed)
 
 
-def test_only_mcap_keys_the_way_vehicle_ids_are_read():
+def test_the_extra_key_material_of_each_kind():
     assert DATASET_KINDS["rellis3d"].key_material(Config()) == {}
-    assert DATASET_KINDS["kitti_odometry"].key_material(Config()) == {}
+    assert DATASET_KINDS["kitti_odometry"].key_material(Config()) == {"extrinsic": "exact"}  # older stores re-ingest
     folder = config_from_dict({"calibrate": {"fleet": {"vehicle_from": "folder", "metadata_key": "site"}}})
-    assert DATASET_KINDS["mcap"].key_material(folder) == {"fleet": {"vehicle_from": "folder"}}
+    assert DATASET_KINDS["mcap"].key_material(folder) == {"calibrate": {"fleet": {"vehicle_from": "folder"}}}
     metadata = config_from_dict({"calibrate": {"fleet": {"vehicle_from": "metadata", "metadata_key": "site"}}})
-    assert DATASET_KINDS["mcap"].key_material(metadata) == {"fleet": {"vehicle_from": "metadata",
-                                                                      "metadata_key": "site"}}
+    assert DATASET_KINDS["mcap"].key_material(metadata) == {"calibrate": {"fleet": {"vehicle_from": "metadata",
+                                                                                   "metadata_key": "site"}}}
     assert FleetConfig().vehicle_from == "folder"
