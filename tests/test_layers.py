@@ -87,7 +87,8 @@ def test_no_module_imports_a_higher_layer_and_no_stage_imports_click():
 
 
 @pytest.mark.parametrize("argv", [["--help"], ["train", "--help"], ["calibrate", "--help"], ["import", "--help"],
-                                  ["import", "kitti-raw", "--help"], ["import", "frames", "--help"]])
+                                  ["import", "kitti-raw", "--help"], ["import", "frames", "--help"],
+                                  ["import", "rosbag", "--help"]])
 def test_help_loads_no_torch(argv):
     code = (f"import sys\nfrom pipeline.cli import main\ntry:\n    main({argv!r})\nexcept SystemExit:\n    pass\n"
             "print('torch' in sys.modules, 'zarr' in sys.modules, 'cv2' in sys.modules)")

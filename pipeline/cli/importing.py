@@ -158,3 +158,23 @@ def frames_command(root: Path, calib: Path, period: str | None, stamps: Path | N
 
     _write(source, out, force, frames, vehicle, quiet)
 
+
+@import_group.command("rosbag")
+@click.argument("bag", type=click.Path(path_type=Path))
+@click.option("--lidar-topic", metavar="TOPIC", help="The PointCloud2 topic, when the bag has several.")
+@click.option("--image-topic", metavar="TOPIC", help="The Image or CompressedImage topic, when the bag has several.")
+@click.option("--camera-info-topic", metavar="TOPIC", help="The CameraInfo topic, when the bag has several.")
+@click.option("--initial", type=click.Path(path_type=Path), metavar="FILE",
+              help="T_cam_lidar (calibrate's --initial forms), used instead of the bag's transforms.")
+@output_options
+def rosbag_command(bag: Path, lidar_topic: str | None, image_topic: str | None, camera_info_topic: str | None,
+                   initial: Path | None, out: Path, force: bool, frames: str | None, vehicle: str | None,
+                   quiet: bool) -> None:
+    """A ROS 1 .bag file or a ROS 2 bag folder (needs the import extra: pip install 'calibpipe[import]')."""
+
+    def source() -> ImportSource:
+        from pipeline.data.importers.rosbag import RosbagSource
+
+        return RosbagSource(bag, lidar_topic, image_topic, camera_info_topic, initial)
+
+    _write(source, out, force, frames, vehicle, quiet)
