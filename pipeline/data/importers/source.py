@@ -11,6 +11,10 @@ A format is one module of :mod:`pipeline.data.importers` with a class satisfying
 - ``frames(positions)``: a lazy iterator of :class:`Frame` for those positions (a ``range``, ascending), reading each
   frame's files only when it is asked for, so that memory does not grow with the drive.
 
+A source may also keep ``warnings``, a list of one-line notes (a bag's missing frame id, an option that overrides
+the source's own calibration); the command prints each as ``warning: ...`` when the source is made and, for those
+added while its frames are read, when the drive is written.
+
 The source checks its own files and raises :class:`~pipeline.io.rellis_files.FormatError` /
 :class:`~pipeline.errors.InputError` (exit 1, one line naming the file and what was expected) for a missing or
 malformed one, and :class:`ImportUsageError` (exit 2) for an option that cannot apply (an unknown camera, ``--period``
