@@ -124,7 +124,8 @@ class RosbagSource:
             if not normalise_frame(camera):
                 first_image = next(source.images(), None)
                 camera = "" if first_image is None else first_image.frame_id
-        lidar, camera = self._frame_id(lidar, LIDAR_FRAME, "clouds"), self._frame_id(camera, CAMERA_FRAME, "camera")
+        lidar = self._frame_id(lidar, LIDAR_FRAME, "clouds")
+        camera = self._frame_id(camera, CAMERA_FRAME, "CameraInfo and images")
         if lidar == camera:
             raise InputError(f"{self._path}: the clouds and the camera are both in frame {lidar!r} (expected two "
                              "frames, joined by the extrinsic)")

@@ -36,6 +36,7 @@ from tests.io.bag_fixtures import (
     K,
     W,
     jpeg,
+    require_rosbags,
     ring_points,
     small_bag,
     smooth_image,
@@ -164,7 +165,7 @@ def test_frames_without_ids_get_default_names(tmp_path: Path, capsys) -> None:
     out = imported(path, tmp_path / "d.mcap", "--initial", str(initial_file(tmp_path / "initial.yaml")))
     err = capsys.readouterr().err.splitlines()
     assert err == [f"warning: {path}: the clouds give no frame_id; the drive names it {LIDAR_FRAME!r}",
-                   f"warning: {path}: the camera give no frame_id; the drive names it {CAMERA_FRAME!r}"]
+                   f"warning: {path}: the CameraInfo and images give no frame_id; the drive names it {CAMERA_FRAME!r}"]
     assert DriveReader(out).static_transforms()[0][:2] == (LIDAR_FRAME, CAMERA_FRAME)
 
 
@@ -239,6 +240,7 @@ def test_a_camera_calibrate_cannot_read_is_refused(tmp_path: Path, capsys, info:
 
 
 def test_bad_paths_and_files_are_one_line_errors(tmp_path: Path, capsys) -> None:
+    require_rosbags()  # without it every path is refused for the missing extra first
     out = str(tmp_path / "d.mcap")
     one_line_error(capsys, 1, ["import", "rosbag", str(tmp_path / "nope.bag"), "--out", out], "no such file or folder")
     path = small_bag(tmp_path, "ros1", tf="static")
