@@ -14,7 +14,6 @@ import numpy as np
 import pytest
 import yaml
 from mcap.reader import make_reader
-from mcap_ros2.decoder import DecoderFactory
 
 from pipeline.core.geometry import euler_xyz_to_matrix, make_transform, matrix_to_quaternion_xyzw, transform_points
 from pipeline.data.importers.drive_output import CAMERA_INFO_TOPIC, IMAGE_TOPIC, LIDAR_TOPIC, METADATA_NAME
@@ -22,8 +21,7 @@ from pipeline.data.importers.frames import CAMERA_FRAME, LIDAR_FRAME, natural_ke
 from pipeline.data.importers.source import RELATIVE_ORIGIN_NS, image_size_of
 from pipeline.io.mcap_reader import DriveReader
 from pipeline.io.pcd import read_pcd
-from pipeline.io.tf_tree import lookup
-from tests.data.importers.test_kitti import one_line_error, run
+from tests.data.importers.imported_drive import decoded, drive_tf, one_line_error, run
 
 CLAIM = Path("claim/example_dataset/KITTI")
 CLAIM_SIZE = (1241, 376)
@@ -101,19 +99,6 @@ def imported(tmp_path: Path, root: Path, *options: str, calib: Path | None = Non
     calib = calibpipe_calib(tmp_path / "calib.yaml") if calib is None else calib
     assert run(["import", "frames", str(root), "--calib", str(calib), "--out", str(out), *options]) == 0
     return out
-
-
-def drive_tf(path: Path) -> np.ndarray:
-    reader = DriveReader(path)
-    info = reader.camera_info(reader.topic_for("camera_info"))
-    cloud = next(reader.clouds(reader.topic_for("cloud"), [0]))
-    return lookup(reader.static_transforms(), info.frame_id, cloud.stamp.frame_id)
-
-
-def decoded(path: Path, topic: str) -> list:
-    with open(path, "rb") as f:
-        return [m for _, _, _, m in make_reader(f, decoder_factories=[DecoderFactory()]).iter_decoded_messages(
-            topics=[topic])]
 
 
 # ---------------------------------------------------------------------------------------------------- the CLAIM example

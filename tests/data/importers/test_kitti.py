@@ -13,7 +13,6 @@ import pytest
 from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
 
-from pipeline.cli import main
 from pipeline.cli.importing import KITTI_ODOMETRY_CAMERAS, KITTI_RAW_CAMERAS
 from pipeline.core.geometry import transform_points
 from pipeline.data.importers.drive_output import CAMERA_INFO_TOPIC, IMAGE_TOPIC, LIDAR_TOPIC, METADATA_NAME
@@ -27,6 +26,7 @@ from pipeline.data.importers.source import RELATIVE_ORIGIN_NS
 from pipeline.data.kitti_odometry import kitti_calibration
 from pipeline.io.mcap_reader import DriveReader
 from pipeline.io.tf_tree import lookup
+from tests.data.importers.imported_drive import one_line_error, run
 from tests.data.importers.kitti_layout import (
     CALIB,
     IMAGE_DELAY_NS,
@@ -37,25 +37,6 @@ from tests.data.importers.kitti_layout import (
     raw_drive,
     stamps,
 )
-
-
-def run(argv: list[str]) -> int:
-    """``calibpipe ARGV``'s exit status (0 when it returns)."""
-    try:
-        main(["-q", *argv])
-    except SystemExit as exc:
-        return int(exc.code)
-    return 0
-
-
-def one_line_error(capsys, code: int, argv: list[str], *expected: str) -> str:
-    """Run ``argv``, check its exit status and that stderr is one ``error:`` line holding every ``expected`` text."""
-    assert run(argv) == code
-    err = capsys.readouterr().err
-    assert err.startswith("error: ") and err.count("\n") == 1 and "Traceback" not in err, err
-    for text in expected:
-        assert text in err, err
-    return err
 
 
 @pytest.fixture(scope="module")

@@ -22,8 +22,7 @@ from pipeline.data.importers.rosbag import CAMERA_FRAME, LIDAR_FRAME
 from pipeline.io.mcap_reader import DriveReader
 from pipeline.io.pointcloud2 import cloud_to_array
 from pipeline.io.rosbag_source import EXTRA_HINT
-from pipeline.io.tf_tree import lookup
-from tests.data.importers.test_kitti import one_line_error, run
+from tests.data.importers.imported_drive import decoded, drive_tf, one_line_error, run
 from tests.io.bag_fixtures import (
     LATENCY,
     T0,
@@ -71,19 +70,6 @@ def bag(request, tmp_path_factory) -> tuple[Path, dict]:
 def imported(bag_path: Path, out: Path, *options: str) -> Path:
     assert run(["import", "rosbag", str(bag_path), "--out", str(out), *options]) == 0
     return out
-
-
-def drive_tf(path: Path) -> np.ndarray:
-    reader = DriveReader(path)
-    info = reader.camera_info(reader.topic_for("camera_info"))
-    cloud = next(reader.clouds(reader.topic_for("cloud"), [0]))
-    return lookup(reader.static_transforms(), info.frame_id, cloud.stamp.frame_id)
-
-
-def decoded(path: Path, topic: str) -> list:
-    with open(path, "rb") as f:
-        return [m for _, _, _, m in make_reader(f, decoder_factories=[DecoderFactory()]).iter_decoded_messages(
-            topics=[topic])]
 
 
 def initial_file(path: Path, T: np.ndarray = T_OTHER) -> Path:
