@@ -9,10 +9,19 @@ every drive of the synthetic world into ``reports/`` (:func:`pipeline.calibrate.
 those drives come with their truth, writes ``truth.json``: per drive the initial and final errors against the true
 extrinsic (:func:`pipeline.calibrate.truth.truth_row`); ``metrics.json`` (also the manifest summary) holds their means
 over the drives (mean absolute error over the three axes, initial and final).
+
+Each synthetic drive is its own rig (its own mounting and truth), so the batch sees each as its own vehicle, as a
+fleet's drives would be laid out: ``drives/rig_NN/drive_NN.mcap`` in the entry is a relative link to the synth
+entry's drive (a copy where links cannot be made) and the batch reads vehicles with ``calibrate.fleet.vehicle_from:
+folder`` whatever the config says (that setting is for a user's drives). Batched from the synth folder itself, the
+drives would be one vehicle with as many mountings, and the summary would flag a drift that never happened.
 """
 
 from __future__ import annotations
 
+import os
+import shutil
+from dataclasses import replace
 from pathlib import Path
 
 from pipeline.calibrate.batch import calibrate_batch
@@ -25,9 +34,9 @@ from pipeline.learn.model_file import MODEL_FILE
 from pipeline.workflow.runner import Pipeline, StageRun, StageSpec
 from stages.train import stage_name
 
-VERSION = 7  # 2: held axes named, spread check skips them; 3: thin overlays, edge views; 4: cross-validated gate;
+VERSION = 8  # 2: held axes named, spread check skips them; 3: thin overlays, edge views; 4: cross-validated gate;
 # 5: the refinement on the drive (calibrate.refine); 6: the report's ros section carries the tf edge's matrices;
-# 7: summary.json groups the drives by vehicle (fleet), summary.html
+# 7: summary.json groups the drives by vehicle (fleet), summary.html; 8: each synthetic drive its own vehicle
 UNHASHED = ("jobs", "backend", "scheduler", "threads")
 
 
@@ -44,6 +53,24 @@ def trained_model_files(pipeline: Pipeline, config: Config) -> list[Path]:
     return files
 
 
+def fleet_layout(drives: list[Path], root: Path) -> list[Path]:
+    """Each drive in a folder of its own, named for its rig (``root/rig_NN/drive_NN.mcap``, a relative link to the
+    drive or, where links cannot be made, a copy), in the order given: under ``vehicle_from: folder`` each drive is
+    then its own vehicle."""
+    placed = []
+    for drive in drives:
+        folder = root / drive.stem.replace("drive", "rig", 1)
+        folder.mkdir(parents=True, exist_ok=True)
+        link = folder / drive.name
+        link.unlink(missing_ok=True)
+        try:
+            os.symlink(os.path.relpath(drive, folder), link)
+        except (OSError, NotImplementedError):
+            shutil.copyfile(drive, link)
+        placed.append(link)
+    return placed
+
+
 def run(stage: StageRun) -> dict:
     config = stage.config
     drives = sorted((stage.upstream["synth"] / "drives").glob("*.mcap"))
@@ -51,7 +78,9 @@ def run(stage: StageRun) -> dict:
         raise StageError("calibrate: the synthetic world has no drives (synth.drives is 0)")
     models = [stage.upstream[stage_name(s.name)] / MODEL_FILE for s in config.stages]
     reports = stage.out_dir / "reports"
-    summary = calibrate_batch(drives, reports, models, config.calibrate, DriveOptions())
+    settings = replace(config.calibrate, fleet=replace(config.calibrate.fleet, vehicle_from="folder"))
+    summary = calibrate_batch(fleet_layout(drives, stage.out_dir / "drives"), reports, models, settings,
+                              DriveOptions())
     failed = [result["error"] for result in summary["results"] if result["status"] != "ok"]
     if failed:
         raise StageError(f"calibrate: {failed[0]}")
