@@ -10,18 +10,14 @@ those drives come with their truth, writes ``truth.json``: per drive the initial
 extrinsic (:func:`pipeline.calibrate.truth.truth_row`); ``metrics.json`` (also the manifest summary) holds their means
 over the drives (mean absolute error over the three axes, initial and final).
 
-Each synthetic drive is its own rig (its own mounting and truth), so the batch sees each as its own vehicle, as a
-fleet's drives would be laid out: ``drives/rig_NN/drive_NN.mcap`` in the entry is a relative link to the synth
-entry's drive (a copy where links cannot be made) and the batch reads vehicles with ``calibrate.fleet.vehicle_from:
-folder`` whatever the config says (that setting is for a user's drives). Batched from the synth folder itself, the
-drives would be one vehicle with as many mountings, and the summary would flag a drift that never happened.
+Each synthetic drive is its own rig (its own mounting and truth), so the batch is told that each is its own vehicle,
+``rig_NN`` (the summary's ``fleet.vehicle_from`` says ``given``), as a fleet's drives would be laid out. Read from the
+synth folder they lie in, the drives would be one vehicle with as many mountings, and the summary would flag a drift
+that never happened.
 """
 
 from __future__ import annotations
 
-import os
-import shutil
-from dataclasses import replace
 from pathlib import Path
 
 from pipeline.calibrate.batch import calibrate_batch
@@ -53,24 +49,6 @@ def trained_model_files(pipeline: Pipeline, config: Config) -> list[Path]:
     return files
 
 
-def fleet_layout(drives: list[Path], root: Path) -> list[Path]:
-    """Each drive in a folder of its own, named for its rig (``root/rig_NN/drive_NN.mcap``, a relative link to the
-    drive or, where links cannot be made, a copy), in the order given: under ``vehicle_from: folder`` each drive is
-    then its own vehicle."""
-    placed = []
-    for drive in drives:
-        folder = root / drive.stem.replace("drive", "rig", 1)
-        folder.mkdir(parents=True, exist_ok=True)
-        link = folder / drive.name
-        link.unlink(missing_ok=True)
-        try:
-            os.symlink(os.path.relpath(drive, folder), link)
-        except (OSError, NotImplementedError):
-            shutil.copyfile(drive, link)
-        placed.append(link)
-    return placed
-
-
 def run(stage: StageRun) -> dict:
     config = stage.config
     drives = sorted((stage.upstream["synth"] / "drives").glob("*.mcap"))
@@ -78,9 +56,8 @@ def run(stage: StageRun) -> dict:
         raise StageError("calibrate: the synthetic world has no drives (synth.drives is 0)")
     models = [stage.upstream[stage_name(s.name)] / MODEL_FILE for s in config.stages]
     reports = stage.out_dir / "reports"
-    settings = replace(config.calibrate, fleet=replace(config.calibrate.fleet, vehicle_from="folder"))
-    summary = calibrate_batch(fleet_layout(drives, stage.out_dir / "drives"), reports, models, settings,
-                              DriveOptions())
+    rigs = [drive.stem.replace("drive", "rig", 1) for drive in drives]
+    summary = calibrate_batch(drives, reports, models, config.calibrate, DriveOptions(), vehicles=rigs)
     failed = [result["error"] for result in summary["results"] if result["status"] != "ok"]
     if failed:
         raise StageError(f"calibrate: {failed[0]}")

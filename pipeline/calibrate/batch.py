@@ -209,12 +209,15 @@ def _write_drive(report_path: Path, files: dict[str, bytes]) -> None:
 
 def calibrate_batch(drives: list[Path], out_dir: Path, model_files: list[Path], settings: CalibrateConfig,
                     options: DriveOptions, run: Callable[[DriveTask], dict] = run_drive_task,
-                    write_tf: str | None = None, tf_with_initial: bool = False) -> dict:
+                    write_tf: str | None = None, tf_with_initial: bool = False,
+                    vehicles: list[str] | None = None) -> dict:
     """Calibrate every drive into ``out_dir`` on ``settings.backend``; writes and returns the summary. ``run`` is the
     per-drive function (:func:`~pipeline.calibrate.executors.run_drive_task`); ``write_tf`` a file name: each drive's
     folder gets its corrected tf edge as an MCAP of that name (:mod:`.tf_result`; a name that would overwrite another
     output is refused first, :class:`~pipeline.calibrate.tf_result.TfPathError`). The folder is held for the whole
-    batch (:class:`OutDirBusy` when another batch has it)."""
+    batch (:class:`OutDirBusy` when another batch has it). ``vehicles``: each drive's vehicle id, given instead of
+    read from the drives (``calibrate.fleet.vehicle_from``; the summary's ``fleet.vehicle_from`` then says
+    ``given``)."""
     paths = report_paths(drives, out_dir)
     if write_tf is not None:
         check_tf_name(write_tf, paths)
@@ -223,7 +226,7 @@ def calibrate_batch(drives: list[Path], out_dir: Path, model_files: list[Path], 
                        tf_with_initial) for drive, path in zip(drives, paths)]
 
     reports: list[dict | None] = [None] * len(drives)
-    vehicles: list[str | None] = [None] * len(drives)
+    found: list[str | None] = [None] * len(drives)
 
     def deliver(i: int, row: dict) -> dict:
         row["drive"] = str(drives[i])
@@ -232,12 +235,12 @@ def calibrate_batch(drives: list[Path], out_dir: Path, model_files: list[Path], 
             return row
         report = json.loads(files[paths[i].name])
         try:
-            vehicle = _vehicle(drives[i], report, settings.fleet)
+            vehicle = vehicles[i] if vehicles is not None else _vehicle(drives[i], report, settings.fleet)
             _write_drive(paths[i], files)
         except DriveOutputError as exc:
             return {"drive": row["drive"], "status": "failed", "error": str(exc)}
         reports[i] = {key: report[key] for key in ("drive", "result", "uncertainty")}
-        vehicles[i] = row["vehicle"] = vehicle
+        found[i] = row["vehicle"] = vehicle
         row["report"] = str(paths[i].relative_to(out_dir))
         return row
 
@@ -250,7 +253,7 @@ def calibrate_batch(drives: list[Path], out_dir: Path, model_files: list[Path], 
             "failed": sum(r["status"] == "failed" for r in rows),
             "accepted": sum(bool(r.get("accepted")) for r in rows),
             "results": [{k: v for k, v in r.items() if k != "traceback"} for r in rows],
-            "fleet": fleet_section(rows, reports, vehicles, settings.fleet),
+            "fleet": fleet_section(rows, reports, found, settings.fleet, None if vehicles is None else "given"),
         }
         write_summary_page(out_dir, summary)
         write_json_atomic(out_dir / SUMMARY, summary)  # last: a summary that exists is complete

@@ -76,10 +76,11 @@ def _vehicle(entries: list[dict], drift_sigmas: float) -> dict:
 
 
 def fleet_section(rows: list[dict], reports: list[dict | None], vehicles: list[str | None],
-                  settings: FleetConfig) -> dict:
+                  settings: FleetConfig, vehicle_from: str | None = None) -> dict:
     """``vehicles`` (by id, sorted: each with its time-ordered ``timeline``, ``spread`` and ``drifts``) and
     ``unassigned`` (drives without a vehicle id) of a batch's summary, from its result rows, each drive's report
-    (``None`` where it failed) and vehicle id."""
+    (``None`` where it failed) and vehicle id; ``vehicle_from`` says where the ids came from (default
+    ``settings.vehicle_from``; ``"given"`` where the caller named them)."""
     groups: dict[str, list[dict]] = {}
     unassigned = []
     for row, report, vehicle in zip(rows, reports, vehicles):
@@ -91,6 +92,6 @@ def fleet_section(rows: list[dict], reports: list[dict | None], vehicles: list[s
         groups.setdefault(vehicle, []).append({
             "drive": row["drive"], "start_ns": report["drive"]["start_ns"], "accepted": bool(row["accepted"]),
             "T_cam_lidar": report["result"]["T_cam_lidar"], "uncertainty": report["uncertainty"]})
-    return {"vehicle_from": settings.vehicle_from, "drift_sigmas": settings.drift_sigmas,
+    return {"vehicle_from": vehicle_from or settings.vehicle_from, "drift_sigmas": settings.drift_sigmas,
             "vehicles": {v: _vehicle(entries, settings.drift_sigmas) for v, entries in sorted(groups.items())},
             "unassigned": unassigned}

@@ -66,7 +66,7 @@ def test_the_demo_drives_are_one_vehicle_each_and_no_drift_is_flagged(world, fin
     assert list(one["fleet"]["vehicles"]) == ["drives"] and one["fleet"]["vehicles"]["drives"]["drifts"] == 1
     assert "1 drifted" in (tmp_path / "one" / "summary.html").read_text()
 
-    config = Config(calibrate=replace(SETTINGS, fleet=FleetConfig(vehicle_from="metadata")))  # the stage overrides it
+    config = Config(calibrate=replace(SETTINGS, fleet=FleetConfig(vehicle_from="metadata")))  # not read: given
     monkeypatch.setattr(calibrate_stage, "calibrate_batch", partial(calibrate_batch, run=exact))
     out = tmp_path / "calibrate.partial"
     out.mkdir()
@@ -75,7 +75,7 @@ def test_the_demo_drives_are_one_vehicle_each_and_no_drift_is_flagged(world, fin
 
     summary = json.loads((out / "reports" / "summary.json").read_text())
     fleet = summary["fleet"]
-    assert fleet["vehicle_from"] == "folder" and fleet["unassigned"] == []
+    assert fleet["vehicle_from"] == "given" and fleet["unassigned"] == []
     assert sorted(fleet["vehicles"]) == ["rig_00", "rig_01"]
     assert [fleet["vehicles"][v]["drives"] for v in ("rig_00", "rig_01")] == [1, 1]
     assert all(v["drifts"] == 0 for v in fleet["vehicles"].values())
@@ -83,8 +83,6 @@ def test_the_demo_drives_are_one_vehicle_each_and_no_drift_is_flagged(world, fin
     assert [r["report"] for r in summary["results"]] == ["drive_00/report.json", "drive_01/report.json"]
     page = (out / "reports" / "summary.html").read_text()
     assert page.count("0 drifted") == 2 and "class=no>drift:" not in page
-    for index in (0, 1):  # the drives the batch read are the synth entry's, through links in the stage's entry
-        link = out / "drives" / f"rig_0{index}" / f"drive_0{index}.mcap"
-        assert link.resolve() == (world / "drives" / f"drive_0{index}.mcap").resolve()
+    assert [r["drive"] for r in summary["results"]] == [str(world / "drives" / f"drive_0{i}.mcap") for i in (0, 1)]
     truth = json.loads((out / "truth.json").read_text())
     assert [row["drive"] for row in truth["drives"]] == ["drive_00.mcap", "drive_01.mcap"]
