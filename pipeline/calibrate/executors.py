@@ -11,7 +11,8 @@ Backends:
   pool. joblib's ``Parallel`` would abort the batch instead (``TerminatedWorkerError``).
 - ``dask``: :mod:`dask.distributed` futures (``client.submit`` without retries, ``as_completed``) on the scheduler at
   ``calibrate.scheduler`` (``--scheduler tcp://host:port``), or on a local cluster of ``jobs`` single-threaded worker
-  processes when none is given. The scheduler reschedules a task whose worker died until its
+  processes when none is given (spawned with loky's thread limits and without dask's ``MALLOC_TRIM_THRESHOLD_``:
+  :func:`_worker_environ`). The scheduler reschedules a task whose worker died until its
   ``distributed.scheduler.allowed-failures`` (1 on the local cluster; the scheduler's own setting on a remote one),
   then the future fails with ``KilledWorker``: that drive is failed, the others go on. A worker holds one task at a
   time (``worker-saturation`` 1.0 on the local cluster; set it so on a remote scheduler), so that a drive waiting
@@ -31,6 +32,7 @@ folder, and a batch never holds every drive's images at once.
 from __future__ import annotations
 
 import logging
+import os
 import re
 import tempfile
 import traceback
@@ -178,14 +180,32 @@ def _run_loky(tasks: Sequence[DriveTask], jobs: int, run: Callable[[DriveTask], 
     return rows
 
 
+def _worker_environ(jobs: int) -> dict[str, str | None]:
+    """The environment a local dask worker is spawned with (``distributed.nanny.pre-spawn-environ``): loky's thread
+    limits, and glibc's malloc at its defaults. Dask's own default sets ``MALLOC_TRIM_THRESHOLD_=65536``, which also
+    turns off glibc's adaptive mmap threshold, so that every array over 128 KiB is a fresh mmap whose pages fault in
+    again: a drive ran about three times slower on such a worker (the scoring's OpenCV and numpy arrays the most).
+    ``None`` unsets a variable there (one set in the caller's environment still passes on to the worker)."""
+    return {**_thread_limits(jobs), "MALLOC_TRIM_THRESHOLD_": None}
+
+
 def _dask_client(scheduler: str | None, jobs: int):
     import dask
     from distributed import Client, LocalCluster
 
     if scheduler is None:
-        with dask.config.set(LOCAL_DASK_CONFIG):
-            cluster = LocalCluster(n_workers=jobs, threads_per_worker=1, processes=True, dashboard_address=":0",
-                                   silence_logs=logging.ERROR)
+        environ = _worker_environ(jobs)
+        saved = {name: os.environ.get(name) for name in environ}  # the nanny writes them into this process's environ
+        try:
+            with dask.config.set({**LOCAL_DASK_CONFIG, "distributed.nanny.pre-spawn-environ": environ}):
+                cluster = LocalCluster(n_workers=jobs, threads_per_worker=1, processes=True, dashboard_address=":0",
+                                       silence_logs=logging.ERROR)
+        finally:
+            for name, value in saved.items():
+                if value is None:
+                    os.environ.pop(name, None)
+                else:
+                    os.environ[name] = value
         return Client(cluster), cluster
     _probe_scheduler(scheduler)
     return Client(scheduler, timeout=SCHEDULER_TIMEOUT_S), None

@@ -18,7 +18,7 @@ from pathlib import Path
 import pytest
 
 from pipeline.calibrate.batch import calibrate_batch
-from pipeline.calibrate.executors import LOCAL_DASK_CONFIG, DriveTask, run_tasks
+from pipeline.calibrate.executors import LOCAL_DASK_CONFIG, DriveTask, _thread_limits, run_tasks
 from pipeline.calibrate.user_inputs import CalibrationError, DriveOptions
 from pipeline.cli import main
 from pipeline.synth.drive import write_drive
@@ -99,6 +99,34 @@ def test_every_row_is_delivered_once_as_its_drive_ends_and_returned_in_order(bac
     rows = run_tasks(tasks, replace(SETTINGS, backend=backend, jobs=jobs), deliver, run=echo)
     assert sorted(delivered) == [0, 1, 2, 3, 4]
     assert [r["drive"] for r in rows] == [t.drive for t in tasks] and all(r["delivered"] for r in rows)
+
+
+WORKER_ENVIRON = ("MALLOC_TRIM_THRESHOLD_", "OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS")
+
+
+def worker_threads(task: DriveTask) -> dict:
+    """A row with what a worker's task runs with, without calibrating (module-level, so that workers import it)."""
+    import cv2
+    import torch
+
+    return {"drive": task.drive, "status": "ok", "files": {}, "torch": torch.get_num_threads(),
+            "cv2": cv2.getNumThreads(), "environ": {name: os.environ.get(name) for name in WORKER_ENVIRON}}
+
+
+@pytest.mark.slow
+def test_a_local_dask_worker_gets_the_thread_limits_of_loky_and_glibc_malloc_at_its_defaults(monkeypatch):
+    for name in WORKER_ENVIRON:
+        monkeypatch.delenv(name, raising=False)
+    tasks = [DriveTask(f"/drives/d{i}.mcap", "report.json", (), SETTINGS, DriveOptions()) for i in range(2)]
+    rows = run_tasks(tasks, replace(SETTINGS, backend="dask", jobs=2, threads=0), lambda i, row: row,
+                     run=worker_threads)
+    limits = _thread_limits(2)
+    for row in rows:
+        assert row["torch"] == 1  # calibrate.threads 0: one thread a drive
+        assert row["cv2"] >= 1
+        # dask's default MALLOC_TRIM_THRESHOLD_=65536 made every drive about three times slower (issue 32)
+        assert row["environ"] == {"MALLOC_TRIM_THRESHOLD_": None, **limits}
+    assert not any(name in os.environ for name in WORKER_ENVIRON)  # the nanny's writes to this process are undone
 
 
 def _with_a_dying_drive(drives: list[Path], folder: Path) -> list[Path]:
