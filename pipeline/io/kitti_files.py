@@ -44,13 +44,13 @@ import calendar
 import datetime
 import os
 import re
-import struct
 from dataclasses import dataclass
 from decimal import ROUND_HALF_EVEN, Decimal, InvalidOperation
 from pathlib import Path
 
 import numpy as np
 
+from pipeline.io.image_headers import image_format_of, image_size_of
 from pipeline.io.rellis_files import FormatError, read_calib_txt
 
 __all__ = [
@@ -74,7 +74,6 @@ RAW_CAMERAS = ("00", "01", "02", "03")  #: raw drive cameras (``image_0X``): gre
 ODOMETRY_CAMERAS = (0, 1, 2, 3)  #: odometry cameras (``image_X``, projection ``PX``)
 
 _NS = 1_000_000_000
-_PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 _RAW_STAMP = re.compile(r"^(\d{4})-(\d{2})-(\d{2}) (\d{2}):(\d{2}):(\d{2})(?:\.(\d{1,9}))?$")
 
 
@@ -243,12 +242,10 @@ def rectified_extrinsic(P: np.ndarray, T_rect0_lidar: np.ndarray) -> np.ndarray:
 # ---------------------------------------------------------------------------------------------------- images
 def png_size_of_bytes(data: bytes, path: PathLike) -> tuple[int, int]:
     """``(width, height)`` from the first 24 bytes of a PNG (``path`` names it in the error)."""
-    if len(data) < 24 or data[:8] != _PNG_SIGNATURE or data[12:16] != b"IHDR":
-        raise FormatError(path, "not a PNG file (expected the PNG signature and an IHDR header)")
-    width, height = struct.unpack(">II", data[16:24])
-    if width == 0 or height == 0:
-        raise FormatError(path, f"PNG header gives an empty image ({width} x {height})")
-    return width, height
+    size = image_size_of(data) if image_format_of(data) == "png" else None
+    if size is None:
+        raise FormatError(path, "not a PNG file (expected the PNG signature and an IHDR header of a non-empty image)")
+    return size
 
 
 def png_size(path: PathLike) -> tuple[int, int]:

@@ -206,8 +206,17 @@ class DriveWriter:
         ok, encoded = cv2.imencode(extension, image, params)
         if not ok:
             raise ValueError(f"OpenCV could not encode a {image.shape} image as {format}")
-        message = {"header": header_msg(stamp_ns, frame_id), "format": format, "data": encoded.tobytes()}
+        self.write_encoded_image(topic, stamp_ns, log_time_ns, frame_id, encoded.tobytes(), format)
+
+    def write_encoded_image(self, topic: str, stamp_ns: int, log_time_ns: int, frame_id: str, data: bytes,
+                            format: str) -> None:
+        """``CompressedImage`` of already encoded bytes (``format`` ``"jpeg"`` or ``"png"``), written as they are."""
+        message = {"header": header_msg(stamp_ns, frame_id), "format": format, "data": data}
         self._write(topic, "sensor_msgs/msg/CompressedImage", message, log_time_ns)
+
+    def write_metadata(self, name: str, data: dict[str, str]) -> None:
+        """An MCAP metadata record ``name`` holding ``data`` (string keys and values)."""
+        self._writer.add_metadata(name, data)
 
     def write_image(
         self,

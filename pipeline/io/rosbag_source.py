@@ -77,6 +77,7 @@ import cv2
 import numpy as np
 
 from pipeline.errors import InputError, first_line
+from pipeline.io.image_headers import image_format_of
 from pipeline.io.messages import ImageDecodeError, image_bgr, kind_of
 from pipeline.io.pointcloud2 import cloud_to_array, finite_mask, xyz_float32
 from pipeline.io.ros2_schemas import ns_from_time_msg
@@ -100,8 +101,6 @@ EXTRA_HINT = "pip install 'calibpipe[import]'"
 
 _STORAGE_SUFFIXES = (".db3", ".mcap")
 _STATIC_TOLERANCE = 1e-9
-_JPEG_SIGNATURE = b"\xff\xd8\xff"
-_PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 _COMPRESSED_IMAGE = "sensor_msgs/msg/CompressedImage"
 _ROS1_TF = "tf/msg/tfMessage"  # ROS 1 before tf2: the same layout as tf2_msgs/TFMessage
 
@@ -261,14 +260,6 @@ def _ring_int16(column: np.ndarray) -> np.ndarray:
         raise ValueError(f"field 'ring' ({column.dtype}) holds values that are not int16 "
                          f"(range {column.min()}..{column.max()})")
     return ring
-
-
-def _compressed_format(data: bytes) -> str | None:
-    if data.startswith(_JPEG_SIGNATURE):
-        return "jpeg"
-    if data.startswith(_PNG_SIGNATURE):
-        return "png"
-    return None
 
 
 class _ReaderPool:
@@ -455,7 +446,7 @@ class BagSource:
         what = f"{self.path}: image {index} of topic {self.image_topic}"
         if msgtype == _COMPRESSED_IMAGE:
             data = bytes(msg.data)
-            image_format = _compressed_format(data)
+            image_format = image_format_of(data)
             if image_format is None:
                 raise BagError(f"{what}: {len(data)} bytes of format {str(msg.format)!r} are neither JPEG nor PNG")
             return EncodedImage(index, log_time, stamp, frame_id, data, image_format, "compressed")

@@ -49,7 +49,6 @@ from pipeline.data.importers.selection import FrameSelection
 from pipeline.data.importers.source import EncodedImage, Frame, ImportSource, ImportUsageError, Scan
 from pipeline.data.vehicles import VehicleIdError, checked_vehicle_id
 from pipeline.io.mcap_writer import DriveWriter
-from pipeline.io.ros2_schemas import header_msg
 
 __all__ = ["TF_TOPIC", "LIDAR_TOPIC", "IMAGE_TOPIC", "CAMERA_INFO_TOPIC", "METADATA_NAME", "ImportSummary",
            "check_output", "check_vehicle", "write_drive"]
@@ -71,18 +70,6 @@ class ImportSummary:
     start_ns: int
     end_ns: int
     size_bytes: int
-
-
-class _ImportWriter(DriveWriter):
-    """A :class:`DriveWriter` that also writes an encoded image's bytes as they are and a metadata record."""
-
-    def write_encoded_image(self, topic: str, stamp_ns: int, log_time_ns: int, frame_id: str, data: bytes,
-                            format: str) -> None:
-        message = {"header": header_msg(stamp_ns, frame_id), "format": format, "data": data}
-        self._write(topic, "sensor_msgs/msg/CompressedImage", message, log_time_ns)
-
-    def write_metadata(self, name: str, data: dict[str, str]) -> None:
-        self._writer.add_metadata(name, data)
 
 
 def _version() -> str:
@@ -134,7 +121,7 @@ def write_drive(source: ImportSource, out: Path, selection: FrameSelection | Non
     scans = images = 0
     first_ns = last_ns = None
     with replacing(out) as tmp:
-        with _ImportWriter(tmp) as writer, progress_bar(len(positions), desc=f"import {source.format}") as bar:
+        with DriveWriter(tmp) as writer, progress_bar(len(positions), desc=f"import {source.format}") as bar:
             writer.write_metadata(METADATA_NAME, info)
             for frame in prefetched(source.frames(positions)):
                 for message in _messages(frame):

@@ -44,12 +44,11 @@ from pipeline.data.importers.source import (
     ImportUsageError,
     Scan,
     SourceCalibration,
-    image_format_of,
-    image_size_of,
     scan_points,
 )
 from pipeline.errors import InputError
 from pipeline.io.claim_calibration import CalibFileError, read_calib_file
+from pipeline.io.image_headers import image_format_of, image_size_of
 from pipeline.io.kitti_files import read_odometry_times
 from pipeline.io.pcd import read_pcd
 from pipeline.io.rellis_files import FormatError, read_bin

@@ -42,9 +42,10 @@ from pathlib import Path
 import numpy as np
 
 from pipeline.core.camera import PinholeCamera, plumb_bob_coefficients
-from pipeline.data.importers.source import EncodedImage, Frame, Scan, SourceCalibration, image_size_of, scan_points
+from pipeline.data.importers.source import EncodedImage, Frame, Scan, SourceCalibration, scan_points
 from pipeline.errors import InputError
 from pipeline.io.calibration_files import read_initial_guess
+from pipeline.io.image_headers import image_size_of
 from pipeline.io.rosbag_source import BagCameraInfo, BagSource, open_bag
 from pipeline.io.rosbag_source import EncodedImage as BagImage
 from pipeline.io.rosbag_source import Scan as BagScan

@@ -29,12 +29,12 @@ from pipeline.data.importers.source import (
     ImportUsageError,
     Scan,
     SourceCalibration,
-    image_format_of,
     nearest_rigid,
     scan_dtype,
     scan_points,
 )
 from pipeline.data.vehicles import vehicle_of
+from pipeline.io.image_headers import image_format_of
 from pipeline.io.mcap_reader import DriveReader
 from pipeline.io.tf_tree import lookup
 

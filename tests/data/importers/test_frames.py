@@ -18,7 +18,8 @@ from mcap.reader import make_reader
 from pipeline.core.geometry import euler_xyz_to_matrix, make_transform, matrix_to_quaternion_xyzw, transform_points
 from pipeline.data.importers.drive_output import CAMERA_INFO_TOPIC, IMAGE_TOPIC, LIDAR_TOPIC, METADATA_NAME
 from pipeline.data.importers.frames import CAMERA_FRAME, LIDAR_FRAME, natural_key
-from pipeline.data.importers.source import RELATIVE_ORIGIN_NS, image_size_of
+from pipeline.data.importers.source import RELATIVE_ORIGIN_NS
+from pipeline.io.image_headers import image_size_of
 from pipeline.io.mcap_reader import DriveReader
 from pipeline.io.pcd import read_pcd
 from tests.data.importers.imported_drive import decoded, drive_tf, one_line_error, run
