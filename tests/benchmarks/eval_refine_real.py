@@ -4,7 +4,8 @@ KITTI (``kitti_object_vis`` training frames 0-2, whose calibration is trusted): 
 calibration) as a two-view drive, from ``--perturbations`` initial guesses drawn uniformly within +-2 deg and +-10 cm
 per axis (seeded), with the 64-beam cloud cut to 32 and 16 rings (every 2nd / 4th ring; the ring of a point is the
 count of azimuth wraps before it in the file's scan order). Prints the mean absolute error per axis before and
-after, the share accepted by the held-out verdict, and seconds per refinement.
+after, the share accepted by the held-out verdict, the accepted-worse count (accepted runs whose error on some axis
+exceeds the guess's by more than 2 cm / 0.25 deg; also at 1 cm / 0.1 deg) and seconds per refinement.
 
 RELLIS-3D (the example frame, Ouster and Velodyne, from the 2020 and the 2021 extrinsic, as a one-view drive): the
 semantic label agreement of the initial guess, of the search's own result, and of what calibrate keeps.
@@ -51,6 +52,17 @@ def errors(T, T_true) -> np.ndarray:
     return np.abs(np.r_[e[:3] * 100.0, np.rad2deg(e[3:])])
 
 
+# an accepted run is worse on an axis where its error exceeds the guess's by this much (x y z cm, roll pitch yaw deg);
+# the strict count uses the second, finer margin
+WORSE_MARGIN = np.array([2.0, 2.0, 2.0, 0.25, 0.25, 0.25])
+WORSE_MARGIN_STRICT = np.array([1.0, 1.0, 1.0, 0.1, 0.1, 0.1])
+
+
+def accepted_worse(before: np.ndarray, kept: np.ndarray, margin: np.ndarray) -> bool:
+    """Whether a kept result is worse than its guess on some axis by more than ``margin`` (per-axis |errors|)."""
+    return bool(np.any(kept > before + margin))
+
+
 def kitti(realdata: Path, perturbations: int, settings: CalibrateConfig) -> None:
     rng = np.random.default_rng(16)
     frames = {i: read_kitti_frame(realdata, i) for i in range(3)}
@@ -58,7 +70,7 @@ def kitti(realdata: Path, perturbations: int, settings: CalibrateConfig) -> None
     print("KITTI: mean |error| per axis (x y z cm, roll pitch yaw deg), accepted share, seconds per refinement")
     for rings in (64, 32, 16):
         for name, indices in drives.items():
-            before, after, kept, accepted, seconds = [], [], [], 0, []
+            before, after, kept, accepted, worse, worse_strict, seconds = [], [], [], 0, 0, 0, []
             camera, T_true = frames[indices[0]][3], frames[indices[0]][4]
             images = [frames[i][0] for i in indices]
             clouds = [frames[i][1][frames[i][2] % (64 // rings) == 0] for i in indices]
@@ -72,9 +84,13 @@ def kitti(realdata: Path, perturbations: int, settings: CalibrateConfig) -> None
                 after.append(errors(refinement.T, T_true))
                 kept.append(errors(gate.T, T_true))
                 accepted += gate.choice is not None
+                if gate.choice is not None:
+                    worse += accepted_worse(before[-1], kept[-1], WORSE_MARGIN)
+                    worse_strict += accepted_worse(before[-1], kept[-1], WORSE_MARGIN_STRICT)
             print(f"{rings:2d} rings, {name:10s}: initial {np.round(np.mean(before, 0), 2).tolist()}  search "
                   f"{np.round(np.mean(after, 0), 2).tolist()}  kept {np.round(np.mean(kept, 0), 2).tolist()}  "
-                  f"accepted {accepted}/{perturbations}  {np.mean(seconds):.1f} s", flush=True)
+                  f"accepted {accepted}/{perturbations}  accepted-worse {worse} (at 1 cm / 0.1 deg: {worse_strict})  "
+                  f"{np.mean(seconds):.1f} s", flush=True)
 
 
 def rellis(realdata: Path, settings: CalibrateConfig) -> None:

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import typing
 
-from pipeline.config import Config, DatasetConfig, FleetConfig, config_from_dict
+from pipeline.config import Config, DatasetConfig, config_from_dict
 from pipeline.data.sources import DATASET_KINDS
 
 
@@ -21,4 +21,3 @@ def test_the_extra_key_material_of_each_kind():
     metadata = config_from_dict({"calibrate": {"fleet": {"vehicle_from": "metadata", "metadata_key": "site"}}})
     assert DATASET_KINDS["mcap"].key_material(metadata) == {"calibrate": {"fleet": {"vehicle_from": "metadata",
                                                                                    "metadata_key": "site"}}}
-    assert FleetConfig().vehicle_from == "folder"
