@@ -25,19 +25,11 @@ import torch
 
 from pipeline.calibrate.axis_hold import hold
 from pipeline.calibrate.chain import ModelChain
+from pipeline.calibrate.drive_refinement import refine_on_drive
 from pipeline.calibrate.estimate import beyond_widest_range, estimate
-from pipeline.calibrate.gate import (
-    decide_held_out,
-    drive_frames,
-    gate_drive,
-    held_out_units,
-    verdict_warnings,
-    view_groups,
-)
-from pipeline.calibrate.objective import drive_objective
+from pipeline.calibrate.gate import drive_frames, gate_drive, view_groups
 from pipeline.calibrate.observability import drive_observability, unobserved_warnings
 from pipeline.calibrate.overlays import write_overlays
-from pipeline.calibrate.refine import held_warnings, refine_drive
 from pipeline.calibrate.report import build_report, correction_section
 from pipeline.calibrate.selection import select_frames
 from pipeline.calibrate.user_inputs import CalibrationError, DriveOptions
@@ -60,21 +52,15 @@ def calibrate_drive(drive: Path, report_path: Path, chain: ModelChain | None, se
     scoring = time.perf_counter()
     camera, T_initial = selection.camera, selection.T_initial
     T_chain = chain_estimate.mean.T if chain_estimate is not None else None
-    groups = view_groups(selection.images)
     proposed = correction_section(T_initial, T_chain if T_chain is not None else T_initial)
     seen, refinement = None, None
     if settings.refine.enabled:
-        units = held_out_units(groups, camera.width)[1]
-        objective = drive_objective(selection.images, selection.clouds_xyz, camera, settings.refine)
-        refinement = refine_drive(objective, units, T_initial, T_chain, settings.refine, settings.max_axis_std_cm,
-                                  settings.max_axis_std_deg)
+        refined = refine_on_drive(selection.images, selection.clouds_xyz, selection.used_scan_times_ns(), camera,
+                                  T_initial, T_chain, settings, proposed if chain is not None else None)
+        refinement, gate, gate_warnings = refined.refinement, refined.gate, refined.warnings
         seen = refinement.at_optimum, refinement.constrained
-        gate = decide_held_out(objective.frame_scores, camera.width, groups, T_initial, refinement.T,
-                               [(fold.test, fold.T) for fold in refinement.folds], settings.min_score_gain,
-                               settings.min_score_t)
-        gate_warnings = (held_warnings(refinement, proposed if chain is not None else None)
-                         + verdict_warnings(gate, "refined", settings.min_score_t))
     else:
+        groups = view_groups(selection.images)
         frames = drive_frames(selection.images, selection.clouds_xyz, camera)
         T_proposed = T_chain
         if settings.hold_unobserved:  # 73 scorings of the drive: about 10x the gate's cost, so only when asked for

@@ -67,6 +67,12 @@ class DriveSelection:
         """Indices into ``pairs`` of the used frames."""
         return self.chosen[self.used]
 
+    def used_scan_times_ns(self) -> np.ndarray:
+        """``(used,)`` int64 the time of each used frame's scan on the pairing's clock (header stamp or log time)."""
+        stamps = [self.scan_stamps[int(k)] for k in self.pairs.scans[self.used_pairs()]]
+        return np.array([s.stamp_ns if self.pairs.clock == "header.stamp" else s.log_time_ns for s in stamps],
+                        dtype=np.int64)
+
 
 def _camera(reader: DriveReader, options: DriveOptions) -> tuple[PinholeCamera, dict]:
     if options.intrinsics is not None:

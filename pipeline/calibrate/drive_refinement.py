@@ -1,0 +1,73 @@
+"""The refinement of one drive and its verdict: the search on the drive's own frames, then the held-out test that
+decides what of it is kept.
+
+:func:`refine_on_drive` is what ``calibrate`` runs after the chain when ``calibrate.refine.enabled`` (the default):
+the frames are grouped into distinct views, the objective is built on them
+(:func:`pipeline.calibrate.objective.drive_objective`), :func:`pipeline.calibrate.refine.refine_drive` searches, and
+:func:`pipeline.calibrate.gate.decide_held_out` judges the result on held-out units. The benchmark on real drives
+(``tests/benchmarks/eval_refine_real.py``) calls the same function, so that what it measures is what a user gets.
+
+Conventions (:mod:`pipeline.core.geometry`): extrinsics ``T_cam_lidar`` ``(4, 4)``; clouds ``(n, 3)`` in the LiDAR
+frame, metres; images BGR at the camera's native size; stamps integer nanoseconds, one per frame (the scan's).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from pipeline.calibrate.axis_hold import correction_of
+from pipeline.calibrate.gate import GateDecision, decide_held_out, held_out_units, verdict_warnings, view_groups
+from pipeline.calibrate.objective import drive_objective
+from pipeline.calibrate.refine import Refinement, held_warnings, refine_drive
+from pipeline.config import CalibrateConfig
+from pipeline.core.camera import PinholeCamera
+
+__all__ = ["DriveRefinement", "refine_on_drive"]
+
+
+@dataclass(frozen=True)
+class DriveRefinement:
+    refinement: Refinement  # the search, its folds and its uncertainty
+    gate: GateDecision  # the held-out verdict; gate.T is the result
+    groups: np.ndarray  # (frames,) int: the distinct view of each frame
+    warnings: list[str]  # the verdict's and the held axes' warnings, for the report
+    T_initial: np.ndarray  # (4, 4) the initial guess
+
+    @property
+    def T(self) -> np.ndarray:
+        """``(4, 4)`` the result: the refinement where accepted, the initial guess where not."""
+        return self.gate.T
+
+    @property
+    def accepted(self) -> bool:
+        return self.gate.choice is not None
+
+    @property
+    def moved_axes(self) -> np.ndarray:
+        """``(6,)`` bool: the axes on which the result differs from the initial guess (x y z roll pitch yaw)."""
+        return np.abs(correction_of(self.T_initial, self.T)) > 1e-12
+
+    @property
+    def std(self) -> np.ndarray:
+        """``(6,)`` the result's standard deviation per axis (metres, radians; NaN on an axis held)."""
+        return self.refinement.std()
+
+
+def refine_on_drive(images: list[np.ndarray], clouds_xyz: list[np.ndarray], times_ns: np.ndarray,
+                    camera: PinholeCamera, T_initial: np.ndarray, T_chain: np.ndarray | None, settings: CalibrateConfig,
+                    proposed: dict | None = None) -> DriveRefinement:
+    """Refine from ``T_chain`` (None: from ``T_initial``) on the drive's frames (their scans' times ``times_ns``,
+    ``(frames,)`` int64, in recording order) and judge the result (the module docstring); ``proposed`` is the
+    chain's correction for the held axes' warning (None without a chain)."""
+    groups = view_groups(images)
+    units = held_out_units(groups, camera.width)[1]
+    objective = drive_objective(images, clouds_xyz, camera, settings.refine)
+    refinement = refine_drive(objective, units, T_initial, T_chain, settings.refine, settings.max_axis_std_cm,
+                              settings.max_axis_std_deg)
+    gate = decide_held_out(objective.frame_scores, camera.width, groups, T_initial, refinement.T,
+                           [(fold.test, fold.T) for fold in refinement.folds], settings.min_score_gain,
+                           settings.min_score_t)
+    warnings = held_warnings(refinement, proposed) + verdict_warnings(gate, "refined", settings.min_score_t)
+    return DriveRefinement(refinement, gate, groups, warnings, T_initial)
