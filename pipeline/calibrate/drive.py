@@ -27,12 +27,13 @@ from pipeline.calibrate.axis_hold import hold
 from pipeline.calibrate.chain import ModelChain
 from pipeline.calibrate.drive_refinement import refine_on_drive
 from pipeline.calibrate.estimate import beyond_widest_range, estimate
-from pipeline.calibrate.gate import drive_frames, gate_drive, view_groups
+from pipeline.calibrate.gate import drive_frames, gate_drive
 from pipeline.calibrate.observability import drive_observability, unobserved_warnings
 from pipeline.calibrate.overlays import write_overlays
 from pipeline.calibrate.report import build_report, correction_section
 from pipeline.calibrate.selection import select_frames
 from pipeline.calibrate.user_inputs import CalibrationError, DriveOptions
+from pipeline.calibrate.views import count_views
 from pipeline.config import CalibrateConfig
 from pipeline.core.atomic_files import write_json_atomic
 
@@ -57,10 +58,11 @@ def calibrate_drive(drive: Path, report_path: Path, chain: ModelChain | None, se
     if settings.refine.enabled:
         refined = refine_on_drive(selection.images, selection.clouds_xyz, selection.used_scan_times_ns(), camera,
                                   T_initial, T_chain, settings, proposed if chain is not None else None)
-        refinement, gate, gate_warnings = refined.refinement, refined.gate, refined.warnings
+        refinement, gate, gate_warnings, views = refined.refinement, refined.gate, refined.warnings, refined.views
         seen = refinement.at_optimum, refinement.constrained
     else:
-        groups = view_groups(selection.images)
+        views = count_views(selection.clouds_xyz, selection.used_scan_times_ns(), settings.views)
+        groups = views.groups
         frames = drive_frames(selection.images, selection.clouds_xyz, camera)
         T_proposed = T_chain
         if settings.hold_unobserved:  # 73 scorings of the drive: about 10x the gate's cost, so only when asked for
@@ -68,8 +70,8 @@ def calibrate_drive(drive: Path, report_path: Path, chain: ModelChain | None, se
             seen = observability, observability.observable(settings.max_axis_std_cm / 100.0,
                                                            np.deg2rad(settings.max_axis_std_deg))
             T_proposed = hold(T_initial, T_chain, seen[1])
-        gate, gate_warnings = gate_drive(frames, groups, camera, T_initial, T_proposed, settings.min_score_gain,
-                                         settings.min_score_t)
+        gate, gate_warnings = gate_drive(frames, groups, views.summary(), camera, T_initial, T_proposed,
+                                         settings.min_score_gain, settings.min_score_t)
     warnings = (selection.warnings + (chain_estimate.warnings if chain_estimate else [])
                 + (unobserved_warnings(seen, proposed, settings) if refinement is None else []) + gate_warnings
                 + (beyond_widest_range(chain, proposed) if chain is not None else []))
@@ -80,7 +82,7 @@ def calibrate_drive(drive: Path, report_path: Path, chain: ModelChain | None, se
                "estimate": round(chain_estimate.seconds, 3) if chain_estimate else 0.0,
                "refine": round(refinement.seconds, 3) if refinement else 0.0,
                "score": round(score_s, 3), "total": round(time.perf_counter() - started, 3)}
-    report = build_report(drive, selection, chain, chain_estimate, gate, seen, refinement, overlays, warnings, runtime,
-                          str(device))
+    report = build_report(drive, selection, views, chain, chain_estimate, gate, seen, refinement, overlays, warnings,
+                          runtime, str(device))
     write_json_atomic(report_path, report)
     return report

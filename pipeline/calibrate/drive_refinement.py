@@ -2,8 +2,9 @@
 decides what of it is kept.
 
 :func:`refine_on_drive` is what ``calibrate`` runs after the chain when ``calibrate.refine.enabled`` (the default):
-the frames are grouped into distinct views, the objective is built on them
-(:func:`pipeline.calibrate.objective.drive_objective`), :func:`pipeline.calibrate.refine.refine_drive` searches, and
+the frames are grouped into distinct views by the vehicle's motion (:mod:`pipeline.calibrate.views`), the objective
+is built on them (:func:`pipeline.calibrate.objective.drive_objective`), :func:`pipeline.calibrate.refine.refine_drive`
+searches, and
 :func:`pipeline.calibrate.gate.decide_held_out` judges the result on held-out units. The benchmark on real drives
 (``tests/benchmarks/eval_refine_real.py``) calls the same function, so that what it measures is what a user gets.
 
@@ -18,9 +19,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from pipeline.calibrate.axis_hold import correction_of
-from pipeline.calibrate.gate import GateDecision, decide_held_out, held_out_units, verdict_warnings, view_groups
+from pipeline.calibrate.gate import GateDecision, decide_held_out, held_out_units, verdict_warnings
 from pipeline.calibrate.objective import drive_objective
 from pipeline.calibrate.refine import Refinement, held_warnings, refine_drive
+from pipeline.calibrate.views import DriveViews, count_views
 from pipeline.config import CalibrateConfig
 from pipeline.core.camera import PinholeCamera
 
@@ -31,7 +33,7 @@ __all__ = ["DriveRefinement", "refine_on_drive"]
 class DriveRefinement:
     refinement: Refinement  # the search, its folds and its uncertainty
     gate: GateDecision  # the held-out verdict; gate.T is the result
-    groups: np.ndarray  # (frames,) int: the distinct view of each frame
+    views: DriveViews  # the distinct views, counted from the vehicle's motion (the verdict's units)
     warnings: list[str]  # the verdict's and the held axes' warnings, for the report
     T_initial: np.ndarray  # (4, 4) the initial guess
 
@@ -61,7 +63,8 @@ def refine_on_drive(images: list[np.ndarray], clouds_xyz: list[np.ndarray], time
     """Refine from ``T_chain`` (None: from ``T_initial``) on the drive's frames (their scans' times ``times_ns``,
     ``(frames,)`` int64, in recording order) and judge the result (the module docstring); ``proposed`` is the
     chain's correction for the held axes' warning (None without a chain)."""
-    groups = view_groups(images)
+    views = count_views(clouds_xyz, times_ns, settings.views)
+    groups = views.groups
     units = held_out_units(groups, camera.width)[1]
     objective = drive_objective(images, clouds_xyz, camera, settings.refine)
     refinement = refine_drive(objective, units, T_initial, T_chain, settings.refine, settings.max_axis_std_cm,
@@ -69,5 +72,6 @@ def refine_on_drive(images: list[np.ndarray], clouds_xyz: list[np.ndarray], time
     gate = decide_held_out(objective.frame_scores, camera.width, groups, T_initial, refinement.T,
                            [(fold.test, fold.T) for fold in refinement.folds], settings.min_score_gain,
                            settings.min_score_t)
-    warnings = held_warnings(refinement, proposed) + verdict_warnings(gate, "refined", settings.min_score_t)
-    return DriveRefinement(refinement, gate, groups, warnings, T_initial)
+    warnings = (held_warnings(refinement, proposed)
+                + verdict_warnings(gate, "refined", settings.min_score_t, views.summary()))
+    return DriveRefinement(refinement, gate, views, warnings, T_initial)

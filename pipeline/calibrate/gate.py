@@ -16,9 +16,9 @@ The decision is cross-validated, so that choosing among the candidates cannot pa
 into folds (at most :data:`MAX_FOLDS`); for each fold the candidate with the largest mean gain above ``min_gain`` on
 the *other* folds is chosen (none: the initial guess, gain 0), and its gain is measured on the held-out fold. The
 result is accepted when the held-out gains, one per held-out unit, have a mean above ``min_gain`` and a paired
-t-statistic of at least ``min_t``; it is then the candidate chosen on all the frames. Near-identical frames (a parked
-vehicle, a drive of copies: thumbnails within :data:`SAME_VIEW_GREY` grey levels, :func:`view_groups`) count once: a
-unit is a group of them, scored by its mean. A drive of fewer than :data:`SINGLE_VIEW_STRIPS` distinct views is
+t-statistic of at least ``min_t``; it is then the candidate chosen on all the frames. Frames of one view (a parked
+vehicle, a slow drive: :mod:`pipeline.calibrate.views` counts views from the vehicle's motion) count once: a unit is
+a view's frames, scored by their mean. A drive of fewer than :data:`SINGLE_VIEW_STRIPS` distinct views is
 split into that many vertical image strips per view instead (:func:`alignment_score`'s ``columns``): the choice made
 on the other strips is tested on each (two units give a t-statistic of one degree of freedom, which passes 3 by
 chance one time in five). With fewer
@@ -32,7 +32,6 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from functools import partial
 
-import cv2
 import numpy as np
 
 from pipeline.calibrate.edge_score import edge_map, edge_sigma_px, frame_scores
@@ -41,14 +40,13 @@ from pipeline.core.geometry import invert_transform
 from pipeline.core.se3_stats import so3_exp, so3_log
 
 __all__ = ["CANDIDATES", "STEP_FRACTIONS", "FrameScores", "GateDecision", "Unit", "refinement_candidates",
-           "view_groups", "held_out_units", "unit_scores", "decide", "decide_held_out", "gate_drive",
+           "held_out_units", "unit_scores", "decide", "decide_held_out", "gate_drive",
            "verdict_warnings"]
 
 STEP_FRACTIONS = (0.75, 0.5, 0.25)  # shorter steps along the refinement that are scored too
 CANDIDATES = ("full", *(f"step_{s:g}" for s in STEP_FRACTIONS), "rotation_only", "translation_only")
 MAX_FOLDS = 5  # cross-validation folds at most (fewer with fewer distinct frames)
 SINGLE_VIEW_STRIPS = 4  # held-out units of a drive of one distinct view: vertical image strips
-SAME_VIEW_GREY = 2.0  # frames whose 32x20 grey thumbnails differ by less than this (mean, of 255) are one view
 
 FrameScores = Callable[[np.ndarray, tuple[float, float] | None], np.ndarray]
 """``scores(T_cam_lidar, columns)``: ``(frames,)`` the score of each of a drive's frames under the extrinsic, within
@@ -99,20 +97,6 @@ def _paired(candidate: np.ndarray, initial: np.ndarray) -> dict:
             "improved_fraction": float((d > 0).mean()) if n else float("nan"), "frames": n}
 
 
-def view_groups(images: list[np.ndarray]) -> np.ndarray:
-    """``(n,)`` int: the group of each image; near-identical images (:data:`SAME_VIEW_GREY`) share one, numbered in
-    order of first appearance."""
-    thumbnails = [cv2.resize(cv2.cvtColor(image, cv2.COLOR_BGR2GRAY) if image.ndim == 3 else image, (32, 20),
-                             interpolation=cv2.INTER_AREA).astype(np.float32) for image in images]
-    groups, representatives = [], []
-    for thumbnail in thumbnails:
-        same = [g for g, r in enumerate(representatives) if np.mean(np.abs(thumbnail - r)) < SAME_VIEW_GREY]
-        if not same:
-            representatives.append(thumbnail)
-        groups.append(same[0] if same else len(representatives) - 1)
-    return np.array(groups, dtype=np.int64)
-
-
 def _best(units: dict[str, np.ndarray], rows: np.ndarray, min_gain: float) -> str | None:
     """The candidate with the largest mean gain above ``min_gain`` over the unit ``rows``, or None."""
     gains = {name: _paired(units[name][rows], units["initial"][rows])["gain"] for name in CANDIDATES}
@@ -129,7 +113,8 @@ class Unit:
 
 
 def held_out_units(groups: np.ndarray, width: int) -> tuple[str, list[Unit]]:
-    """The kind and the held-out units of a drive: one per group of near-identical frames (:func:`view_groups`), or,
+    """The kind and the held-out units of a drive: one per view (``groups``: the view of
+    each frame, :mod:`pipeline.calibrate.views`), or,
     with fewer than :data:`SINGLE_VIEW_STRIPS` groups, :data:`SINGLE_VIEW_STRIPS` vertical image strips of each
     group's frames."""
     groups = np.asarray(groups, dtype=np.int64)
@@ -170,7 +155,7 @@ def _nanmean(values: np.ndarray) -> float:
 def decide(frames: list[tuple[np.ndarray, np.ndarray]], camera: PinholeCamera, T_initial: np.ndarray,
            T_refined: np.ndarray, min_gain: float, min_t: float, groups: np.ndarray | None = None) -> GateDecision:
     """Score the candidates on ``frames`` (``(edge_map, xyz_lidar)``) and choose by cross-validation (see the module
-    docstring); ``groups`` (:func:`view_groups`) marks near-identical frames, None: every frame distinct."""
+    docstring); ``groups`` marks the frames of one view, None: every frame distinct."""
     transforms = refinement_candidates(T_initial, T_refined)
     groups = np.arange(len(frames)) if groups is None else np.asarray(groups, dtype=np.int64)
     score = partial(frame_scores, frames, camera)
@@ -246,13 +231,14 @@ def drive_frames(images: list[np.ndarray], clouds_xyz: list[np.ndarray], camera:
     return [(edge_map(image, sigma_px=sigma_px, profile=profile), xyz) for image, xyz in zip(images, clouds_xyz)]
 
 
-def gate_drive(frames: list[tuple[np.ndarray, np.ndarray]], groups: np.ndarray, camera: PinholeCamera,
-               T_initial: np.ndarray, T_refined: np.ndarray, min_gain: float,
+def gate_drive(frames: list[tuple[np.ndarray, np.ndarray]], groups: np.ndarray, views_line: str,
+               camera: PinholeCamera, T_initial: np.ndarray, T_refined: np.ndarray, min_gain: float,
                min_t: float) -> tuple[GateDecision, list[str]]:
-    """:func:`decide` on a drive's frames (:func:`drive_frames`; ``groups`` from :func:`view_groups`), and the
-    warnings the decision deserves."""
+    """:func:`decide` on a drive's frames (:func:`drive_frames`; ``groups``: the view of each,
+    :class:`pipeline.calibrate.views.DriveViews`, ``views_line`` its summary), and the warnings the decision
+    deserves."""
     gate = decide(frames, camera, T_initial, T_refined, min_gain, min_t, groups)
-    warnings = verdict_warnings(gate, "full", min_t)
+    warnings = verdict_warnings(gate, "full", min_t, views_line)
     if gate.choice not in (None, "full"):
         full = gate.candidates["full"]
         part = (f"a {gate.choice[5:]} step along the refinement" if gate.choice.startswith("step_")
@@ -263,14 +249,14 @@ def gate_drive(frames: list[tuple[np.ndarray, np.ndarray]], groups: np.ndarray, 
     return gate, warnings
 
 
-def verdict_warnings(gate: GateDecision, proposal: str, min_t: float) -> list[str]:
-    """The warnings a verdict deserves: near-identical frames, and a proposal (candidate ``proposal``) not kept."""
+def verdict_warnings(gate: GateDecision, proposal: str, min_t: float, views_line: str) -> list[str]:
+    """The warnings a verdict deserves: fewer views than frames (``views_line`` says how they were counted), and a
+    proposal (candidate ``proposal``) not kept."""
     v, warnings = gate.validation, []
     if v["units"] == "image strips" or v["effective_frames"] < v["frames"]:
-        warnings.append(f"{v['frames']} frames show {v['effective_frames']} distinct "
-                        f"view{'s' if v['effective_frames'] > 1 else ''}"
-                        + ("; near-identical frames count once" if v["effective_frames"] < v["frames"] else "")
-                        + (", and the score gate tests on image strips" if v["units"] == "image strips" else ""))
+        warnings.append(views_line + ("; the frames of a view count once" if v["effective_frames"] < v["frames"]
+                                      else "") + (", and the verdict tests on image strips" if v["units"] ==
+                                                  "image strips" else ""))
     if gate.choice is None:
         return warnings + [
             f"the refinement does not improve the edge alignment clearly enough on held-out {v['units']} (held-out "

@@ -11,7 +11,7 @@ differences (``1 + 2 * 6 + 4 * 15 = 73`` evaluations of ``f``) with steps that m
 times the median depth of the points in view.
 
 The noise of ``f`` is its standard error ``sigma`` over the drive's distinct views (one score per group of
-near-identical frames, :func:`pipeline.calibrate.gate.view_groups`; the image strips of a single view), at least
+frames of one view, :mod:`pipeline.calibrate.views`; the image strips of a single view), at least
 :data:`SIGMA_FLOOR`. The extrinsics that score within ``sigma`` of ``f0`` form the ellipsoid ``delta^T (-H) delta <=
 2*sigma``, taken as one standard deviation: ``Sigma = 2*sigma*(-H)^-1``. The curvature is taken by its size (the
 absolute eigenvalues of ``H``): away from the maximum, where the chain's estimate may be, a direction on which the score
@@ -119,7 +119,7 @@ def curvature_observability(score: Callable[[np.ndarray], float], T: np.ndarray,
 def drive_observability(images: list[np.ndarray], clouds_xyz: list[np.ndarray], camera: PinholeCamera, T: np.ndarray,
                         groups: np.ndarray) -> Observability:
     """:func:`observability` of a drive's frames (BGR images, LiDAR-frame clouds; ``groups`` from
-    :func:`pipeline.calibrate.gate.view_groups`) at ``T``, on Gaussian edge maps at the gate's scale."""
+    :mod:`pipeline.calibrate.views`) at ``T``, on Gaussian edge maps at the gate's scale."""
     smooth = drive_frames(images, clouds_xyz, camera, profile="gaussian")
     return observability(smooth, camera, T, view_scores(smooth, camera, T, groups), edge_sigma_px(camera))
 

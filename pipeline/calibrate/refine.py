@@ -38,7 +38,8 @@ from there. The curvature is judged at the optimum because far from it (a 3 deg 
 the objective's curvature says nothing about the drive.
 
 Honest verdict (:func:`refine_drive`). The held-out units are those of the score gate
-(:func:`pipeline.calibrate.gate.held_out_units`: groups of near-identical frames, or vertical image strips of each
+(:func:`pipeline.calibrate.gate.held_out_units`: the frames of each
+distinct view (:mod:`pipeline.calibrate.views`), or vertical image strips of each
 view when there are fewer than 4). For each fold the whole search runs again on the other units only, on the axes
 judged above, and its result is scored on the held-out ones with the objective's verdict score
 (:meth:`~pipeline.calibrate.objective.Objective.frame_scores`, its selection made again, as for any candidate; the

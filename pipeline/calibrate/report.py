@@ -23,6 +23,7 @@ from pipeline.calibrate.gate import GateDecision
 from pipeline.calibrate.observability import Observability
 from pipeline.calibrate.refine import Refinement, Search
 from pipeline.calibrate.selection import DriveSelection
+from pipeline.calibrate.views import DriveViews
 from pipeline.core.geometry import (
     AXES,
     describe_transform,
@@ -118,9 +119,10 @@ def refinement_section(r: Refinement | None) -> dict | None:
     }
 
 
-def build_report(drive: Path, s: DriveSelection, chain: ModelChain | None, chain_estimate: ChainEstimate | None,
-                 gate: GateDecision, seen: tuple[Observability, np.ndarray] | None, refinement: Refinement | None,
-                 overlays: list[str], warnings: list[str], runtime_s: dict, device: str) -> dict:
+def build_report(drive: Path, s: DriveSelection, views: DriveViews, chain: ModelChain | None,
+                 chain_estimate: ChainEstimate | None, gate: GateDecision,
+                 seen: tuple[Observability, np.ndarray] | None, refinement: Refinement | None, overlays: list[str],
+                 warnings: list[str], runtime_s: dict, device: str) -> dict:
     """``report.json`` of one drive (schema in docs/calibrate.md) from what each step of the calibration found
     (``chain`` and ``chain_estimate`` None: calibrated with ``--no-chain``)."""
     inventory = s.inventory
@@ -173,6 +175,7 @@ def build_report(drive: Path, s: DriveSelection, chain: ModelChain | None, chain
                 "outliers": int((~estimate.inliers).sum()) if estimate else 0,
             },
             "pairing_clock": s.pairs.clock,
+            "views": views.section(),
             "time_offset_ms": {"median": float(np.median(offsets_ms)), "max": float(offsets_ms.max())},
             "per_frame": [
                 {

@@ -354,6 +354,19 @@ class RefineConfig:
 
 
 @dataclass(frozen=True)
+class ViewsConfig:
+    min_travel_m: float = _field(5.0, POSITIVE,
+        help="a view is distinct when this many metres of travel (by scan registration) from every other view, or ...")
+    min_turn_deg: float = _field(10.0, POSITIVE, help="... this many degrees of turn")
+    min_overlap: float = _field(0.6, FRACTION,
+        help="a registered motion between two frames is trusted when this share of the later scan's structure points "
+             "has a partner in the earlier scan under it (consecutive 10 Hz KITTI scans: 0.96; different streets: "
+             "< 0.35); untrusted: the frames are in different places")
+    max_speed_mps: float = _field(70.0, POSITIVE,
+        help="... and when it implies no faster travel than this over the time between the scans, m/s")
+
+
+@dataclass(frozen=True)
 class FleetConfig:
     vehicle_from: Literal["folder", "topic", "metadata"] = _field("folder",
         help="where a drive's vehicle id comes from: its folder's name, its LiDAR topic's first component, or its MCAP "
@@ -390,6 +403,7 @@ class CalibrateConfig:
         help="an angle whose standard deviation from the drive's score curvature exceeds this keeps the initial "
              "guess, degrees")
     refine: RefineConfig = _section(RefineConfig, "refinement on the drive itself after the chain")
+    views: ViewsConfig = _section(ViewsConfig, "a drive's distinct views, from its motion (the verdict's units)")
     fleet: FleetConfig = _section(FleetConfig, "a batch per vehicle: vehicle ids and the drift flag (summary.json)")
     start_stage: str | None = _field(None,
         help="range whose model starts the chain (wider ones left out); null = the widest")

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from pipeline.calibrate.edge_score import edge_map
-from pipeline.calibrate.gate import CANDIDATES, _paired, decide, decide_held_out, refinement_candidates, view_groups
+from pipeline.calibrate.gate import CANDIDATES, _paired, decide, decide_held_out, refinement_candidates
 from pipeline.core.geometry import euler_xyz_to_matrix, invert_transform, make_transform
 from tests.calibrate.test_edge_score import CAMERA, rectangle_image, rectangle_points
 
@@ -110,13 +110,6 @@ def test_the_held_out_verdict_scores_with_the_scores_it_is_given():
     assert kept.choice is None and kept.validation["held_out_gain"] == 0.0
 
 
-def test_view_groups_put_near_identical_images_together():
-    image = rectangle_image()
-    shifted = np.roll(image, 40, axis=1)
-    noisy = np.clip(image.astype(int) + np.random.default_rng(1).integers(-1, 2, image.shape), 0, 255).astype(np.uint8)
-    assert view_groups([image, noisy, shifted, image, shifted]).tolist() == [0, 0, 1, 0, 1]
-
-
 def _copies(T_true: np.ndarray, n: int = 8) -> list:
     """The same frame ``n`` times, bit for bit (a drive built from one real frame, or a parked vehicle)."""
     return _frames(T_true, 1) * n
@@ -160,7 +153,7 @@ def test_the_real_rellis_frame_copied_eight_times_no_longer_passes_a_worse_roll(
     frames its in-sample t was infinite and it passed; as one view tested on image strips it does not."""
     import cv2
 
-    from pipeline.calibrate.gate import drive_frames, gate_drive, view_groups
+    from pipeline.calibrate.gate import drive_frames, gate_drive
     from pipeline.core.camera import PinholeCamera
     from pipeline.io import rellis_files as rf
 
@@ -173,10 +166,11 @@ def test_the_real_rellis_frame_copied_eight_times_no_longer_passes_a_worse_roll(
                                                       "transforms.yaml"))
     rolled = make_transform(euler_xyz_to_matrix(np.deg2rad(0.88), 0.0, 0.0), [0.0, 0.0, 0.0]) @ T_2020
     frames = drive_frames([image] * 8, [xyz] * 8, camera)
-    gate, warnings = gate_drive(frames, view_groups([image] * 8), camera, T_2020, rolled, 0.0, 3.0)
+    gate, warnings = gate_drive(frames, np.zeros(8, int), "8 frames show 1 distinct view", camera, T_2020, rolled,
+                                0.0, 3.0)
     assert gate.candidates["full"]["gain"] > 0 and gate.candidates["full"]["t"] == float("inf")  # in-sample
     assert gate.choice is None and gate.validation["effective_frames"] == 1
     assert gate.validation["units"] == "image strips" and gate.validation["held_out_t"] < 3.0  # gain +0.007 held out
-    assert warnings[0] == ("8 frames show 1 distinct view; near-identical frames count once, and the score gate tests "
-                           "on image strips")
+    assert warnings[0] == ("8 frames show 1 distinct view; the frames of a view count once, and the verdict tests on "
+                           "image strips")
     assert "keeping the initial guess" in warnings[1]
