@@ -14,17 +14,18 @@ frame, metres; images BGR at the camera's native size; stamps integer nanosecond
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
-from pipeline.calibrate.axis_hold import correction_of
-from pipeline.calibrate.gate import GateDecision, decide_held_out, held_out_units, verdict_warnings
+from pipeline.calibrate.axis_hold import correction_of, hold
+from pipeline.calibrate.gate import GateDecision, decide_axes, decide_held_out, held_out_units, verdict_warnings
 from pipeline.calibrate.objective import drive_objective
 from pipeline.calibrate.refine import Refinement, held_warnings, refine_drive
 from pipeline.calibrate.views import DriveViews, count_views
 from pipeline.config import CalibrateConfig
 from pipeline.core.camera import PinholeCamera
+from pipeline.core.geometry import AXES
 
 __all__ = ["DriveRefinement", "refine_on_drive"]
 
@@ -69,9 +70,36 @@ def refine_on_drive(images: list[np.ndarray], clouds_xyz: list[np.ndarray], time
     objective = drive_objective(images, clouds_xyz, camera, settings.refine)
     refinement = refine_drive(objective, units, T_initial, T_chain, settings.refine, settings.max_axis_std_cm,
                               settings.max_axis_std_deg)
-    gate = decide_held_out(objective.frame_scores, camera.width, groups, T_initial, refinement.T,
-                           [(fold.test, fold.T) for fold in refinement.folds], settings.min_score_gain,
-                           settings.min_score_t)
+    refinement = _judge_axes(refinement, objective.frame_scores, camera.width, groups, T_initial, settings)
+    keep = refinement.observed
+    gate = decide_held_out(objective.frame_scores, camera.width, groups, T_initial,
+                           hold(T_initial, refinement.T, keep),
+                           [(fold.test, hold(T_initial, fold.T, keep)) for fold in refinement.folds],
+                           settings.min_score_gain, settings.min_score_t)
     warnings = (held_warnings(refinement, proposed)
                 + verdict_warnings(gate, "refined", settings.min_score_t, views.summary()))
     return DriveRefinement(refinement, gate, views, warnings, T_initial)
+
+
+def _judge_axes(refinement: Refinement, scores, width: int, groups: np.ndarray, T_initial: np.ndarray,
+                settings: CalibrateConfig) -> Refinement:
+    """``refinement`` with the axes that fail the per-axis verdict held (the module docstring): their ``observed``
+    cleared and the reason in ``held``."""
+    observed, held = refinement.observed.copy(), dict(refinement.held)
+    std = refinement.std()
+    for i in np.flatnonzero(observed):
+        value, limit, unit = ((std[i] * 100.0, settings.max_axis_std_cm, "cm") if i < 3 else
+                              (np.rad2deg(std[i]), settings.max_axis_std_deg, "deg"))
+        if value > limit:
+            observed[i] = False
+            held[AXES[i]] = (f"the folds disagree: std {value:.2f} {unit} (curvature and fold spread) > "
+                             f"calibrate.max_axis_std_{unit} {limit:g}")
+    folds = [(fold.test, fold.T) for fold in refinement.folds]
+    verdicts = decide_axes(scores, width, groups, T_initial, folds, observed, settings.min_score_gain,
+                           settings.min_score_t)
+    for i, verdict in verdicts.items():
+        if not verdict.passed:
+            observed[i] = False
+            held[AXES[i]] = (f"its own held-out gain does not pass (gain {verdict.gain:+.4f}, t {verdict.t:.1f} over "
+                             f"{verdict.units} units, the result against the result with {AXES[i]} at the guess)")
+    return replace(refinement, observed=observed, held={axis: held[axis] for axis in AXES if axis in held})

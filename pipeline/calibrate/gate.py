@@ -34,12 +34,14 @@ from functools import partial
 
 import numpy as np
 
+from pipeline.calibrate.axis_hold import hold
 from pipeline.calibrate.edge_score import edge_map, edge_sigma_px, frame_scores
 from pipeline.core.camera import PinholeCamera
 from pipeline.core.geometry import invert_transform
 from pipeline.core.se3_stats import so3_exp, so3_log
 
-__all__ = ["CANDIDATES", "STEP_FRACTIONS", "FrameScores", "GateDecision", "Unit", "refinement_candidates",
+__all__ = ["CANDIDATES", "STEP_FRACTIONS", "AxisVerdict", "FrameScores", "GateDecision", "Unit", "decide_axes",
+           "refinement_candidates",
            "held_out_units", "unit_scores", "decide", "decide_held_out", "gate_drive",
            "verdict_warnings"]
 
@@ -217,6 +219,41 @@ def decide_held_out(scores: FrameScores, width: int, groups: np.ndarray, T_initi
                   "held_out_units": held["frames"]}
     choice = "refined" if _passes(held, min_gain, min_t) else None
     return _decision(choice, {"initial": T_initial, "refined": T_refined}, initial_scores, stats, validation)
+
+
+@dataclass(frozen=True)
+class AxisVerdict:
+    """The held-out test of one axis of a refinement: the gain of each fold's result over that result with the axis
+    put back to the initial guess, on the fold's held-out units."""
+
+    gain: float  # mean held-out gain (NaN without two defined units)
+    t: float  # its paired t-statistic
+    units: int  # held-out units where both are defined
+    passed: bool
+
+
+def decide_axes(scores: FrameScores, width: int, groups: np.ndarray, T_initial: np.ndarray,
+                folds: list[tuple[list[int], np.ndarray]], axes: np.ndarray, min_gain: float,
+                min_t: float) -> dict[int, AxisVerdict]:
+    """Per axis ``a`` of ``axes`` (``(6,)`` bool, x y z roll pitch yaw), the held-out test of :class:`AxisVerdict`:
+    for each fold ``(held-out unit indices, T)`` of a refinement searched without those units, the score of each
+    held-out unit under ``T`` less its score under ``T`` with axis ``a``'s correction from ``T_initial`` put back to
+    0 (:func:`pipeline.calibrate.axis_hold.hold`); the axis passes as a whole refinement does (:func:`decide`). An
+    axis that the drive supports adds alignment on frames that did not choose it; one that rides along (a turn that
+    trades against another on one scene) does not."""
+    units = held_out_units(np.asarray(groups, dtype=np.int64), width)[1]
+    out = {}
+    for a in np.flatnonzero(axes):
+        keep = np.ones(6, dtype=bool)
+        keep[a] = False
+        held_out = np.full(len(units), np.nan)
+        for test, T in folds:
+            chosen = [units[u] for u in test]
+            held_out[test] = (unit_scores(scores, T, chosen)
+                              - unit_scores(scores, hold(T_initial, T, keep), chosen))
+        stats = _paired(held_out, np.zeros(len(units)))
+        out[int(a)] = AxisVerdict(stats["gain"], stats["t"], stats["frames"], _passes(stats, min_gain, min_t))
+    return out
 
 
 def _shown(score: float) -> str:

@@ -174,3 +174,31 @@ def test_the_real_rellis_frame_copied_eight_times_no_longer_passes_a_worse_roll(
     assert warnings[0] == ("8 frames show 1 distinct view; the frames of a view count once, and the verdict tests on "
                            "image strips")
     assert "keeping the initial guess" in warnings[1]
+
+
+def test_each_axis_is_judged_by_its_own_held_out_gain():
+    """Frames whose score rises as the roll nears 1 deg and does not depend on the yaw: a refinement that turns both
+    keeps the roll (its gain over the result with the roll at the guess is positive on every held-out frame) and not
+    the yaw (a gain of exactly 0), nor a roll that overshoots to 3 deg (worse than the guess on every frame)."""
+    from pipeline.calibrate.axis_hold import correction_of, moved
+    from pipeline.calibrate.gate import decide_axes
+
+    weights = np.linspace(1.0, 2.0, 6)  # each frame sees the roll with its own strength
+
+    def scores(T, columns):
+        roll = correction_of(np.eye(4), T)[3]
+        return -weights * (roll - np.deg2rad(1.0)) ** 2
+
+    both = moved(np.eye(4), np.deg2rad([0, 0, 0, 1.0, 0, 0.8]) * np.r_[0, 0, 0, 1, 1, 1])
+    folds = [([k], both) for k in range(5)]
+    axes = np.array([False] * 3 + [True, False, True])
+    verdicts = decide_axes(scores, CAMERA.width, np.arange(5), np.eye(4), folds, axes, 0.0, 3.0)
+    assert set(verdicts) == {3, 5}
+    # put back to the guess, the roll error is 1 deg instead of 0 on frames 0-4
+    assert verdicts[3].gain == pytest.approx(weights[:5].mean() * np.deg2rad(1.0) ** 2, rel=1e-6)
+    assert verdicts[3].passed and verdicts[3].t > 3.0 and verdicts[3].units == 5
+    assert not verdicts[5].passed and verdicts[5].gain == pytest.approx(0.0, abs=1e-15)
+    overshoot = moved(np.eye(4), np.deg2rad([0, 0, 0, 3.0, 0, 0]))
+    worse = decide_axes(scores, CAMERA.width, np.arange(5), np.eye(4), [([k], overshoot) for k in range(5)], axes,
+                        0.0, 3.0)
+    assert not worse[3].passed and worse[3].gain < 0
