@@ -69,7 +69,7 @@ def refine_on_drive(images: list[np.ndarray], clouds_xyz: list[np.ndarray], time
     units = held_out_units(groups, camera.width)[1]
     objective = drive_objective(images, clouds_xyz, camera, settings.refine)
     refinement = refine_drive(objective, units, T_initial, T_chain, settings.refine, settings.max_axis_std_cm,
-                              settings.max_axis_std_deg)
+                              settings.max_axis_std_deg, settings.held_offset_std_cm)
     refinement = _judge_axes(refinement, objective.frame_scores, camera.width, groups, T_initial, settings)
     keep = refinement.observed
     gate = decide_held_out(objective.frame_scores, camera.width, groups, T_initial,

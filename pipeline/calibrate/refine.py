@@ -48,7 +48,9 @@ only when those held-out gains pass. The axes are judged once on all units (a fo
 small optimism of the verdict.
 
 Uncertainty (:meth:`Refinement.std`): per axis the larger of the curvature's marginal standard deviation at the
-result and the delete-a-fold jackknife of the folds' results.
+result and the delete-a-fold jackknife of the folds' results, combined in quadrature with what the offsets held at the
+initial guess do to it: a held offset wrong by ``e`` moves the turns the drive prefers by the curvature's coupling
+(:meth:`Refinement.held_offset_shift`), with ``e`` of ``calibrate.held_offset_std_cm``.
 """
 
 from __future__ import annotations
@@ -226,6 +228,7 @@ class Refinement:
     seconds: float
     held: dict[str, str]  # axis -> why it keeps the initial guess
     constrained: np.ndarray  # (6,) bool: the axes the curvature at the optimum finds within the limits
+    held_offset_std_m: float = 0.0  # the error assumed of each offset held at the initial guess (std, metres)
 
     @property
     def evaluations(self) -> int:
@@ -243,11 +246,31 @@ class Refinement:
         corrections = np.array([correction_of(self.T_start, fold.T) for fold in self.folds])
         return np.sqrt((k - 1) / k * ((corrections - corrections.mean(axis=0)) ** 2).sum(axis=0))
 
+    def held_offset_shift(self) -> np.ndarray:
+        """``(6,)`` the standard deviation of the result's searched axes that comes from the axes held at the initial
+        guess, whose error is ``held_offset_std_m`` (metres, per held offset; a held turn counts as exact): the optimum
+        of the others moves by ``-H_oo^-1 H_oh e`` for a held error ``e`` (``H`` the curvature at the result, ``o``
+        the observed axes, ``h`` the held offsets), so its variance is ``offset_std_m**2`` times the row sums of
+        that matrix squared. 0 where nothing is held or the curvature is undefined."""
+        offset_std_m = self.held_offset_std_m
+        o, h = np.flatnonzero(self.observed), np.flatnonzero(~self.observed[:3])
+        H = self.at_result.hessian
+        out = np.zeros(6)
+        if len(o) == 0 or len(h) == 0 or not np.isfinite(H).all():
+            return out
+        curvature, vectors = np.linalg.eigh(-H[np.ix_(o, o)])
+        curvature = np.maximum(np.abs(curvature), 1e-6 * float(np.abs(curvature).max()) + 1e-300)
+        shift = (vectors / curvature) @ vectors.T @ H[np.ix_(o, h)]
+        out[o] = offset_std_m * np.sqrt((shift ** 2).sum(axis=1))
+        return out
+
     def std(self) -> np.ndarray:
         """``(6,)`` the result's standard deviation per axis: the larger of the curvature's at the result and the
-        folds' jackknife (either alone covered too few true errors on synthetic drives); NaN on a held axis."""
+        folds' jackknife (either alone covered too few true errors on synthetic drives), combined in quadrature with
+        :meth:`held_offset_shift`; NaN on a held axis."""
         spread = self.fold_spread()
         std = np.where(np.isfinite(spread), np.maximum(self.at_result.std, spread), self.at_result.std)
+        std = np.hypot(std, self.held_offset_shift())
         return np.where(self.observed, std, np.nan)
 
 
@@ -257,10 +280,12 @@ def searched_axes(settings: RefineConfig) -> np.ndarray:
 
 
 def refine_drive(objective: Objective, units: Sequence[Unit], T_initial: np.ndarray, T_chain: np.ndarray | None,
-                 settings: RefineConfig, max_std_cm: float, max_std_deg: float) -> Refinement:
+                 settings: RefineConfig, max_std_cm: float, max_std_deg: float,
+                 held_offset_std_cm: float = 0.0) -> Refinement:
     """The refinement of the module docstring by ``objective`` on the gate's held-out ``units``, from the chain's
     estimate (``T_chain``; None: the initial guess); axes whose standard deviation exceeds ``max_std_cm`` /
-    ``max_std_deg`` (``calibrate.max_axis_std_*``) keep the initial guess."""
+    ``max_std_deg`` (``calibrate.max_axis_std_*``) keep the initial guess; ``held_offset_std_cm``
+    (``calibrate.held_offset_std_cm``) is the error assumed of the offsets held (:meth:`Refinement.std`)."""
     started = time.perf_counter()
     T_start = T_initial if T_chain is None else T_chain
     searched = searched_axes(settings)
@@ -289,7 +314,7 @@ def refine_drive(objective: Objective, units: Sequence[Unit], T_initial: np.ndar
         folds.append(Fold(test, search(objective, train, T_from, observed, settings)))
     at_result = measure_observability(objective, units, full.T) if not observed.all() else at_optimum
     return Refinement(T_from, full.T, "initial" if T_chain is None else "chain", observed, at_optimum, at_result, full,
-                      folds, time.perf_counter() - started, held, constrained)
+                      folds, time.perf_counter() - started, held, constrained, held_offset_std_cm / 100.0)
 
 
 def held_warnings(refinement: Refinement, proposed: dict | None) -> list[str]:

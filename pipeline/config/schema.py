@@ -402,6 +402,9 @@ class CalibrateConfig:
     max_axis_std_deg: float = _field(0.5, POSITIVE,
         help="an angle whose standard deviation from the drive's score curvature exceeds this keeps the initial "
              "guess, degrees")
+    held_offset_std_cm: float = _field(5.0, NON_NEGATIVE,
+        help="the error assumed of each offset the refinement keeps at the initial guess (std, cm): it shifts the "
+             "turns the drive prefers, which the turns' reported uncertainty includes")
     refine: RefineConfig = _section(RefineConfig, "refinement on the drive itself after the chain")
     views: ViewsConfig = _section(ViewsConfig, "a drive's distinct views, from its motion (the verdict's units)")
     fleet: FleetConfig = _section(FleetConfig, "a batch per vehicle: vehicle ids and the drift flag (summary.json)")

@@ -25,7 +25,10 @@ AXES = ("x", "y", "z", "roll", "pitch", "yaw")
 LEARNED = {"error": {axis: 1.0 for axis in AXES}, "baseline": {axis: 25.0 for axis in AXES}}
 
 
-SYNTH = SynthConfig(seed=3, drive_frames=6, width=192, height=120, drive_lidar_layout="velodyne", drive_image="jpeg")
+# one scan every 6 m: six distinct views by the vehicle's motion (pipeline.calibrate.views), as the tests of the
+# multi-view verdict need; a drive of consecutive 10 Hz scans (0.3 m apart) would be one view
+SYNTH = SynthConfig(seed=3, drive_frames=6, width=192, height=120, drive_lidar_layout="velodyne", drive_image="jpeg",
+                    drive_frame_spacing_m=6.0)
 
 
 # the chain and its score gate alone (calibrate.refine off); the refinement has its own tests with REFINING

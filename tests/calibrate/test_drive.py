@@ -98,10 +98,10 @@ def test_axes_a_model_did_not_learn_keep_the_initial_guess(drive, models, tmp_pa
     report = calibrate_drive(path, tmp_path / "report.json", chain, SETTINGS, DriveOptions(), CPU)
     proposed = report["quality"]["proposed_correction"]
     # per frame the held roll stays exactly 0 (Rz(yaw) @ Ry(pitch) has no roll); the SE(3) mean of the frames mixes
-    # pitch and yaw only at second order (their product, under 0.1 degree here)
-    for frame in report["frames"]["per_frame"]:
-        assert abs(frame["correction"]["rotation_deg"][0]) < 1e-9
-    assert abs(proposed["rotation_deg"][0]) < 0.1
+    # pitch and yaw only at second order: within the product of the largest pitch and yaw (radians)
+    turns = np.deg2rad([frame["correction"]["rotation_deg"] for frame in report["frames"]["per_frame"]])
+    assert np.abs(turns[:, 0]).max() < 1e-9
+    assert abs(np.deg2rad(proposed["rotation_deg"][0])) < np.abs(turns[:, 1]).max() * np.abs(turns[:, 2]).max()
     u = report["uncertainty"]
     assert u["held_axes"] == ["x", "z", "roll"]
     assert u["spread_translation_cm"][0] is None and u["spread_translation_cm"][2] is None

@@ -98,7 +98,10 @@ def test_the_vehicle_id_comes_from_the_folder_the_topic_or_the_metadata(tmp_path
 
 def test_a_camera_that_turned_mid_fleet_is_flagged_after_the_turn_only(tmp_path: Path):
     """Six real drives of one vehicle whose tf_static keeps the first mounting (within 0.5 deg); after the third, the
-    camera turns 2 deg about its optical axis. Calibrated with the refinement alone (no models)."""
+    camera turns 2 deg about its optical axis. Calibrated with the refinement alone (no models), on 384x240 images:
+    at the shared drives' 192x120 the per-axis verdict holds most turns of these drives (too few pixels per view)."""
+    from dataclasses import replace
+
     from pipeline.calibrate.batch import calibrate_batch
     from pipeline.calibrate.user_inputs import DriveOptions
     from pipeline.core.geometry import sample_perturbation
@@ -113,7 +116,8 @@ def test_a_camera_that_turned_mid_fleet_is_flagged_after_the_turn_only(tmp_path:
     rng = np.random.default_rng(3)
     for i in range(6):
         H, _ = sample_perturbation(rng, np.radians(0.5), 0.0)
-        write_drive(tmp_path / "truck", i, SYNTH, jobs=1, rig=before if i < 3 else after, initial=H @ logged)
+        write_drive(tmp_path / "truck", i, replace(SYNTH, width=384, height=240), jobs=1,
+                    rig=before if i < 3 else after, initial=H @ logged)
     summary = calibrate_batch(sorted((tmp_path / "truck").glob("*.mcap")), tmp_path / "out", [], REFINING,
                               DriveOptions())
     timeline = summary["fleet"]["vehicles"]["truck"]["timeline"]

@@ -214,3 +214,28 @@ def test_the_result_std_is_the_larger_of_curvature_and_the_folds_jackknife() -> 
     std = refinement.std()
     assert std[0] == pytest.approx(spread[0]) and np.isnan(std[1]) and std[2] == 0.5 and std[3] == 0.01
     assert std[5] == pytest.approx(spread[5])
+
+
+def test_the_turns_uncertainty_includes_what_the_held_offsets_do_to_them():
+    """A score whose yaw optimum moves with the sideways offset (curvature -b on yaw, -c between x and yaw): an x
+    held e off the truth moves the best yaw by c e / b, so its std gains c / b times the assumed offset error; roll
+    and pitch, uncoupled, gain nothing; with no error assumed the std is the curvature's alone."""
+    from pipeline.calibrate.observability import Observability
+    from pipeline.calibrate.refine import Refinement, Search
+
+    b, c = 4.0, 0.5
+    H = -np.eye(6)
+    H[5, 5], H[0, 5], H[5, 0] = -b, -c, -c
+    std = np.array([0.01, 0.01, 0.01, 0.002, 0.002, 0.002])
+    seen = Observability(std, H, 1e-3, 73)
+    observed = np.array([False] * 3 + [True] * 3)
+
+    def refinement(held_offset_std_m: float) -> Refinement:
+        return Refinement(np.eye(4), np.eye(4), "initial", observed, seen, seen, Search(np.eye(4), []), [], 0.0, {},
+                          np.ones(6, bool), held_offset_std_m)
+
+    shift = refinement(0.05).held_offset_shift()
+    np.testing.assert_allclose(shift, [0, 0, 0, 0, 0, 0.05 * c / b], atol=1e-15)
+    np.testing.assert_allclose(refinement(0.05).std()[3:], [0.002, 0.002, np.hypot(0.002, 0.05 * c / b)])
+    assert np.isnan(refinement(0.05).std()[:3]).all()
+    np.testing.assert_allclose(refinement(0.0).std()[3:], std[3:])
