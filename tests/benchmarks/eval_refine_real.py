@@ -30,7 +30,8 @@ Drives (``--drive NAME``; names as below):
   ``tests/data/importers/kitti_layout.raw_drive`` and imported with ``calibpipe import kitti-raw``. Rings: the
   ``.bin``'s scan order.
 - ``rellis os1``, ``rellis vel``: the RELLIS-3D example frame (section 1: Ouster OS1-64 / Velodyne Ultra Puck 32) as a
-  one-view drive of 5 copies 0.1 s apart (a parked vehicle; calibrate needs 5 frames), imported with ``calibpipe import
+  one-view drive of the one frame (selected with ``min_frames = 1``: calibrate wants 5 frames, and copies of one frame
+  would only be scored 5 times over), imported with ``calibpipe import
   frames`` (which reads KITTI-style ``.bin`` scans and jpeg images) from a folder of links to the frame's ``.bin`` and
   ``.jpg`` and a ``--calib`` file of the 2021 extrinsic (``T_cam[lidar, "2021"]`` of tests/calibrate/real_drives.py, the
   truth) and RELLIS-3D's intrinsics. The Ouster ``.bin`` is organised, 2048 columns of 64 beams (its ring: the place in
@@ -255,7 +256,7 @@ def _calib(T: np.ndarray, camera: PinholeCamera) -> dict:
             "D": camera.D.tolist()}
 
 
-RELLIS_COPIES = 5
+RELLIS_COPIES = 1  # one frame: copies add nothing but time (each is scored), so it is selected with min_frames = 1
 
 
 def rellis_drive(realdata: Path, tmp: Path, name: str, lidar: str, frame: RealFrame) -> Drive:
@@ -266,7 +267,7 @@ def rellis_drive(realdata: Path, tmp: Path, name: str, lidar: str, frame: RealFr
                             [ex / "frame000104-1581624663_149.jpg"] * RELLIS_COPIES, _calib(T_true, frame.camera))
     out = tmp / f"rellis_{lidar}.mcap"
     _import(["frames", str(folder), "--calib", str(folder / "calib.json"), "--period", "0.1", "--out", str(out)])
-    selection = _select(out)
+    selection = _select(out, replace(CalibrateConfig(), min_frames=1))
     file_xyz = read_bin(scan)[:, :3]
     notes = _selection_notes(selection, RELLIS_COPIES) + [_order_note(selection, [file_xyz] * RELLIS_COPIES),
                                                           _truth_note(selection, T_true)]
