@@ -30,9 +30,10 @@ from pipeline.learn.model_file import MODEL_FILE
 from pipeline.workflow.runner import Pipeline, StageRun, StageSpec
 from stages.train import stage_name
 
-VERSION = 8  # 2: held axes named, spread check skips them; 3: thin overlays, edge views; 4: cross-validated gate;
+VERSION = 9  # 2: held axes named, spread check skips them; 3: thin overlays, edge views; 4: cross-validated gate;
 # 5: the refinement on the drive (calibrate.refine); 6: the report's ros section carries the tf edge's matrices;
-# 7: summary.json groups the drives by vehicle (fleet), summary.html; 8: each synthetic drive its own vehicle
+# 7: summary.json groups the drives by vehicle (fleet), summary.html; 8: each synthetic drive its own vehicle;
+# 9: views counted from motion, every axis judged on its own, held offsets in the turns' uncertainty (issue 29)
 UNHASHED = ("jobs", "backend", "scheduler", "threads")
 
 
