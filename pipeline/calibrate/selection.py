@@ -3,7 +3,8 @@
 Every scan is paired with the camera frame nearest in time within ``calibrate.pair_tolerance_ms``
 (:func:`pipeline.data.pairing.pair_nearest`); pairs with fewer than ``calibrate.min_points_in_view`` LiDAR points
 in the image under the initial guess are skipped; at most ``calibrate.max_frames`` are taken evenly over the drive;
-a drive left with fewer than ``calibrate.min_frames`` is a :class:`CalibrationError`. Reading is two passes over the
+a drive left with fewer than ``calibrate.min_frames`` is a :class:`CalibrationError`. Points at the LiDAR's origin
+(no-return cells of organised clouds) are left out (:func:`returned_points`). Reading is two passes over the
 cloud topic (count the points in view, then read the chosen scans and images), so a long drive never sits in memory.
 
 Conventions (:mod:`pipeline.core.geometry`): ``T_initial`` is ``T_cam_lidar`` (LiDAR points into the camera optical
@@ -111,6 +112,13 @@ def _initial(reader: DriveReader, options: DriveOptions, camera_frame: str, lida
     return T, source, parent, lookup(edges, parent, lidar_frame)
 
 
+def returned_points(xyz: np.ndarray) -> np.ndarray:
+    """The points of a scan other than the sensor's origin ``(0, 0, 0)``: organised clouds (Ouster's driver, RELLIS-3D's
+    ``.bin``) mark a beam without a return so, and under an extrinsic such a point lands a few centimetres in front of
+    the camera, a false near silhouette."""
+    return xyz[np.any(xyz != 0, axis=1)]
+
+
 def _points_in_view(camera: PinholeCamera, T: np.ndarray, xyz: np.ndarray) -> int:
     uv, z = camera.project(transform_points(T, xyz.astype(np.float64)))
     return int(camera.in_view_mask(uv, z).sum())
@@ -154,7 +162,7 @@ def select_frames(drive: Path, settings: CalibrateConfig, options: DriveOptions)
             reader, options, camera_frame, lidar_frame, warnings
         )
 
-        in_view = np.array([_points_in_view(camera, T_initial, cloud.xyz)
+        in_view = np.array([_points_in_view(camera, T_initial, returned_points(cloud.xyz))
                             for cloud in reader.clouds(lidar_topic, pairs.scans.tolist())], dtype=np.int64)
         candidates = np.flatnonzero(in_view >= settings.min_points_in_view)
         chosen = candidates[select_evenly(len(candidates), settings.max_frames)]
@@ -168,7 +176,8 @@ def select_frames(drive: Path, settings: CalibrateConfig, options: DriveOptions)
     selection = DriveSelection(
         inventory, lidar_topic, image_topic, lidar_frame, camera_frame, camera, camera_section, T_initial,
         initial_section, parent, T_parent_lidar, pairs, scan_stamps, image_stamps, in_view, candidates, chosen, used,
-        images=[decoded[int(pairs.images[chosen[i]])].bgr for i in used], clouds_xyz=[clouds[i].xyz for i in used],
+        images=[decoded[int(pairs.images[chosen[i]])].bgr for i in used],
+        clouds_xyz=[returned_points(clouds[i].xyz) for i in used],
         warnings=warnings, read_s=time.perf_counter() - started)
     _check_usable(drive, selection, settings)
     return selection

@@ -269,21 +269,21 @@ def rellis_drive(realdata: Path, tmp: Path, name: str, lidar: str, frame: RealFr
     _import(["frames", str(folder), "--calib", str(folder / "calib.json"), "--period", "0.1", "--out", str(out)])
     selection = _select(out, replace(CalibrateConfig(), min_frames=1))
     file_xyz = read_bin(scan)[:, :3]
-    notes = _selection_notes(selection, RELLIS_COPIES) + [_order_note(selection, [file_xyz] * RELLIS_COPIES),
+    returns = file_xyz[np.any(file_xyz != 0, axis=1)]
+    notes = _selection_notes(selection, RELLIS_COPIES) + [_order_note(selection, [returns] * RELLIS_COPIES),
                                                           _truth_note(selection, T_true)]
     clouds, rings = [], []
     for cloud in selection.clouds_xyz:
         cloud = cloud.astype(np.float64)
-        if lidar == "os1":
-            ring = organised_rings(len(cloud), 64)
-            valid = np.linalg.norm(cloud, axis=1) > 0
-            cloud, ring = cloud[valid], ring[valid]
+        if lidar == "os1":  # calibrate's selection leaves the no-return cells out: the ring of a return is its cell's
+            ring = organised_rings(len(file_xyz), 64)[np.any(file_xyz != 0, axis=1)]
+            assert len(ring) == len(cloud), "the selection's Ouster cloud is not the file's returns"
         else:
             ring = elevation_rings(cloud, fixed_table(VLP32C_ELEVATION_DEG), refits=0)
         clouds.append(cloud)
         rings.append(ring)
     if lidar == "os1":
-        notes.append(f"{len(selection.clouds_xyz[0]) - len(clouds[0])} no-return (0, 0, 0) cells dropped per cloud")
+        notes.append(f"{len(file_xyz) - len(clouds[0])} no-return (0, 0, 0) cells left out by the selection")
     return Drive(name, 64 if lidar == "os1" else 32, selection.images, clouds, rings, selection.used_scan_times_ns(),
                  selection.camera, selection.T_initial, notes, (frame, lidar))
 

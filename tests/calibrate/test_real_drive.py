@@ -42,3 +42,21 @@ def test_with_the_chain_the_real_drive_is_not_made_worse_either(real_frame, mode
     report = calibrate_drive(drive, tmp_path / "r.json", chain_of(models), SETTINGS, DriveOptions(), CPU)
     assert report["refinement"]["start"] == "chain"
     assert agreement(real_frame, "os1", np.array(report["result"]["T_cam_lidar"])) >= 0.595
+
+
+def test_the_no_return_cells_of_an_organised_cloud_are_left_out(real_frame, realdata, tmp_path):
+    """RELLIS-3D's Ouster scan as its .bin holds it, 53,364 of its 131,072 cells (0, 0, 0): the selection reads the
+    77,708 returns only, and counts the same points in view as from the returns alone."""
+    from pipeline.calibrate.selection import select_frames
+    from pipeline.io import rellis_files as rf
+
+    organised = rf.read_bin(realdata / "rellis3d" / "utils" / "example" / "000104.bin")[:, :3].astype(np.float64)
+    assert (~organised.any(axis=1)).sum() == 53_364
+    with_zeros = replace(real_frame, clouds={**real_frame.clouds, "os1": organised})
+    selection = select_frames(write_real_drive(with_zeros, tmp_path / "zeros.mcap", "os1", "2021"), SETTINGS,
+                              DriveOptions())
+    returns = select_frames(write_real_drive(real_frame, tmp_path / "returns.mcap", "os1", "2021"), SETTINGS,
+                            DriveOptions())
+    assert [len(xyz) for xyz in selection.clouds_xyz] == [77_708] * 3
+    assert all(xyz.any(axis=1).all() for xyz in selection.clouds_xyz)
+    np.testing.assert_array_equal(selection.in_view, returns.in_view)
