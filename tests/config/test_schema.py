@@ -171,7 +171,7 @@ def test_every_field_has_one_line_of_help() -> None:
                                                                                                    "PretrainPhase")]
     missing = [f"{cls.__name__}.{f.name}" for cls in sections if dataclasses.is_dataclass(cls)
                for f in dataclasses.fields(cls) if not f.metadata.get("help")]
-    assert len(sections) == 14 and missing == []
+    assert len(sections) == 15 and missing == []
 
 
 @pytest.mark.parametrize(
