@@ -101,5 +101,6 @@ def _judge_axes(refinement: Refinement, scores, width: int, groups: np.ndarray, 
         if not verdict.passed:
             observed[i] = False
             held[AXES[i]] = (f"its own held-out gain does not pass (gain {verdict.gain:+.4f}, t {verdict.t:.1f} over "
-                             f"{verdict.units} units, the result against the result with {AXES[i]} at the guess)")
+                             f"{verdict.units} units where t {verdict.required_t:.3g} is needed, the result against "
+                             f"the result with {AXES[i]} at the guess)")
     return replace(refinement, observed=observed, held={axis: held[axis] for axis in AXES if axis in held})

@@ -39,9 +39,10 @@ from pipeline.calibrate.edge_score import edge_map, edge_sigma_px, frame_scores
 from pipeline.core.camera import PinholeCamera
 from pipeline.core.geometry import invert_transform
 from pipeline.core.se3_stats import so3_exp, so3_log
+from pipeline.core.t_test import t_threshold
 
 __all__ = ["CANDIDATES", "STEP_FRACTIONS", "AxisVerdict", "FrameScores", "GateDecision", "Unit", "decide_axes",
-           "refinement_candidates",
+           "refinement_candidates", "required_t",
            "held_out_units", "unit_scores", "decide", "decide_held_out", "gate_drive",
            "verdict_warnings"]
 
@@ -177,15 +178,22 @@ def decide(frames: list[tuple[np.ndarray, np.ndarray]], camera: PinholeCamera, T
         held_out[test] = units[chosen or "initial"][test] - units["initial"][test]  # no choice: gain 0
     held = _paired(held_out, np.zeros(n_units))
     choice = _best(units, np.arange(n_units), min_gain)
-    choice = choice if choice is not None and _passes(held, min_gain, min_t) else None
+    choice = choice if choice is not None and _passes(held, min_gain, min_t, unit) else None
     validation = {"units": unit, "frames": len(frames), "effective_frames": _groups(groups), "folds": n_folds,
                   "fold_choices": fold_choices, "held_out_gain": held["gain"], "held_out_t": held["t"],
-                  "held_out_units": held["frames"]}
+                  "held_out_units": held["frames"], "required_t": required_t(min_t, unit, held["frames"])}
     return _decision(choice, transforms, scores["initial"], stats, validation)
 
 
-def _passes(held: dict, min_gain: float, min_t: float) -> bool:
-    return bool(held["gain"] > min_gain and held["t"] >= min_t)
+def required_t(min_t: float, unit: str, units: int) -> float:
+    """The held-out t a gain must reach: ``min_t`` over distinct views; over the image strips of fewer views (one
+    scene cut in four, the weakest evidence a drive gives) the t with the same false-pass rate at ``units - 1``
+    degrees of freedom (:func:`pipeline.core.t_test.t_threshold`: 9.2 for 4 strips where 3 is asked)."""
+    return t_threshold(min_t, units) if unit == "image strips" else min_t
+
+
+def _passes(held: dict, min_gain: float, min_t: float, unit: str) -> bool:
+    return bool(held["gain"] > min_gain and held["t"] >= required_t(min_t, unit, held["frames"]))
 
 
 def _decision(choice: str | None, transforms: dict[str, np.ndarray], initial_scores: np.ndarray,
@@ -216,8 +224,8 @@ def decide_held_out(scores: FrameScores, width: int, groups: np.ndarray, T_initi
     stats = {"refined": _paired(refined_scores, initial_scores)}
     validation = {"units": unit, "frames": len(groups), "effective_frames": _groups(groups), "folds": len(folds),
                   "fold_choices": None, "held_out_gain": held["gain"], "held_out_t": held["t"],
-                  "held_out_units": held["frames"]}
-    choice = "refined" if _passes(held, min_gain, min_t) else None
+                  "held_out_units": held["frames"], "required_t": required_t(min_t, unit, held["frames"])}
+    choice = "refined" if _passes(held, min_gain, min_t, unit) else None
     return _decision(choice, {"initial": T_initial, "refined": T_refined}, initial_scores, stats, validation)
 
 
@@ -230,6 +238,7 @@ class AxisVerdict:
     t: float  # its paired t-statistic
     units: int  # held-out units where both are defined
     passed: bool
+    required_t: float  # the t it had to reach (:func:`required_t`)
 
 
 def decide_axes(scores: FrameScores, width: int, groups: np.ndarray, T_initial: np.ndarray,
@@ -241,7 +250,7 @@ def decide_axes(scores: FrameScores, width: int, groups: np.ndarray, T_initial: 
     0 (:func:`pipeline.calibrate.axis_hold.hold`); the axis passes as a whole refinement does (:func:`decide`). An
     axis that the drive supports adds alignment on frames that did not choose it; one that rides along (a turn that
     trades against another on one scene) does not."""
-    units = held_out_units(np.asarray(groups, dtype=np.int64), width)[1]
+    unit, units = held_out_units(np.asarray(groups, dtype=np.int64), width)
     out = {}
     for a in np.flatnonzero(axes):
         keep = np.ones(6, dtype=bool)
@@ -252,7 +261,8 @@ def decide_axes(scores: FrameScores, width: int, groups: np.ndarray, T_initial: 
             held_out[test] = (unit_scores(scores, T, chosen)
                               - unit_scores(scores, hold(T_initial, T, keep), chosen))
         stats = _paired(held_out, np.zeros(len(units)))
-        out[int(a)] = AxisVerdict(stats["gain"], stats["t"], stats["frames"], _passes(stats, min_gain, min_t))
+        out[int(a)] = AxisVerdict(stats["gain"], stats["t"], stats["frames"], _passes(stats, min_gain, min_t, unit),
+                                  required_t(min_t, unit, stats["frames"]))
     return out
 
 
@@ -286,6 +296,11 @@ def gate_drive(frames: list[tuple[np.ndarray, np.ndarray]], groups: np.ndarray, 
     return gate, warnings
 
 
+def _at_strips(validation: dict) -> str:
+    return (f" at {validation['held_out_units'] - 1} degrees of freedom" if validation["units"] == "image strips"
+            else "")
+
+
 def verdict_warnings(gate: GateDecision, proposal: str, min_t: float, views_line: str) -> list[str]:
     """The warnings a verdict deserves: fewer views than frames (``views_line`` says how they were counted), and a
     proposal (candidate ``proposal``) not kept."""
@@ -297,7 +312,7 @@ def verdict_warnings(gate: GateDecision, proposal: str, min_t: float, views_line
     if gate.choice is None:
         return warnings + [
             f"the refinement does not improve the edge alignment clearly enough on held-out {v['units']} (held-out "
-            f"gain {v['held_out_gain']:+.4f}, t {v['held_out_t']:.1f} over {v['held_out_units']}; "
-            f"calibrate.min_score_t is {min_t:g}; in-sample: initial {_shown(gate.before)}, refined "
-            f"{_shown(gate.candidates[proposal]['score'])}); keeping the initial guess"]
+            f"gain {v['held_out_gain']:+.4f}, t {v['held_out_t']:.1f} over {v['held_out_units']}; it needs t "
+            f"{v['required_t']:.3g} (calibrate.min_score_t {min_t:g}{_at_strips(v)}); in-sample: initial "
+            f"{_shown(gate.before)}, refined {_shown(gate.candidates[proposal]['score'])}); keeping the initial guess"]
     return warnings

@@ -125,9 +125,9 @@ def test_copies_of_one_view_are_one_frame_and_the_gate_tests_on_image_strips():
     assert (v["units"], v["frames"], v["effective_frames"], v["folds"], v["held_out_units"]) == ("image strips", 8, 1,
                                                                                                   4, 2)
     # (the outer two strips hold no silhouette of the rectangle: undefined, so 2 of the 4 strips are tested)
-    # each strip is tested with the choice made on the others: the truth aligns all, so it passes on what it was not
-    # chosen on
-    assert grouped.choice is not None and v["held_out_gain"] > 0
+    # each strip is tested with the choice made on the others: the truth aligns all, so it gains on what it was not
+    # chosen on; but two strips are one degree of freedom, where t must reach 236 for min_score_t 3's false-pass rate
+    assert v["held_out_gain"] > 0 and v["required_t"] == pytest.approx(235.8, abs=0.1) and grouped.choice is None
     wrong = decide(copies, CAMERA, off, off @ off, min_gain=0.0, min_t=3.0, groups=np.zeros(8, int))
     assert wrong.choice is None and wrong.validation["held_out_gain"] <= 0
     np.testing.assert_array_equal(wrong.T, off)
@@ -202,3 +202,23 @@ def test_each_axis_is_judged_by_its_own_held_out_gain():
     worse = decide_axes(scores, CAMERA.width, np.arange(5), np.eye(4), [([k], overshoot) for k in range(5)], axes,
                         0.0, 3.0)
     assert not worse[3].passed and worse[3].gain < 0
+
+
+def test_image_strips_need_the_t_of_their_degrees_of_freedom():
+    """One view cut in 4 strips: a held-out gain with t 4.4 over them passes min_score_t 3 over views but not over
+    strips, where 3 degrees of freedom put t >= 9.2 at the same false-pass rate; an axis verdict says the same."""
+    from pipeline.calibrate.gate import required_t
+
+    assert required_t(3.0, "frames", 4) == 3.0
+    assert required_t(3.0, "image strips", 4) == pytest.approx(9.219, abs=1e-3)
+    gains = np.array([0.10, 0.14, 0.18, 0.06])  # mean 0.12, std 0.0516: t = 4.65 over 4 units
+    base = np.linspace(0.3, 0.6, 4)
+
+    def scores(T, columns):
+        return base + (gains if T[0, 3] else 0.0)
+
+    moved = make_transform(np.eye(3), [0.01, 0.0, 0.0])
+    folds = [([k], moved) for k in range(4)]
+    views = decide_held_out(scores, CAMERA.width, np.arange(4), np.eye(4), moved, folds, 0.0, 3.0)
+    assert views.choice == "refined" and views.validation["held_out_t"] == pytest.approx(4.648, abs=1e-3)
+    assert views.validation["required_t"] == 3.0
