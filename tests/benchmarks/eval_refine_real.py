@@ -49,11 +49,11 @@ in this process, its threads as they are; a refinement uses about one core eithe
 cores: 41 s each side by side against 54 s alone on claim 1-12). The guesses are seeded per drive (guess k of a drive is
 the same in every run and at every beam count), so a ``--drive`` run reproduces its rows of the full run.
 
-Seconds per refinement, 2 jobs on this 2-core machine (shared with other work, so +-30%): claim 41 (64 beams) and 20 (16
-beams), kitti-raw slow 54, rellis os1 104 (64) to 188 (16), rellis vel 72, kitti-object 1+2 19 (16); the default run (5
-drives, 14 rows of 18 runs) comes to about 2 h 15 min.
+Seconds per refinement, 2 jobs on this 2-core machine with nothing else running (docs/results.md, 2026-12-22, issue 29):
+claim 15-30 (64 beams) to 8-14 (16 beams), kitti-raw slow 18-25, the one-frame RELLIS-3D drives 5-9; the default run (5
+drives, 14 rows of 18 runs, 252 refinements) took 30 min 26 s.
 
-    .venv/bin/python tests/benchmarks/eval_refine_real.py                    # the default drives: over 2 h (2 cores)
+    .venv/bin/python tests/benchmarks/eval_refine_real.py                    # the default drives: about 30 min
     .venv/bin/python tests/benchmarks/eval_refine_real.py --quick            # 2 guesses a drive, native beams: 6 min
     .venv/bin/python tests/benchmarks/eval_refine_real.py --drive "claim 1-12" --beams 64 --guesses 2
         [--jobs 2] [--realdata ../shared/realdata] [--set silhouettes=sides] [--claim-rings order|elevation]
