@@ -4,9 +4,13 @@ decides what of it is kept.
 :func:`refine_on_drive` is what ``calibrate`` runs after the chain when ``calibrate.refine.enabled`` (the default):
 the frames are grouped into distinct views by the vehicle's motion (:mod:`pipeline.calibrate.views`), the objective
 is built on them (:func:`pipeline.calibrate.objective.drive_objective`), :func:`pipeline.calibrate.refine.refine_drive`
-searches, and
-:func:`pipeline.calibrate.gate.decide_held_out` judges the result on held-out units. The benchmark on real drives
-(``tests/benchmarks/eval_refine_real.py``) calls the same function, so that what it measures is what a user gets.
+searches. Then each searched axis is judged on its own (:func:`_judge_axes`): it is held at the initial guess when
+its standard deviation (curvature and the folds' spread, :meth:`pipeline.calibrate.refine.Refinement.std`) exceeds
+``calibrate.max_axis_std_*``, or when :func:`pipeline.calibrate.gate.decide_axes` finds that the folds' results do not
+beat themselves with that axis at the guess on held-out units. The remaining axes (the held ones at the guess, in the
+folds' results too) are judged as a whole by :func:`pipeline.calibrate.gate.decide_held_out`. The benchmark on real
+drives (``tests/benchmarks/eval_refine_real.py``) calls the same function, so that what it measures is what a user
+gets.
 
 Conventions (:mod:`pipeline.core.geometry`): extrinsics ``T_cam_lidar`` ``(4, 4)``; clouds ``(n, 3)`` in the LiDAR
 frame, metres; images BGR at the camera's native size; stamps integer nanoseconds, one per frame (the scan's).
