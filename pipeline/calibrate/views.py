@@ -25,7 +25,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from pipeline.config import ViewsConfig
-from pipeline.core.scan_registration import ScanMotion, register_scans, rotation_angle_deg
+from pipeline.core.geometry import rotation_angle
+from pipeline.core.scan_registration import ScanMotion, register_scans
 
 __all__ = ["DriveViews", "count_views"]
 
@@ -102,7 +103,7 @@ def _step(earlier: np.ndarray, later: np.ndarray, seconds: float, guess: np.ndar
 def _distinct(pose: np.ndarray, other: np.ndarray, settings: ViewsConfig) -> bool:
     relative = np.linalg.inv(other) @ pose
     return bool(np.linalg.norm(relative[:3, 3]) >= settings.min_travel_m
-                or rotation_angle_deg(relative[:3, :3]) >= settings.min_turn_deg)
+                or np.degrees(rotation_angle(relative[:3, :3])) >= settings.min_turn_deg)
 
 
 def count_views(clouds_xyz: list[np.ndarray], times_ns: np.ndarray, settings: ViewsConfig) -> DriveViews:

@@ -25,6 +25,8 @@ from dataclasses import dataclass
 import numpy as np
 import small_gicp
 
+from pipeline.core.geometry import rotation_angle
+
 __all__ = ["PASSES", "ScanMotion", "register_scans", "structure_points"]
 
 PASSES = ((1.0, 3.0), (0.5, 0.5))  # (voxel size m, farthest correspondence m) of the coarse and the fine pass
@@ -50,12 +52,7 @@ class ScanMotion:
     @property
     def turn_deg(self) -> float:
         """The rotation angle of the motion, degrees (on a ground vehicle: its change of heading)."""
-        return rotation_angle_deg(self.T_earlier_later[:3, :3])
-
-
-def rotation_angle_deg(R: np.ndarray) -> float:
-    """The angle of the rotation ``R`` (``(3, 3)``), degrees in [0, 180]."""
-    return float(np.degrees(np.arccos(np.clip((np.trace(R) - 1.0) / 2.0, -1.0, 1.0))))
+        return float(np.degrees(rotation_angle(self.T_earlier_later[:3, :3])))
 
 
 def structure_points(xyz: np.ndarray) -> np.ndarray:

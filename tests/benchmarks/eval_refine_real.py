@@ -85,6 +85,7 @@ from pipeline.calibrate.user_inputs import DriveOptions
 from pipeline.config import CalibrateConfig
 from pipeline.core.camera import PinholeCamera
 from pipeline.core.geometry import make_transform, quaternion_xyzw_to_matrix, transform_points
+from pipeline.core.lidar_beams import VLP32C_ELEVATIONS_DEG
 from pipeline.io.pcd import read_pcd
 from pipeline.io.rellis_files import read_bin
 
@@ -92,7 +93,6 @@ REPO = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(REPO))  # the real-frame readers of the tests
 
 from tests.calibrate.lidar_rings import (  # noqa: E402
-    VLP32C_ELEVATION_DEG,
     elevation_rings,
     fit_lasers,
     fixed_table,
@@ -279,7 +279,7 @@ def rellis_drive(realdata: Path, tmp: Path, name: str, lidar: str, frame: RealFr
             ring = organised_rings(len(file_xyz), 64)[np.any(file_xyz != 0, axis=1)]
             assert len(ring) == len(cloud), "the selection's Ouster cloud is not the file's returns"
         else:
-            ring = elevation_rings(cloud, fixed_table(VLP32C_ELEVATION_DEG), refits=0)
+            ring = elevation_rings(cloud, fixed_table(VLP32C_ELEVATIONS_DEG), refits=0)
         clouds.append(cloud)
         rings.append(ring)
     if lidar == "os1":

@@ -19,7 +19,7 @@ Two ways, one per kind of file:
   rings are known (a ring-ordered ``.bin`` of the same sensor: KITTI recorded every drive with one HDL-64E) and
   re-fitted on the scan's own assignment (``refits``) to follow a recording's small differences. A sensor whose
   beams all start on its axis (the Velodyne Ultra Puck VLP-32C of RELLIS-3D) is the table of its datasheet
-  elevations with ``h = 0`` (:func:`fixed_table`, :data:`VLP32C_ELEVATION_DEG`).
+  elevations with ``h = 0`` (:func:`fixed_table`, :data:`VLP32C_ELEVATIONS_DEG`).
 - :func:`organised_rings`: an organised cloud stored column by column (the Ouster OS1-64 ``.bin`` of RELLIS-3D:
   2048 columns of 64 beams, top beam first; its PLY's ``ring`` field is this).
 
@@ -38,13 +38,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["LaserTable", "VLP32C_ELEVATION_DEG", "wrap_count", "scan_order_rings", "organised_rings", "fit_lasers",
+__all__ = ["LaserTable", "wrap_count", "scan_order_rings", "organised_rings", "fit_lasers",
            "fixed_table", "elevation_rings", "thin"]
 
 #: the Velodyne VLP-32C (Ultra Puck) beam elevations of its datasheet, degrees, top beam first
-VLP32C_ELEVATION_DEG = (15.0, 10.333, 7.0, 4.667, 3.333, 2.333, 1.667, 1.333, 1.0, 0.667, 0.333, 0.0, -0.333, -0.667,
-                        -1.0, -1.333, -1.667, -2.0, -2.333, -2.667, -3.0, -3.333, -3.667, -4.0, -4.667, -5.333,
-                        -6.148, -7.254, -8.843, -11.31, -15.639, -25.0)
 
 
 def _azimuth(xyz: np.ndarray) -> np.ndarray:

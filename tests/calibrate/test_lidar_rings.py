@@ -14,10 +14,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from pipeline.core.lidar_beams import VLP32C_ELEVATIONS_DEG
 from pipeline.io.pcd import read_pcd
 from pipeline.io.rellis_files import OUSTER_PLY_DTYPE, read_bin
 from tests.calibrate.lidar_rings import (
-    VLP32C_ELEVATION_DEG,
     elevation_rings,
     fit_lasers,
     fixed_table,
@@ -94,7 +94,7 @@ def test_the_ouster_rings_are_its_ply_ring_field(realdata):
 
 def test_the_velodyne_beams_are_its_datasheet_elevations(realdata):
     xyz = read_bin(realdata / RELLIS / "vel000104.bin")[:, :3].astype(np.float64)
-    table = fixed_table(VLP32C_ELEVATION_DEG)
+    table = fixed_table(VLP32C_ELEVATIONS_DEG)
     ring = elevation_rings(xyz, table, refits=0)
     elevation = np.rad2deg(np.arctan2(xyz[:, 2], np.hypot(xyz[:, 0], xyz[:, 1])))
     off = np.abs(elevation - table.elevation_deg[ring])

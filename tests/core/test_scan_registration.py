@@ -6,19 +6,13 @@ import numpy as np
 import pytest
 
 from pipeline.core.geometry import euler_xyz_to_matrix, make_transform
-from pipeline.core.scan_registration import register_scans, rotation_angle_deg, structure_points
+from pipeline.core.scan_registration import register_scans, structure_points
 
 UDACITY = "udacity_sfnd/images/KITTI/2011_09_26/velodyne_points/data"
 
 
 def _scan(realdata, k: int) -> np.ndarray:
     return np.fromfile(realdata / UDACITY / f"{k:010d}.bin", np.float32).reshape(-1, 4)[:, :3].astype(np.float64)
-
-
-def test_rotation_angle_is_the_angle_of_the_rotation():
-    assert rotation_angle_deg(np.eye(3)) == 0.0
-    assert rotation_angle_deg(euler_xyz_to_matrix(0.0, 0.0, np.deg2rad(12.5))) == pytest.approx(12.5)
-    assert rotation_angle_deg(euler_xyz_to_matrix(np.pi, 0.0, 0.0)) == pytest.approx(180.0)
 
 
 def test_structure_points_leave_out_the_ground_and_far_points():
