@@ -385,6 +385,8 @@ class Row:
     before: np.ndarray  # (runs, 6)
     after: np.ndarray
     accepted_mask: np.ndarray
+    determined: np.ndarray  # (runs, 6) bool: the axes moved in accepted runs
+    covered: np.ndarray  # (runs, 6) bool: ... whose |error| is within the reported 2 sigma
 
 
 def summarise(drive: Drive, beams: int, results: list[dict], wall_s: float, jobs: int) -> Row:
@@ -410,6 +412,12 @@ def summarise(drive: Drive, beams: int, results: list[dict], wall_s: float, jobs
     median_sigma = [np.nanmedian(col) if np.isfinite(col).any() else np.nan for col in moved_sigma.T]
     print(f"    axes moved in accepted runs {(moved_axes & accepted[:, None]).sum(0).tolist()}; reported sigma there "
           f"(median) {fmt(median_sigma)}", flush=True)
+    determined = moved_axes & accepted[:, None]
+    where = [after[determined[:, a], a].mean() if determined[:, a].any() else np.nan for a in range(6)]
+    covered = (after <= 2.0 * np.nan_to_num(sigmas, nan=0.0)) & determined
+    print(f"    determined (moved in an accepted run) {fmt(determined.mean(0) * 100)} % of runs; mean |error| there "
+          f"{fmt(where)}; within the reported 2 sigma {int(covered.sum())} of {int(determined.sum())} moved axes",
+          flush=True)
     if drive.rellis is not None:
         frame, lidar = drive.rellis
         guesses = np.array([agreement(frame, lidar, r["T0"]) for r in results])
@@ -430,7 +438,7 @@ def summarise(drive: Drive, beams: int, results: list[dict], wall_s: float, jobs
     for kind, count in counted.most_common(4):
         text = kinds[kind]
         print(f"    warning ({count}/{n} runs), e.g.: {text[:230]}{'...' if len(text) > 230 else ''}", flush=True)
-    return Row(drive.name, beams, n, k, worse_n, worse_strict, before, after, accepted)
+    return Row(drive.name, beams, n, k, worse_n, worse_strict, before, after, accepted, determined, covered)
 
 
 ANCHORS = """Beside ours, not comparable: published learned models on KITTI that solve a different task, a single-shot
@@ -457,6 +465,16 @@ def final_lines(rows: list[Row]) -> None:
               f"({accepted / runs:.0%}); mean |rotation error| roll pitch yaw deg: guesses {fmt(before[:, 3:].mean(0))}"
               f", all runs {fmt(after[:, 3:].mean(0))}, accepted {fmt(after[mask, 3:].mean(0)) if mask.any() else '-'}",
               flush=True)
+        determined = np.concatenate([r.determined for r in claim])
+        where = [after[determined[:, a], a].mean() if determined[:, a].any() else np.nan for a in range(3)]
+        print(f"KITTI claim, 64 beams: offsets x y z determined on {fmt(determined[:, :3].mean(0) * 100)} % of runs, "
+              f"mean |error| there {fmt(where)} cm", flush=True)
+    moved = sum(int(r.determined.sum()) for r in rows)
+    if moved:
+        offsets_covered = sum(int(r.covered[:, :3].sum()) for r in rows)
+        offsets_moved = sum(int(r.determined[:, :3].sum()) for r in rows)
+        print(f"2 sigma coverage: {sum(int(r.covered.sum()) for r in rows)} of {moved} moved axes of accepted runs "
+              f"({offsets_covered} of {offsets_moved} offsets)", flush=True)
 
 
 def parse_settings(items: list[str]) -> CalibrateConfig:
