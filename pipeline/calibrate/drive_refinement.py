@@ -18,12 +18,20 @@ frame, metres; images BGR at the camera's native size; stamps integer nanosecond
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, replace
 
 import numpy as np
 
 from pipeline.calibrate.axis_hold import correction_of, hold
-from pipeline.calibrate.gate import GateDecision, decide_axes, decide_held_out, held_out_units, verdict_warnings
+from pipeline.calibrate.gate import (
+    FrameScores,
+    GateDecision,
+    decide_axes,
+    decide_held_out,
+    held_out_units,
+    verdict_warnings,
+)
 from pipeline.calibrate.objective import drive_objective
 from pipeline.calibrate.refine import Refinement, held_warnings, refine_drive
 from pipeline.calibrate.views import DriveViews, count_views
@@ -72,9 +80,17 @@ def refine_on_drive(images: list[np.ndarray], clouds_xyz: list[np.ndarray], time
     groups = views.groups
     units = held_out_units(groups, camera.width)[1]
     objective = drive_objective(images, clouds_xyz, camera, settings.refine)
-    refinement = refine_drive(objective, units, T_initial, T_chain, settings.refine, settings.max_axis_std_cm,
-                              settings.max_axis_std_deg, settings.held_offset_std_cm)
-    refinement = _judge_axes(refinement, objective.frame_scores, camera.width, groups, T_initial, settings)
+    held: dict[str, str] = {}
+    for _ in range(settings.refine.rounds):
+        refinement = refine_drive(objective, units, T_initial, T_chain, settings.refine, settings.max_axis_std_cm,
+                                  settings.max_axis_std_deg, settings.held_offset_std_cm, held)
+        searched = refinement.observed
+        scores_at = objective.scores_at if settings.refine.axis_verdict == "paired" else None
+        refinement = _judge_axes(refinement, objective.frame_scores, scores_at, camera.width, groups, T_initial,
+                                 settings)
+        held = refinement.held
+        if np.array_equal(refinement.observed, searched) or not refinement.observed.any():
+            break
     keep = refinement.observed
     gate = decide_held_out(objective.frame_scores, camera.width, groups, T_initial,
                            hold(T_initial, refinement.T, keep),
@@ -85,8 +101,8 @@ def refine_on_drive(images: list[np.ndarray], clouds_xyz: list[np.ndarray], time
     return DriveRefinement(refinement, gate, views, warnings, T_initial)
 
 
-def _judge_axes(refinement: Refinement, scores, width: int, groups: np.ndarray, T_initial: np.ndarray,
-                settings: CalibrateConfig) -> Refinement:
+def _judge_axes(refinement: Refinement, scores: FrameScores, scores_at: Callable[[np.ndarray], FrameScores] | None,
+                width: int, groups: np.ndarray, T_initial: np.ndarray, settings: CalibrateConfig) -> Refinement:
     """``refinement`` with the axes that fail the per-axis verdict held (the module docstring): their ``observed``
     cleared and the reason in ``held``."""
     observed, held = refinement.observed.copy(), dict(refinement.held)
@@ -100,7 +116,7 @@ def _judge_axes(refinement: Refinement, scores, width: int, groups: np.ndarray, 
                              f"calibrate.max_axis_std_{unit} {limit:g}")
     folds = [(fold.test, fold.T) for fold in refinement.folds]
     verdicts = decide_axes(scores, width, groups, T_initial, folds, observed, settings.min_score_gain,
-                           settings.min_score_t)
+                           settings.min_score_t, scores_at)
     for i, verdict in verdicts.items():
         if not verdict.passed:
             observed[i] = False

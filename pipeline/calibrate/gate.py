@@ -243,23 +243,25 @@ class AxisVerdict:
 
 def decide_axes(scores: FrameScores, width: int, groups: np.ndarray, T_initial: np.ndarray,
                 folds: list[tuple[list[int], np.ndarray]], axes: np.ndarray, min_gain: float,
-                min_t: float) -> dict[int, AxisVerdict]:
+                min_t: float, scores_at: Callable[[np.ndarray], FrameScores] | None = None) -> dict[int, AxisVerdict]:
     """Per axis ``a`` of ``axes`` (``(6,)`` bool, x y z roll pitch yaw), the held-out test of :class:`AxisVerdict`:
     for each fold ``(held-out unit indices, T)`` of a refinement searched without those units, the score of each
     held-out unit under ``T`` less its score under ``T`` with axis ``a``'s correction from ``T_initial`` put back to
     0 (:func:`pipeline.calibrate.axis_hold.hold`); the axis passes as a whole refinement does (:func:`decide`). An
     axis that the drive supports adds alignment on frames that did not choose it; one that rides along (a turn that
-    trades against another on one scene) does not."""
+    trades against another on one scene) does not. With ``scores_at``, both are scored by ``scores_at(T)`` (a score
+    whose selection is made at the fold's result ``T``, the same for both) instead of ``scores``."""
     unit, units = held_out_units(np.asarray(groups, dtype=np.int64), width)
+    by_fold = [scores if scores_at is None else scores_at(T) for _, T in folds]
     out = {}
     for a in np.flatnonzero(axes):
         keep = np.ones(6, dtype=bool)
         keep[a] = False
         held_out = np.full(len(units), np.nan)
-        for test, T in folds:
+        for (test, T), fold_scores in zip(folds, by_fold):
             chosen = [units[u] for u in test]
-            held_out[test] = (unit_scores(scores, T, chosen)
-                              - unit_scores(scores, hold(T_initial, T, keep), chosen))
+            held_out[test] = (unit_scores(fold_scores, T, chosen)
+                              - unit_scores(fold_scores, hold(T_initial, T, keep), chosen))
         stats = _paired(held_out, np.zeros(len(units)))
         out[int(a)] = AxisVerdict(stats["gain"], stats["t"], stats["frames"], _passes(stats, min_gain, min_t, unit),
                                   required_t(min_t, unit, stats["frames"]))

@@ -30,7 +30,7 @@ from typing import Protocol
 
 import numpy as np
 
-from pipeline.calibrate.gate import Unit
+from pipeline.calibrate.gate import FrameScores, Unit
 from pipeline.calibrate.silhouette_objective import SilhouetteObjective
 from pipeline.config import RefineConfig
 from pipeline.core.camera import PinholeCamera
@@ -68,6 +68,11 @@ class Objective(Protocol):
     def frame_scores(self, T: np.ndarray, columns: tuple[float, float] | None = None) -> np.ndarray:
         """``(frames,)`` the verdict's score of each frame under ``T`` (within the image ``columns`` only, when given),
         its selection made at ``T``; NaN where it is undefined."""
+
+    def scores_at(self, T_select: np.ndarray) -> FrameScores:
+        """A score like :meth:`frame_scores` whose selection is made once, at ``T_select``, for every extrinsic it
+        scores: the paired comparison of two nearby extrinsics (each axis's held-out test,
+        ``calibrate.refine.axis_verdict: paired``) without the noise of selecting twice."""
 
 
 OBJECTIVES: dict[str, Callable[[Sequence[np.ndarray], Sequence[np.ndarray], PinholeCamera, RefineConfig],

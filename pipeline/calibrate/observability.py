@@ -48,6 +48,7 @@ class Observability:
     hessian: np.ndarray  # (6, 6) of the mean score at the extrinsic
     sigma: float  # the noise of the mean score
     evaluations: int  # how many times the drive was scored
+    gradient: np.ndarray | None = None  # (6,) of the mean score at the extrinsic, by the same central differences
 
     def observable(self, max_std_m: float, max_std_rad: float) -> np.ndarray:
         """Six booleans: the axes whose standard deviation is within the limits."""
@@ -84,10 +85,12 @@ def observability(frames: list[tuple[np.ndarray, np.ndarray]], camera: PinholeCa
 
 
 def curvature_observability(score: Callable[[np.ndarray], float], T: np.ndarray, steps: np.ndarray,
-                            noise: float) -> Observability:
+                            noise: float, axes: np.ndarray | None = None) -> Observability:
     """The curvature of ``score`` (a function of ``T_cam_lidar``, higher is better) at ``T`` by central differences of
     ``steps`` (``(6,)``, metres and radians), and the marginal standard deviations it implies with the score's
-    ``noise`` (at least :data:`SIGMA_FLOOR`; the module docstring)."""
+    ``noise`` (at least :data:`SIGMA_FLOOR`; the module docstring). With ``axes`` (``(6,)`` bool) only those are
+    differenced: the curvature and gradient are 0 on the others."""
+    free = np.ones(6, bool) if axes is None else np.asarray(axes, bool)
     cache: dict[tuple, float] = {}
 
     def f(signs: tuple[int, ...]) -> float:
@@ -100,20 +103,24 @@ def curvature_observability(score: Callable[[np.ndarray], float], T: np.ndarray,
 
     f0 = f(at())
     H = np.zeros((6, 6))
-    for i in range(6):
+    differenced = np.flatnonzero(free)
+    for i in differenced:
         H[i, i] = (f(at(**{f"a{i}": 1})) - 2 * f0 + f(at(**{f"a{i}": -1}))) / steps[i] ** 2
-    for i, j in combinations(range(6), 2):
+    for i, j in combinations(differenced, 2):
         pp, mm = f(at(**{f"a{i}": 1, f"a{j}": 1})), f(at(**{f"a{i}": -1, f"a{j}": -1}))
         pm, mp = f(at(**{f"a{i}": 1, f"a{j}": -1})), f(at(**{f"a{i}": -1, f"a{j}": 1}))
         H[i, j] = H[j, i] = (pp - pm - mp + mm) / (4 * steps[i] * steps[j])
+    gradient = np.zeros(6)
+    for i in differenced:
+        gradient[i] = (f(at(**{f"a{i}": 1})) - f(at(**{f"a{i}": -1}))) / (2 * steps[i])
     sigma = max(noise, SIGMA_FLOOR) if np.isfinite(noise) else SIGMA_FLOOR
     if not np.isfinite(H).all():
-        return Observability(np.full(6, np.inf), H, sigma, len(cache))
+        return Observability(np.full(6, np.inf), H, sigma, len(cache), gradient)
     curvature, vectors = np.linalg.eigh(-H)
     curvature = np.abs(curvature)
     curvature = np.maximum(curvature, MIN_CURVATURE * float(curvature.max()) + 1e-300)
     covariance = 2.0 * sigma * (vectors / curvature) @ vectors.T
-    return Observability(np.sqrt(np.diag(covariance)), H, sigma, len(cache))
+    return Observability(np.sqrt(np.diag(covariance)), H, sigma, len(cache), gradient)
 
 
 def drive_observability(images: list[np.ndarray], clouds_xyz: list[np.ndarray], camera: PinholeCamera, T: np.ndarray,

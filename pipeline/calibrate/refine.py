@@ -65,7 +65,12 @@ from pipeline.calibrate.axis_hold import correction_of, hold, moved
 from pipeline.calibrate.edge_score import edge_sigma_px
 from pipeline.calibrate.gate import MAX_FOLDS, Unit
 from pipeline.calibrate.objective import FixedObjective, Objective
-from pipeline.calibrate.observability import STEP_OF_SIGMA, Observability, curvature_observability
+from pipeline.calibrate.observability import (
+    MIN_CURVATURE,
+    STEP_OF_SIGMA,
+    Observability,
+    curvature_observability,
+)
 from pipeline.config import RefineConfig
 from pipeline.core.geometry import AXES
 
@@ -132,6 +137,41 @@ def grid_start(f: Callable[[np.ndarray], float], T_center: np.ndarray, delta0: n
     return best_delta, evaluations
 
 
+def newton_polish(f: Callable[[np.ndarray], float], T_center: np.ndarray, delta0: np.ndarray, steps: np.ndarray,
+                  free: np.ndarray, bounds: np.ndarray, iterations: int) -> tuple[np.ndarray, float, int]:
+    """Newton steps on ``f(moved(T_center, delta))`` from ``delta0`` over the ``free`` axes: gradient and curvature
+    by central differences of ``steps`` (the curvature's eigenvalues taken negative by their size, as
+    :mod:`pipeline.calibrate.observability` does), the step halved up to 4 times until ``f`` rises, ``|delta| <=
+    bounds``; returns the best ``delta``, its value and the evaluations."""
+    delta = np.array(delta0, dtype=np.float64)
+    axes = np.flatnonzero(free)
+    best, evaluations = f(moved(T_center, delta)), 1
+    if axes.size == 0:
+        return delta, best, evaluations
+    for _ in range(iterations):
+        observed = curvature_observability(f, moved(T_center, delta), steps, 0.0, free)
+        evaluations += observed.evaluations
+        H = observed.hessian[np.ix_(axes, axes)]
+        g = observed.gradient[axes]
+        if not (np.isfinite(H).all() and np.isfinite(g).all()):
+            break
+        curvature, vectors = np.linalg.eigh(-H)
+        curvature = np.maximum(np.abs(curvature), MIN_CURVATURE * float(np.abs(curvature).max()) + 1e-300)
+        step = np.zeros(6)
+        step[axes] = (vectors / curvature) @ vectors.T @ g
+        for _ in range(5):
+            trial = np.clip(delta + step, -bounds, bounds)
+            value = f(moved(T_center, trial))
+            evaluations += 1
+            if value > best:
+                break
+            step /= 2.0
+        else:
+            break
+        best, delta = value, trial
+    return delta, best, evaluations
+
+
 @dataclass(frozen=True)
 class Level:
     sigma_px: float  # the edge fall-off of this level
@@ -174,6 +214,13 @@ def search(objective: Objective, units: Sequence[Unit], T_start: np.ndarray, fre
             delta, grid_evaluations = grid_start(f, T_start, delta, angle, axes & turns_only, bounds)
         delta, after, evaluations = pattern_search(f, T_start, delta, directions, bounds, settings.halvings,
                                                    settings.max_evaluations)
+        if k == len(settings.levels) - 1 and settings.newton_steps:
+            smooth = objective.fixed(units, moved(T_start, delta), sigma, smooth=True)
+            fd = STEP_OF_SIGMA * angle
+            fd_steps = np.array([fd * smooth.median_depth] * 3 + [fd] * 3)
+            delta, _, polished = newton_polish(smooth, T_start, delta, fd_steps, axes, bounds, settings.newton_steps)
+            evaluations += polished
+            after = f(moved(T_start, delta))
         levels.append(Level(sigma, before, after, evaluations + grid_evaluations + 1))
     return Search(moved(T_start, delta), levels)
 
@@ -281,20 +328,26 @@ def searched_axes(settings: RefineConfig) -> np.ndarray:
 
 def refine_drive(objective: Objective, units: Sequence[Unit], T_initial: np.ndarray, T_chain: np.ndarray | None,
                  settings: RefineConfig, max_std_cm: float, max_std_deg: float,
-                 held_offset_std_cm: float = 0.0) -> Refinement:
+                 held_offset_std_cm: float = 0.0, held: dict[str, str] | None = None) -> Refinement:
     """The refinement of the module docstring by ``objective`` on the gate's held-out ``units``, from the chain's
     estimate (``T_chain``; None: the initial guess); axes whose standard deviation exceeds ``max_std_cm`` /
     ``max_std_deg`` (``calibrate.max_axis_std_*``) keep the initial guess; ``held_offset_std_cm``
-    (``calibrate.held_offset_std_cm``) is the error assumed of the offsets held (:meth:`Refinement.std`)."""
+    (``calibrate.held_offset_std_cm``) is the error assumed of the offsets held (:meth:`Refinement.std`); ``held``:
+    axes already held, and why (an earlier round's verdict): they are not searched."""
     started = time.perf_counter()
     T_start = T_initial if T_chain is None else T_chain
-    searched = searched_axes(settings)
+    held = dict(held or {})
+    open_axes = np.array([axis not in held for axis in AXES])
+    if not open_axes.all():
+        T_start = hold(T_initial, T_start, open_axes)
+    searched = searched_axes(settings) & open_axes
     full = search(objective, units, T_start, searched, settings)
     at_optimum = measure_observability(objective, units, full.T)
     constrained = at_optimum.observable(max_std_cm / 100.0, np.deg2rad(max_std_deg))
     observed = constrained & searched
-    held = {}
     for i, axis in enumerate(AXES):
+        if axis in held:
+            continue
         if not searched[i]:
             held[axis] = "not searched: calibrate.refine.offset_levels is 0"
         elif not constrained[i]:
@@ -314,7 +367,8 @@ def refine_drive(objective: Objective, units: Sequence[Unit], T_initial: np.ndar
         folds.append(Fold(test, search(objective, train, T_from, observed, settings)))
     at_result = measure_observability(objective, units, full.T) if not observed.all() else at_optimum
     return Refinement(T_from, full.T, "initial" if T_chain is None else "chain", observed, at_optimum, at_result, full,
-                      folds, time.perf_counter() - started, held, constrained, held_offset_std_cm / 100.0)
+                      folds, time.perf_counter() - started, {axis: held[axis] for axis in AXES if axis in held},
+                      constrained, held_offset_std_cm / 100.0)
 
 
 def held_warnings(refinement: Refinement, proposed: dict | None) -> list[str]:

@@ -39,7 +39,7 @@ from pipeline.calibrate.edge_score import (
     sample_bilinear,
     scan_top_ring,
 )
-from pipeline.calibrate.gate import Unit
+from pipeline.calibrate.gate import FrameScores, Unit
 from pipeline.config import RefineConfig
 from pipeline.core.camera import PinholeCamera
 from pipeline.core.geometry import transform_points
@@ -49,6 +49,7 @@ __all__ = ["EdgeFrame", "edge_frames", "SilhouetteObjective", "FixedSilhouettes"
 KINDS = {"sides": ("sides",), "tops": ("tops",), "both": ("sides", "tops")}  # calibrate.refine.silhouettes
 TOPS_GAP_DEG = 2.0  # neighbours above and below within this angle (beyond the ring spacing of 16-128 beam sensors)
 TOPS_BAND_DEG = 0.3  # ... in a band this wide across (beyond the horizontal spacing of 0.1-0.2 deg)
+PAIRED_MARGIN_SIGMAS = 4.0  # the paired score's silhouettes lie this many fall-offs inside the image where found
 
 
 @dataclass(frozen=True)
@@ -86,6 +87,26 @@ class SilhouetteObjective:
         return FixedSilhouettes(self.frames, self.camera, units, T_select, sigma_px, self.kinds,
                                 "gaussian" if smooth else "exponential")
 
+    def scores_at(self, T_select: np.ndarray) -> FrameScores:
+        """The paired score (module docstring): each frame's search silhouettes found at ``T_select``, at least
+        :data:`PAIRED_MARGIN_SIGMAS` fall-offs inside the image there, on the gate's exponential edge maps."""
+        sigma_px = edge_sigma_px(self.camera)
+        fixed: dict[tuple[float, float] | None, tuple[FixedSilhouettes, np.ndarray]] = {}
+
+        def scores(T: np.ndarray, columns: tuple[float, float] | None = None) -> np.ndarray:
+            if columns not in fixed:
+                units = [Unit((i,), columns or (-np.inf, np.inf)) for i in range(len(self.frames))]
+                f = FixedSilhouettes(self.frames, self.camera, units, T_select, sigma_px, self.kinds, "exponential",
+                                     PAIRED_MARGIN_SIGMAS * sigma_px)
+                fixed[columns] = (f, np.array([entry[0] for entry in f.entries], dtype=np.int64))
+            f, frames = fixed[columns]
+            out = np.full(len(self.frames), np.nan)
+            if len(f):
+                out[frames] = f.entry_scores(T)
+            return out
+
+        return scores
+
     def frame_scores(self, T: np.ndarray, columns: tuple[float, float] | None = None) -> np.ndarray:
         """``(frames,)`` the score gate's score of each frame under ``T`` (in the image ``columns`` only, when given);
         NaN where it is undefined."""
@@ -103,7 +124,7 @@ class FixedSilhouettes:
     ``T_select``, on edge maps of fall-off ``sigma_px`` and ``profile`` ("exponential" or "gaussian")."""
 
     def __init__(self, frames: Sequence[EdgeFrame], camera: PinholeCamera, units: Sequence[Unit],
-                 T_select: np.ndarray, sigma_px: float, kinds: tuple[str, ...], profile: str):
+                 T_select: np.ndarray, sigma_px: float, kinds: tuple[str, ...], profile: str, margin_px: float = 0.0):
         self.camera = camera
         self.entries: list[tuple[int, np.ndarray, np.ndarray]] = []  # (frame, xyz (m, 3), weights (m,))
         self.maps: dict[int, np.ndarray] = {}  # frame -> (H, W) float32 edge map
@@ -115,6 +136,9 @@ class FixedSilhouettes:
                 index, weight = _silhouettes(points_cam, frame.scan_top, camera, kinds)
                 uv, _ = camera.project(points_cam[index])
                 inside = (uv[:, 0] >= unit.columns[0]) & (uv[:, 0] < unit.columns[1])
+                if margin_px > 0:
+                    inside &= ((uv[:, 0] >= margin_px) & (uv[:, 0] <= camera.width - 1 - margin_px)
+                               & (uv[:, 1] >= margin_px) & (uv[:, 1] <= camera.height - 1 - margin_px))
                 if not inside.any():
                     continue
                 self.entries.append((i, frame.xyz[index[inside]], weight[inside]))

@@ -336,6 +336,13 @@ class RefineConfig:
         help="what the refinement maximises and its verdict scores: silhouette (LiDAR silhouettes on image edges)")
     silhouettes: Literal["sides", "tops", "both"] = _field("both",
         help="LiDAR depth edges the refinement aligns: sides (vertical silhouettes), tops (object tops, skyline), both")
+    axis_verdict: Literal["reselected", "paired"] = _field("reselected", unkeyed_at_default=True,
+        help="how each axis's held-out test scores a fold's result against it with that axis at the guess: "
+             "reselected (the verdict score, silhouettes found again under each) or paired (both on the search's "
+             "silhouettes found at the fold's result, 4 fall-offs inside the image)")
+    rounds: int = _field(1, Range(1, 6), unkeyed_at_default=True,
+        help="searches at most: each further one without the axes the verdict held in the one before, its folds "
+             "too (1: the axes held by the verdict go back to the guess in the one search's results)")
     max_translation_cm: float = _field(20.0, NON_NEGATIVE,
         help="the refinement moves each offset at most this far from where it starts, cm")
     max_rotation_deg: float = _field(3.0, NON_NEGATIVE,
@@ -346,6 +353,8 @@ class RefineConfig:
     offset_levels: int = _field(0, Range(0, 100),
         help="the finest levels that search the offsets too (0: the refinement turns only; the offsets keep the "
              "initial guess)")
+    newton_steps: int = _field(0, Range(0, 20), unkeyed_at_default=True,
+        help="Newton steps on the smooth objective after the finest level's compass search (0: none)")
     max_evaluations: int = _field(2000, COUNT, help="objective evaluations per search at most")
 
     def __post_init__(self) -> None:

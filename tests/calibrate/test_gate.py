@@ -202,6 +202,17 @@ def test_each_axis_is_judged_by_its_own_held_out_gain():
     worse = decide_axes(scores, CAMERA.width, np.arange(5), np.eye(4), [([k], overshoot) for k in range(5)], axes,
                         0.0, 3.0)
     assert not worse[3].passed and worse[3].gain < 0
+    # paired: each fold's pair is scored by the score made at that fold's result, once per fold
+    made_at = []
+
+    def scores_at(T_select):
+        made_at.append(T_select)
+        return scores
+
+    paired = decide_axes(scores, CAMERA.width, np.arange(5), np.eye(4), folds, axes, 0.0, 3.0, scores_at)
+    assert len(made_at) == 5 and all(T is both for T in made_at)
+    assert {a: (v.gain, v.t, v.passed) for a, v in paired.items()} == {a: (v.gain, v.t, v.passed)
+                                                                       for a, v in verdicts.items()}
 
 
 def test_image_strips_need_the_t_of_their_degrees_of_freedom():

@@ -10,12 +10,13 @@ import numpy as np
 import pytest
 
 from pipeline.calibrate.axis_hold import correction_of, moved
-from pipeline.calibrate.edge_score import depth_edge_points, frame_scores, scan_top_ring
+from pipeline.calibrate.edge_score import depth_edge_points, edge_sigma_px, frame_scores, scan_top_ring
 from pipeline.calibrate.gate import Unit, decide_held_out, drive_frames, held_out_units
 from pipeline.calibrate.objective import OBJECTIVES, drive_objective
-from pipeline.calibrate.refine import pattern_search, refine_drive, search, search_directions
-from pipeline.calibrate.silhouette_objective import SilhouetteObjective
+from pipeline.calibrate.refine import newton_polish, pattern_search, refine_drive, search, search_directions
+from pipeline.calibrate.silhouette_objective import FixedSilhouettes, SilhouetteObjective
 from pipeline.config import Config, RefineConfig, config_from_dict, to_plain
+from pipeline.core.geometry import transform_points
 from pipeline.errors import ConfigError
 from stages.calibrate import specs
 from tests.calibrate.test_edge_score import CAMERA, V0, V1, rectangle_image, rectangle_points
@@ -79,6 +80,28 @@ def test_pattern_search_finds_a_quadratic_optimum_within_its_last_step_and_keeps
     assert np.all(np.abs(bounded) <= 0.02 + 1e-12) and bounded[0] == pytest.approx(0.02, abs=1e-3)
     _, _, capped = pattern_search(f, np.eye(4), np.zeros(6), np.diag(steps), np.full(6, 1.0), 4, 7)
     assert capped == 7
+
+
+def test_newton_polish_lands_on_a_quadratic_optimum_in_one_step_and_keeps_held_axes_and_bounds() -> None:
+    target = np.array([0.05, -0.03, 0.01, 0.01, 0.0, -0.02])
+    A = np.diag([1.0, 2.0, 0.5, 30.0, 20.0, 10.0])
+    A[0, 4] = A[4, 0] = 2.0  # a sideways offset coupled with a turn about the vertical axis
+
+    def f(T: np.ndarray) -> float:
+        e = correction_of(np.eye(4), T) - target
+        return -float(e @ A @ e)
+
+    steps = np.full(6, 0.01)
+    free = np.ones(6, bool)
+    delta, best, evaluations = newton_polish(f, np.eye(4), np.zeros(6), steps, free, np.full(6, 1.0), 1)
+    np.testing.assert_allclose(delta, target, atol=1e-6)  # central differences are exact on a quadratic
+    assert best == pytest.approx(0.0, abs=1e-10) and evaluations == 1 + 73 + 1
+    held = free.copy()
+    held[2] = False
+    delta, _, evaluations = newton_polish(f, np.eye(4), np.zeros(6), steps, held, np.full(6, 1.0), 1)
+    assert delta[2] == 0.0 and evaluations == 1 + (1 + 2 * 5 + 4 * 10) + 1  # only the free axes are differenced
+    bounded, _, _ = newton_polish(f, np.eye(4), np.zeros(6), steps, free, np.full(6, 0.02), 3)
+    assert np.all(np.abs(bounded) <= 0.02 + 1e-12)
 
 
 # LiDAR frame x forward, y left, z up (REP 103) into the camera optical frame
@@ -176,6 +199,44 @@ def test_the_silhouettes_verdict_is_the_score_gates_own() -> None:
                                                                                            columns))
 
 
+def test_the_paired_score_scores_the_silhouettes_found_at_its_reference_away_from_the_border() -> None:
+    images, clouds = _toy_drive()
+    objective = SilhouetteObjective(images, clouds, CAMERA, RefineConfig(silhouettes="both"))
+    sigma = edge_sigma_px(CAMERA)
+    paired = objective.scores_at(LIDAR_TO_CAMERA)
+    lowered = moved(LIDAR_TO_CAMERA, np.array([0.0, 0.1, 0.0, 0.0, 0.0, 0.0]))  # 5 px down at 6 m, f = 300 px
+    for T in (LIDAR_TO_CAMERA, lowered):  # the points found at the reference, scored under T
+        fixed = FixedSilhouettes(objective.frames, CAMERA, [Unit((0,))], LIDAR_TO_CAMERA, sigma, objective.kinds,
+                                 "exponential", 4.0 * sigma)
+        assert paired(T, None)[0] == pytest.approx(fixed(T), abs=1e-12)
+    assert paired(LIDAR_TO_CAMERA, None)[0] > paired(lowered, None)[0] + 0.2  # the tops leave their edges
+    # turned so that the rectangle's left side lies 5 px from the image's left border: its points there are left out
+    index, _ = depth_edge_points(transform_points(LIDAR_TO_CAMERA, clouds[0]), CAMERA, kind="sides")
+    u_left = CAMERA.project(transform_points(LIDAR_TO_CAMERA, clouds[0][index]))[0][:, 0].min()
+    turned = moved(LIDAR_TO_CAMERA, np.array([0.0, 0.0, 0.0, 0.0, -np.arctan((u_left - 5.0) / CAMERA.fx), 0.0]))
+    near_border = (-np.inf, 4.0 * sigma)
+    everything = FixedSilhouettes(objective.frames, CAMERA, [Unit((0,), near_border)], turned, sigma,
+                                  objective.kinds, "exponential")
+    assert len(everything) == 1 and np.isnan(objective.scores_at(turned)(turned, near_border)[0])
+
+
+def test_axes_held_by_an_earlier_round_are_not_searched_and_keep_their_reason() -> None:
+    images, clouds = _toy_drive()
+    start = moved(LIDAR_TO_CAMERA, np.array([0.0, 0.0, 0.0, 0.0, np.deg2rad(1.5), 0.0]))
+    settings = RefineConfig(offset_levels=1, levels=(2.0, 1.0))
+    objective = drive_objective(images, clouds, CAMERA, settings)
+    units = held_out_units(np.zeros(1, np.int64), CAMERA.width)[1]
+    refinement = refine_drive(objective, units, start, None, settings, max_std_cm=100.0, max_std_deg=5.0,
+                              held={"x": "an earlier round", "roll": "an earlier round"})
+    # held: what is left is the later search's turn applied to the earlier one's correction (< 1 mm, < 0.01 deg)
+    correction = correction_of(start, refinement.T)
+    assert correction[0] == pytest.approx(0.0, abs=1e-3) and correction[3] == pytest.approx(0.0, abs=1e-4)
+    assert not refinement.observed[0] and not refinement.observed[3]
+    assert refinement.held["x"] == refinement.held["roll"] == "an earlier round"
+    assert abs(np.rad2deg(correction[4]) + 1.5) < 0.4 and all(
+        abs(correction_of(start, fold.T)[0]) < 1e-3 for fold in refinement.folds)
+
+
 def test_every_configurable_objective_is_registered_and_an_unknown_one_is_a_config_error() -> None:
     assert set(OBJECTIVES) == set(get_args(get_type_hints(RefineConfig)["objective"]))
     with pytest.raises(ConfigError) as error:
@@ -183,10 +244,14 @@ def test_every_configurable_objective_is_registered_and_an_unknown_one_is_a_conf
     assert str(error.value) == 'calibrate.refine.objective: expected one of "silhouette", got "mutual_information"'
 
 
-def test_the_default_objective_is_not_in_the_calibrate_stages_cache_key() -> None:
+def test_the_options_added_later_are_not_in_the_calibrate_stages_cache_key_at_their_defaults() -> None:
+    later = {"objective", "axis_verdict", "rounds", "newton_steps"}
     refine = specs(Config())[0].config["calibrate"]["refine"]
-    assert "objective" not in refine
-    assert refine == {k: v for k, v in to_plain(RefineConfig()).items() if k != "objective"}
+    assert not later & set(refine)
+    assert refine == {k: v for k, v in to_plain(RefineConfig()).items() if k not in later}
+    changed = specs(config_from_dict({"calibrate": {"refine": {"rounds": 3, "axis_verdict": "paired"}}}))[0]
+    assert changed.config["calibrate"]["refine"]["rounds"] == 3
+    assert changed.config["calibrate"]["refine"]["axis_verdict"] == "paired"
 
 
 def test_refine_levels_must_be_positive() -> None:
