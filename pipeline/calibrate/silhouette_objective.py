@@ -79,13 +79,14 @@ class SilhouetteObjective:
         self.camera = camera
         self.frames = edge_frames(images, clouds_xyz)
         self.kinds = KINDS[settings.silhouettes]
+        self.border_margin = settings.border_margin
 
     def fixed(self, units: Sequence[Unit], T_select: np.ndarray, sigma_px: float,
               smooth: bool = False) -> FixedSilhouettes:
         """The search objective on ``units``, silhouettes found at ``T_select``, fall-off ``sigma_px`` (Gaussian
         profile when ``smooth``)."""
         return FixedSilhouettes(self.frames, self.camera, units, T_select, sigma_px, self.kinds,
-                                "gaussian" if smooth else "exponential")
+                                "gaussian" if smooth else "exponential", self.border_margin * sigma_px)
 
     def scores_at(self, T_select: np.ndarray) -> FrameScores:
         """The paired score (module docstring): each frame's search silhouettes found at ``T_select``, at least

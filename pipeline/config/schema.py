@@ -355,6 +355,9 @@ class RefineConfig:
              "initial guess)")
     newton_steps: int = _field(0, Range(0, 20), unkeyed_at_default=True,
         help="Newton steps on the smooth objective after the finest level's compass search (0: none)")
+    border_margin: float = _field(0.0, Range(0.0, 20.0), unkeyed_at_default=True,
+        help="each level keeps only the silhouettes found at least this many of its fall-offs inside the image (0: "
+             "all in view); one that leaves the image scores 0, which holds a search near its start")
     max_evaluations: int = _field(2000, COUNT, help="objective evaluations per search at most")
 
     def __post_init__(self) -> None:

@@ -199,6 +199,13 @@ def test_the_silhouettes_verdict_is_the_score_gates_own() -> None:
                                                                                            columns))
 
 
+def _near_left_border(cloud: np.ndarray) -> np.ndarray:
+    """The truth turned so that the toy rectangle's left side lies 5 px from the image's left border."""
+    index, _ = depth_edge_points(transform_points(LIDAR_TO_CAMERA, cloud), CAMERA, kind="sides")
+    u_left = CAMERA.project(transform_points(LIDAR_TO_CAMERA, cloud[index]))[0][:, 0].min()
+    return moved(LIDAR_TO_CAMERA, np.array([0.0, 0.0, 0.0, 0.0, -np.arctan((u_left - 5.0) / CAMERA.fx), 0.0]))
+
+
 def test_the_paired_score_scores_the_silhouettes_found_at_its_reference_away_from_the_border() -> None:
     images, clouds = _toy_drive()
     objective = SilhouetteObjective(images, clouds, CAMERA, RefineConfig(silhouettes="both"))
@@ -210,14 +217,24 @@ def test_the_paired_score_scores_the_silhouettes_found_at_its_reference_away_fro
                                  "exponential", 4.0 * sigma)
         assert paired(T, None)[0] == pytest.approx(fixed(T), abs=1e-12)
     assert paired(LIDAR_TO_CAMERA, None)[0] > paired(lowered, None)[0] + 0.2  # the tops leave their edges
-    # turned so that the rectangle's left side lies 5 px from the image's left border: its points there are left out
-    index, _ = depth_edge_points(transform_points(LIDAR_TO_CAMERA, clouds[0]), CAMERA, kind="sides")
-    u_left = CAMERA.project(transform_points(LIDAR_TO_CAMERA, clouds[0][index]))[0][:, 0].min()
-    turned = moved(LIDAR_TO_CAMERA, np.array([0.0, 0.0, 0.0, 0.0, -np.arctan((u_left - 5.0) / CAMERA.fx), 0.0]))
+    turned = _near_left_border(clouds[0])  # its points there are left out
     near_border = (-np.inf, 4.0 * sigma)
     everything = FixedSilhouettes(objective.frames, CAMERA, [Unit((0,), near_border)], turned, sigma,
                                   objective.kinds, "exponential")
     assert len(everything) == 1 and np.isnan(objective.scores_at(turned)(turned, near_border)[0])
+
+
+def test_the_border_margin_keeps_only_the_silhouettes_that_far_inside_the_image_at_each_level() -> None:
+    images, clouds = _toy_drive()
+    turned = _near_left_border(clouds[0])
+    counts = {}
+    for margin in (0.0, 2.0):
+        objective = SilhouetteObjective(images, clouds, CAMERA, RefineConfig(border_margin=margin))
+        fixed = objective.fixed([Unit((0,))], turned, 3.0)
+        counts[margin] = sum(len(entry[1]) for entry in fixed.entries)
+        uv, _ = CAMERA.project(transform_points(turned, np.concatenate([entry[1] for entry in fixed.entries])))
+        assert uv[:, 0].min() >= margin * 3.0 and uv[:, 0].max() <= CAMERA.width - 1 - margin * 3.0
+    assert 0 < counts[2.0] < counts[0.0]  # the points of the left side, 5 px from the border, are left out at 6 px
 
 
 def test_axes_held_by_an_earlier_round_are_not_searched_and_keep_their_reason() -> None:
@@ -245,7 +262,7 @@ def test_every_configurable_objective_is_registered_and_an_unknown_one_is_a_conf
 
 
 def test_the_options_added_later_are_not_in_the_calibrate_stages_cache_key_at_their_defaults() -> None:
-    later = {"objective", "axis_verdict", "rounds", "newton_steps"}
+    later = {"objective", "axis_verdict", "rounds", "newton_steps", "border_margin"}
     refine = specs(Config())[0].config["calibrate"]["refine"]
     assert not later & set(refine)
     assert refine == {k: v for k, v in to_plain(RefineConfig()).items() if k not in later}
