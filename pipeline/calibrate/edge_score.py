@@ -280,15 +280,17 @@ def alignment_score(edges: np.ndarray, points_cam: np.ndarray, camera: PinholeCa
 
 def frame_scores(
     frames: Sequence[tuple[np.ndarray, np.ndarray]], camera: PinholeCamera, T_cam_lidar: np.ndarray,
-    columns: tuple[float, float] | None = None,
+    columns: tuple[float, float] | None = None, subset: Sequence[int] | None = None,
 ) -> np.ndarray:
     """``(n,)`` :func:`alignment_score` of each of ``frames`` (``(edge_map, xyz_lidar (n, 3))`` pairs, one camera)
-    under ``T_cam_lidar`` (in the image ``columns`` only, when given); NaN where it is undefined."""
+    under ``T_cam_lidar`` (in the image ``columns`` only, when given); NaN where it is undefined, and on the frames
+    outside ``subset`` when given (only those are scored)."""
     T = np.asarray(T_cam_lidar, dtype=np.float64)
-    return np.array([
-        alignment_score(edges, transform_points(T, np.asarray(xyz, dtype=np.float64)), camera, columns)
-        for edges, xyz in frames
-    ], dtype=np.float64).reshape(-1)
+    out = np.full(len(frames), np.nan)
+    for i in range(len(frames)) if subset is None else subset:
+        edges, xyz = frames[i]
+        out[i] = alignment_score(edges, transform_points(T, np.asarray(xyz, dtype=np.float64)), camera, columns)
+    return out
 
 
 def drive_score(

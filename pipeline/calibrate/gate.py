@@ -51,9 +51,10 @@ CANDIDATES = ("full", *(f"step_{s:g}" for s in STEP_FRACTIONS), "rotation_only",
 MAX_FOLDS = 5  # cross-validation folds at most (fewer with fewer distinct frames)
 SINGLE_VIEW_STRIPS = 4  # held-out units of a drive of one distinct view: vertical image strips
 
-FrameScores = Callable[[np.ndarray, tuple[float, float] | None], np.ndarray]
-"""``scores(T_cam_lidar, columns)``: ``(frames,)`` the score of each of a drive's frames under the extrinsic, within
-the image columns ``[u_min, u_max)`` (None: whole images), NaN where undefined: the candidate gate's
+FrameScores = Callable[..., np.ndarray]
+"""``scores(T_cam_lidar, columns, subset=None)``: ``(frames,)`` the score of each of a drive's frames under the
+extrinsic, within the image columns ``[u_min, u_max)`` (None: whole images), NaN where undefined and on the frames
+outside ``subset`` (indices; None: all), which alone are scored: the candidate gate's
 :func:`~pipeline.calibrate.edge_score.frame_scores`, or a refinement objective's verdict score
 (:meth:`pipeline.calibrate.objective.Objective.frame_scores`)."""
 
@@ -137,7 +138,8 @@ def unit_scores(scores: FrameScores, T: np.ndarray, units: list[Unit],
     out = []
     for unit in units:
         if unit.columns not in known:
-            known[unit.columns] = scores(T, None if unit.columns == whole else unit.columns)
+            needed = sorted({i for other in units if other.columns == unit.columns for i in other.frames})
+            known[unit.columns] = scores(T, None if unit.columns == whole else unit.columns, subset=needed)
         out.append(_nanmean(known[unit.columns][list(unit.frames)]))
     return np.array(out, dtype=np.float64)
 

@@ -65,9 +65,11 @@ class Objective(Protocol):
         """The objective on ``units``, its selection made at ``T_select``, at the fall-off ``sigma_px`` (pixels);
         ``smooth``: twice differentiable at its optimum, for the curvature."""
 
-    def frame_scores(self, T: np.ndarray, columns: tuple[float, float] | None = None) -> np.ndarray:
+    def frame_scores(self, T: np.ndarray, columns: tuple[float, float] | None = None,
+                     subset: Sequence[int] | None = None) -> np.ndarray:
         """``(frames,)`` the verdict's score of each frame under ``T`` (within the image ``columns`` only, when given),
-        its selection made at ``T``; NaN where it is undefined."""
+        its selection made at ``T``; NaN where it is undefined, and outside ``subset`` (frame indices; None: all)
+        when given: only those need scoring."""
 
     def scores_at(self, T_select: np.ndarray) -> FrameScores:
         """A score like :meth:`frame_scores` whose selection is made once, at ``T_select``, for every extrinsic it

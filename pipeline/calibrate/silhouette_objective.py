@@ -94,7 +94,8 @@ class SilhouetteObjective:
         sigma_px = edge_sigma_px(self.camera)
         fixed: dict[tuple[float, float] | None, tuple[FixedSilhouettes, np.ndarray]] = {}
 
-        def scores(T: np.ndarray, columns: tuple[float, float] | None = None) -> np.ndarray:
+        def scores(T: np.ndarray, columns: tuple[float, float] | None = None,
+                   subset: Sequence[int] | None = None) -> np.ndarray:  # scores every frame it kept: subset is moot
             if columns not in fixed:
                 units = [Unit((i,), columns or (-np.inf, np.inf)) for i in range(len(self.frames))]
                 f = FixedSilhouettes(self.frames, self.camera, units, T_select, sigma_px, self.kinds, "exponential",
@@ -108,10 +109,11 @@ class SilhouetteObjective:
 
         return scores
 
-    def frame_scores(self, T: np.ndarray, columns: tuple[float, float] | None = None) -> np.ndarray:
+    def frame_scores(self, T: np.ndarray, columns: tuple[float, float] | None = None,
+                     subset: Sequence[int] | None = None) -> np.ndarray:
         """``(frames,)`` the score gate's score of each frame under ``T`` (in the image ``columns`` only, when given);
-        NaN where it is undefined."""
-        return frame_scores(self._gate_frames, self.camera, T, columns)
+        NaN where it is undefined and outside ``subset`` (frame indices; None: all), which alone is scored."""
+        return frame_scores(self._gate_frames, self.camera, T, columns, subset)
 
     @cached_property
     def _gate_frames(self) -> list[tuple[np.ndarray, np.ndarray]]:

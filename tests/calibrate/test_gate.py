@@ -95,7 +95,7 @@ def test_the_held_out_verdict_scores_with_the_scores_it_is_given():
     base, slope = np.array([0.5, 0.4, 0.6, 0.55, 0.45]), np.array([1.0, 1.2, 0.9, 1.1, 1.0])
     asked = []
 
-    def scores(T: np.ndarray, columns) -> np.ndarray:
+    def scores(T: np.ndarray, columns, subset=None) -> np.ndarray:
         asked.append(columns)
         return base + slope * T[0, 3]
 
@@ -185,7 +185,7 @@ def test_each_axis_is_judged_by_its_own_held_out_gain():
 
     weights = np.linspace(1.0, 2.0, 6)  # each frame sees the roll with its own strength
 
-    def scores(T, columns):
+    def scores(T, columns, subset=None):
         roll = correction_of(np.eye(4), T)[3]
         return -weights * (roll - np.deg2rad(1.0)) ** 2
 
@@ -225,7 +225,7 @@ def test_image_strips_need_the_t_of_their_degrees_of_freedom():
     gains = np.array([0.10, 0.14, 0.18, 0.06])  # mean 0.12, std 0.0516: t = 4.65 over 4 units
     base = np.linspace(0.3, 0.6, 4)
 
-    def scores(T, columns):
+    def scores(T, columns, subset=None):
         return base + (gains if T[0, 3] else 0.0)
 
     moved = make_transform(np.eye(3), [0.01, 0.0, 0.0])

@@ -11,7 +11,7 @@ import pytest
 
 from pipeline.calibrate.axis_hold import correction_of, moved
 from pipeline.calibrate.edge_score import depth_edge_points, edge_sigma_px, frame_scores, scan_top_ring
-from pipeline.calibrate.gate import Unit, decide_held_out, drive_frames, held_out_units
+from pipeline.calibrate.gate import Unit, decide_held_out, drive_frames, held_out_units, unit_scores
 from pipeline.calibrate.objective import OBJECTIVES, drive_objective
 from pipeline.calibrate.refine import newton_polish, pattern_search, refine_drive, search, search_directions
 from pipeline.calibrate.silhouette_objective import FixedSilhouettes, SilhouetteObjective
@@ -252,6 +252,24 @@ def test_axes_held_by_an_earlier_round_are_not_searched_and_keep_their_reason() 
     assert refinement.held["x"] == refinement.held["roll"] == "an earlier round"
     assert abs(np.rad2deg(correction[4]) + 1.5) < 0.4 and all(
         abs(correction_of(start, fold.T)[0]) < 1e-3 for fold in refinement.folds)
+
+
+def test_frame_scores_of_a_subset_score_only_those_frames_and_the_same_as_all() -> None:
+    images, clouds = _toy_drive()
+    frames = drive_frames(images * 3, clouds * 3, CAMERA)
+    all_frames = frame_scores(frames, CAMERA, LIDAR_TO_CAMERA, (80.0, 160.0))
+    some = frame_scores(frames, CAMERA, LIDAR_TO_CAMERA, (80.0, 160.0), subset=[2, 0])
+    assert np.isfinite(all_frames).all() and np.isnan(some[1])
+    np.testing.assert_array_equal(some[[0, 2]], all_frames[[0, 2]])
+    units = [Unit((0,), (80.0, 160.0)), Unit((2,), (80.0, 160.0))]
+    calls = []
+
+    def scores(T, columns, subset=None):
+        calls.append(subset)
+        return frame_scores(frames, CAMERA, T, columns, subset)
+
+    np.testing.assert_array_equal(unit_scores(scores, LIDAR_TO_CAMERA, units), all_frames[[0, 2]])
+    assert calls == [[0, 2]]  # one call for the units of one strip, only their frames
 
 
 def test_every_configurable_objective_is_registered_and_an_unknown_one_is_a_config_error() -> None:
