@@ -24,6 +24,7 @@ Verdict score (:meth:`SilhouetteObjective.frame_scores`): the score gate's own,
 
 from __future__ import annotations
 
+from collections import OrderedDict
 from collections.abc import Sequence
 from dataclasses import dataclass
 from functools import cached_property
@@ -44,11 +45,12 @@ from pipeline.config import RefineConfig
 from pipeline.core.camera import PinholeCamera
 from pipeline.core.geometry import transform_points
 
-__all__ = ["EdgeFrame", "edge_frames", "SilhouetteObjective", "FixedSilhouettes"]
+__all__ = ["EdgeFrame", "edge_frames", "SilhouetteObjective", "FixedSilhouettes", "SilhouetteMemo"]
 
 KINDS = {"sides": ("sides",), "tops": ("tops",), "both": ("sides", "tops")}  # calibrate.refine.silhouettes
 TOPS_GAP_DEG = 2.0  # neighbours above and below within this angle (beyond the ring spacing of 16-128 beam sensors)
 TOPS_BAND_DEG = 0.3  # ... in a band this wide across (beyond the horizontal spacing of 0.1-0.2 deg)
+MEMO_EXTRINSICS = 8  # a SilhouetteMemo remembers the silhouettes found at this many extrinsics
 PAIRED_MARGIN_SIGMAS = 4.0  # the paired score's silhouettes lie this many fall-offs inside the image where found
 
 
@@ -80,13 +82,14 @@ class SilhouetteObjective:
         self.frames = edge_frames(images, clouds_xyz)
         self.kinds = KINDS[settings.silhouettes]
         self.border_margin = settings.border_margin
+        self._found = SilhouetteMemo(self.frames, camera, self.kinds)
 
     def fixed(self, units: Sequence[Unit], T_select: np.ndarray, sigma_px: float,
               smooth: bool = False) -> FixedSilhouettes:
         """The search objective on ``units``, silhouettes found at ``T_select``, fall-off ``sigma_px`` (Gaussian
         profile when ``smooth``)."""
         return FixedSilhouettes(self.frames, self.camera, units, T_select, sigma_px, self.kinds,
-                                "gaussian" if smooth else "exponential", self.border_margin * sigma_px)
+                                "gaussian" if smooth else "exponential", self.border_margin * sigma_px, self._found)
 
     def scores_at(self, T_select: np.ndarray) -> FrameScores:
         """The paired score (module docstring): each frame's search silhouettes found at ``T_select``, at least
@@ -99,7 +102,7 @@ class SilhouetteObjective:
             if columns not in fixed:
                 units = [Unit((i,), columns or (-np.inf, np.inf)) for i in range(len(self.frames))]
                 f = FixedSilhouettes(self.frames, self.camera, units, T_select, sigma_px, self.kinds, "exponential",
-                                     PAIRED_MARGIN_SIGMAS * sigma_px)
+                                     PAIRED_MARGIN_SIGMAS * sigma_px, self._found)
                 fixed[columns] = (f, np.array([entry[0] for entry in f.entries], dtype=np.int64))
             f, frames = fixed[columns]
             out = np.full(len(self.frames), np.nan)
@@ -127,17 +130,18 @@ class FixedSilhouettes:
     ``T_select``, on edge maps of fall-off ``sigma_px`` and ``profile`` ("exponential" or "gaussian")."""
 
     def __init__(self, frames: Sequence[EdgeFrame], camera: PinholeCamera, units: Sequence[Unit],
-                 T_select: np.ndarray, sigma_px: float, kinds: tuple[str, ...], profile: str, margin_px: float = 0.0):
+                 T_select: np.ndarray, sigma_px: float, kinds: tuple[str, ...], profile: str, margin_px: float = 0.0,
+                 found: SilhouetteMemo | None = None):
         self.camera = camera
         self.entries: list[tuple[int, np.ndarray, np.ndarray]] = []  # (frame, xyz (m, 3), weights (m,))
         self.maps: dict[int, np.ndarray] = {}  # frame -> (H, W) float32 edge map
+        found = SilhouetteMemo(frames, camera, kinds) if found is None else found
         depths = []
         for unit in units:
             for i in unit.frames:
                 frame = frames[i]
-                points_cam = transform_points(T_select, frame.xyz)
-                index, weight = _silhouettes(points_cam, frame.scan_top, camera, kinds)
-                uv, _ = camera.project(points_cam[index])
+                index, weight, silhouettes_cam = found(i, T_select)
+                uv, _ = camera.project(silhouettes_cam)
                 inside = (uv[:, 0] >= unit.columns[0]) & (uv[:, 0] < unit.columns[1])
                 if margin_px > 0:
                     inside &= ((uv[:, 0] >= margin_px) & (uv[:, 0] <= camera.width - 1 - margin_px)
@@ -145,7 +149,7 @@ class FixedSilhouettes:
                 if not inside.any():
                     continue
                 self.entries.append((i, frame.xyz[index[inside]], weight[inside]))
-                depths.append(points_cam[index[inside], 2])
+                depths.append(silhouettes_cam[inside, 2])
                 if i not in self.maps:
                     self.maps[i] = edge_fall_off(frame.distance, sigma_px, profile)
         self.median_depth = float(np.median(np.concatenate(depths))) if depths else float("nan")
@@ -166,6 +170,31 @@ class FixedSilhouettes:
     def __call__(self, T: np.ndarray) -> float:
         """The mean of :meth:`entry_scores`; NaN without entries."""
         return float(self.entry_scores(T).mean()) if self.entries else float("nan")
+
+
+class SilhouetteMemo:
+    """The silhouettes of ``kinds`` of each of ``frames`` found at an extrinsic, remembered for the
+    :data:`MEMO_EXTRINSICS` extrinsics asked for last: the search's folds all start at one extrinsic, and a frame in
+    several image strips is one frame."""
+
+    def __init__(self, frames: Sequence[EdgeFrame], camera: PinholeCamera, kinds: tuple[str, ...]):
+        self.frames, self.camera, self.kinds = frames, camera, kinds
+        self._by_extrinsic: OrderedDict[bytes, dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]]] = OrderedDict()
+
+    def __call__(self, i: int, T_select: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Frame ``i``'s silhouettes at ``T_select``: indices into its cloud ``(m,)``, weights ``(m,)``, and the
+        points in the camera frame there ``(m, 3)``."""
+        key = np.asarray(T_select, dtype=np.float64).tobytes()
+        found = self._by_extrinsic.setdefault(key, {})
+        self._by_extrinsic.move_to_end(key)
+        while len(self._by_extrinsic) > MEMO_EXTRINSICS:
+            self._by_extrinsic.popitem(last=False)
+        if i not in found:
+            frame = self.frames[i]
+            points_cam = transform_points(T_select, frame.xyz)
+            index, weight = _silhouettes(points_cam, frame.scan_top, self.camera, self.kinds)
+            found[i] = (index, weight, points_cam[index])
+        return found[i]
 
 
 def _silhouettes(points_cam: np.ndarray, scan_top: np.ndarray, camera: PinholeCamera,

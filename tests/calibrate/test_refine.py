@@ -14,7 +14,12 @@ from pipeline.calibrate.edge_score import depth_edge_points, edge_sigma_px, fram
 from pipeline.calibrate.gate import Unit, decide_held_out, drive_frames, held_out_units, unit_scores
 from pipeline.calibrate.objective import OBJECTIVES, drive_objective
 from pipeline.calibrate.refine import newton_polish, pattern_search, refine_drive, search, search_directions
-from pipeline.calibrate.silhouette_objective import FixedSilhouettes, SilhouetteObjective
+from pipeline.calibrate.silhouette_objective import (
+    MEMO_EXTRINSICS,
+    FixedSilhouettes,
+    SilhouetteMemo,
+    SilhouetteObjective,
+)
 from pipeline.config import Config, RefineConfig, config_from_dict, to_plain
 from pipeline.core.geometry import transform_points
 from pipeline.errors import ConfigError
@@ -270,6 +275,28 @@ def test_frame_scores_of_a_subset_score_only_those_frames_and_the_same_as_all() 
 
     np.testing.assert_array_equal(unit_scores(scores, LIDAR_TO_CAMERA, units), all_frames[[0, 2]])
     assert calls == [[0, 2]]  # one call for the units of one strip, only their frames
+
+
+def test_the_memo_finds_each_frames_silhouettes_once_per_extrinsic_and_forgets_the_oldest() -> None:
+    images, clouds = _toy_drive()
+    objective = SilhouetteObjective(images * 2, clouds * 2, CAMERA, RefineConfig(silhouettes="both"))
+    memo = SilhouetteMemo(objective.frames, CAMERA, objective.kinds)
+    strips = [Unit((0,), (0.0, 160.0)), Unit((0,), (160.0, np.inf)), Unit((1,))]
+    remembered = FixedSilhouettes(objective.frames, CAMERA, strips, LIDAR_TO_CAMERA, 3.0, objective.kinds,
+                                  "exponential", found=memo)
+    alone = FixedSilhouettes(objective.frames, CAMERA, strips, LIDAR_TO_CAMERA, 3.0, objective.kinds, "exponential")
+    assert len(remembered.entries) == len(alone.entries) == 3
+    for (i, xyz, weights), (j, xyz_alone, weights_alone) in zip(remembered.entries, alone.entries):
+        assert i == j
+        np.testing.assert_array_equal(xyz, xyz_alone)
+        np.testing.assert_array_equal(weights, weights_alone)
+    assert memo(0, LIDAR_TO_CAMERA) is memo(0, LIDAR_TO_CAMERA.copy())  # one finding for both strips of frame 0
+    first = memo(0, LIDAR_TO_CAMERA)
+    for k in range(MEMO_EXTRINSICS):
+        memo(0, moved(LIDAR_TO_CAMERA, np.array([0.0, 0.0, 0.0, 0.0, 1e-3 * (k + 1), 0.0])))
+    again = memo(0, LIDAR_TO_CAMERA)
+    assert again is not first  # forgotten after MEMO_EXTRINSICS others, found again the same
+    np.testing.assert_array_equal(again[0], first[0])
 
 
 def test_every_configurable_objective_is_registered_and_an_unknown_one_is_a_config_error() -> None:
