@@ -31,8 +31,8 @@ done here in NumPy on the pixels :meth:`PinholeCamera.project` already gave, wit
 without torch's thread pool, which costs more than the work on a frame's few thousand points), max-filtered over
 ``+-band_deg`` vertically (LiDAR scan lines are nearly horizontal in the image; the band follows a slightly tilted
 line and stays below the next ring). A point's neighbours are the nearest occupied columns strictly to its left and
-to its right in its row of that image (running maxima of the occupied column indices, no Python loop), counted only
-within ``gap_deg``, so the test adapts to any point density. A point is on a depth edge when
+to its right in its row of that image (its neighbours among the sorted indices of the occupied pixels, no Python
+loop), counted only within ``gap_deg``, so the test adapts to any point density. A point is on a depth edge when
 
 - a neighbour is farther by more than ``min_relative_jump`` of the point's depth (weight: the relative jump
   ``(z_far - z) / z``, clipped at 1), or
@@ -143,18 +143,22 @@ def _zbuffer(row: np.ndarray, col: np.ndarray, z: np.ndarray, height: int, width
     return depth.reshape(height, width)
 
 
-def _nearest_sideways(occupied: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Column of the nearest occupied pixel strictly left (``-1`` if none) and strictly right (``W`` if none) of
-    every pixel of ``occupied`` (``(rows, W)`` bool), by running maxima / minima of the occupied columns."""
-    rows, W = occupied.shape
-    cols = np.broadcast_to(np.arange(W, dtype=np.int32), (rows, W))
-    last = np.maximum.accumulate(np.where(occupied, cols, np.int32(-1)), axis=1)
-    first = np.minimum.accumulate(np.where(occupied, cols, np.int32(W))[:, ::-1], axis=1)[:, ::-1]
-    left = np.full((rows, W), -1, np.int32)
-    right = np.full((rows, W), W, np.int32)
-    left[:, 1:] = last[:, :-1]
-    right[:, :-1] = first[:, 1:]
-    return left, right
+def _nearest_along(occupied: np.ndarray, line: np.ndarray, col: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Column of the nearest occupied pixel strictly before (``-1`` if none) and strictly after (``W`` if none)
+    pixel ``(line, col)`` along its line of ``occupied`` (``(lines, W)`` bool), for each pair: its neighbours among
+    the sorted flat indices of the occupied pixels, kept where they lie on the same line."""
+    length = occupied.shape[1]
+    flat = np.flatnonzero(occupied)
+    if flat.size == 0:
+        return np.full(line.shape, -1, np.int64), np.full(line.shape, length, np.int64)
+    start = line * length
+    at = np.searchsorted(flat, start + col)  # the first occupied pixel at or after (line, col)
+    at_after = at + (flat[np.minimum(at, flat.size - 1)] == start + col)  # ... strictly after
+    before = flat[np.maximum(at - 1, 0)] - start
+    after = flat[np.minimum(at_after, flat.size - 1)] - start
+    before = np.where((at > 0) & (before >= 0), before, -1)
+    after = np.where((at_after < flat.size) & (after < length), after, length)
+    return before, after
 
 
 def depth_edge_points(
@@ -180,11 +184,13 @@ def depth_edge_points(
     if kind not in ("sides", "tops"):
         raise ValueError(f"depth_edge_points: kind must be 'sides' or 'tops', got {kind!r}")
     points = np.asarray(points_cam, dtype=np.float64)
-    uv, z = camera.project(points)
-    in_view = np.flatnonzero(camera.in_view_mask(uv + 0.5, z))  # exactly the points depth_image puts in a pixel
+    front = np.flatnonzero(points[:, 2] > 0)  # only these can be in view: the others are not projected
+    uv, z = camera.project(points[front])
+    seen = camera.in_view_mask(uv + 0.5, z)  # exactly the points depth_image puts in a pixel
+    in_view = front[seen]
     if in_view.size == 0:
         return np.zeros(0, np.int64), np.zeros(0)
-    uv, z = uv[in_view], z[in_view]
+    uv, z = uv[seen], z[seen]
     col = np.floor(uv[:, 0] + 0.5).astype(np.int64)
     row = np.floor(uv[:, 1] + 0.5).astype(np.int64)
     depth = _zbuffer(row, col, z, camera.height, camera.width)
@@ -201,9 +207,7 @@ def depth_edge_points(
         depth = cv2.erode(np.where(depth > 0, depth, empty).astype(np.float32), band)
         depth[depth >= empty] = 0.0
     length = depth.shape[1]
-    lines, line = np.unique(row, return_inverse=True)  # only the image rows (columns for tops) that hold points
-    before, after = _nearest_sideways(depth[lines] > 0)
-    before, after = before[line, col].astype(np.int64), after[line, col].astype(np.int64)
+    before, after = _nearest_along(depth > 0, row, col)  # each point's own pixel is occupied
     gap = _pixels(gap_deg, focal_along)
     has_before, has_after = col - before <= gap, after - col <= gap
 

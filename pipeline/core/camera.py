@@ -150,9 +150,12 @@ class PinholeCamera:
     def distort(self, xn: np.ndarray, yn: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """plumb_bob on normalised coordinates (broadcasting arrays) -> distorted normalised ``(xd, yd)`` float64.
 
-        Pure polynomial: no fold-back guard here."""
+        Pure polynomial: no fold-back guard here. Without distortion (all coefficients 0) the coordinates come back
+        as they are (copies), without the polynomial (rectified images: KITTI's)."""
         x = np.asarray(xn, dtype=np.float64)
         y = np.asarray(yn, dtype=np.float64)
+        if not self.D.any():
+            return x.copy(), y.copy()
         k1, k2, p1, p2, k3 = self.D
         r2 = x * x + y * y
         radial = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3))

@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 from pipeline.calibrate.edge_score import (
+    _nearest_along,
     alignment_score,
     depth_discontinuities,
     drive_score,
@@ -280,3 +281,16 @@ def test_real_kitti_frames_prefer_the_calibrated_extrinsic(realdata):
         beaten.append(int((true > perturbed).sum()))
         print(f"KITTI {index:06d}: true {true:.3f}, perturbed {np.round(perturbed, 3)}; true beats {beaten[-1]}/10")
     assert min(beaten) >= 8
+
+
+def test_the_nearest_occupied_pixels_along_a_line_are_those_of_a_scan_of_the_line() -> None:
+    occupied = np.random.default_rng(5).random((7, 40)) < 0.15
+    occupied[3] = False  # an empty line
+    line, col = np.meshgrid(np.arange(7), np.arange(40), indexing="ij")
+    line, col = line.ravel(), col.ravel()  # every pixel, occupied or not
+    before, after = _nearest_along(occupied, line, col)
+    for r, c, b, a in zip(line, col, before, after):
+        left, right = np.flatnonzero(occupied[r, :c]), c + 1 + np.flatnonzero(occupied[r, c + 1:])
+        assert b == (left[-1] if left.size else -1) and a == (right[0] if right.size else 40)
+    none = _nearest_along(np.zeros((2, 5), bool), np.array([0, 1]), np.array([4, 0]))
+    assert none[0].tolist() == [-1, -1] and none[1].tolist() == [5, 5]

@@ -68,6 +68,18 @@ def test_distort_formula(cam):
     assert yd[0] == pytest.approx(y * radial + p1 * (r2 + 2 * y * y) + 2 * p2 * x * y, abs=1e-15)
 
 
+def test_without_distortion_the_coordinates_come_back_unchanged_and_projection_matches_opencv():
+    camera = PinholeCamera.from_intrinsics(718.856, 718.856, 607.1928, 185.2157, [0.0] * 5, 1241, 376)
+    x, y = np.array([0.3, -0.7, 0.0]), np.array([-0.2, 0.1, 0.0])
+    xd, yd = camera.distort(x, y)
+    np.testing.assert_array_equal(xd, x)
+    np.testing.assert_array_equal(yd, y)
+    assert xd is not x and yd is not y
+    pts = _points_in_front(np.random.default_rng(3), 200, 0.8, 0.3)
+    uv, _ = camera.project(pts)
+    assert np.abs(uv - _cv2_project(camera, pts)).max() < 1e-9
+
+
 def test_max_r2_is_where_the_radial_model_turns(cam):
     # 1 + 3 k1 s + 5 k2 s^2 = 0 for RELLIS-3D (k3 = 0): s = 1.6289, i.e. 51.9 degrees off axis
     k1, k2 = RELLIS_D[:2]
