@@ -153,6 +153,9 @@ class FixedSilhouettes:
                 if i not in self.maps:
                     self.maps[i] = edge_fall_off(frame.distance, sigma_px, profile)
         self.median_depth = float(np.median(np.concatenate(depths))) if depths else float("nan")
+        # every entry's points in one array, projected together (entry k: rows starts[k]:starts[k + 1])
+        self._xyz = np.concatenate([xyz for _, xyz, _ in self.entries]) if self.entries else np.zeros((0, 3))
+        self._starts = np.cumsum([0] + [len(xyz) for _, xyz, _ in self.entries])
 
     def __len__(self) -> int:
         return len(self.entries)
@@ -160,10 +163,12 @@ class FixedSilhouettes:
     def entry_scores(self, T: np.ndarray) -> np.ndarray:
         """``(entries,)`` the weighted mean edge value of each entry's points under ``T``."""
         out = np.empty(len(self.entries))
-        for k, (i, xyz, weight) in enumerate(self.entries):
-            uv, z = self.camera.project(transform_points(T, xyz))
-            seen = self.camera.in_view_mask(uv + 0.5, z)
-            value = sample_bilinear(self.maps[i], uv[seen]) if seen.any() else np.zeros(0)
+        uv, z = self.camera.project(transform_points(T, self._xyz))
+        in_view = self.camera.in_view_mask(uv + 0.5, z)
+        for k, (i, _, weight) in enumerate(self.entries):
+            rows = slice(self._starts[k], self._starts[k + 1])
+            seen = in_view[rows]
+            value = sample_bilinear(self.maps[i], uv[rows][seen]) if seen.any() else np.zeros(0)
             out[k] = float(np.sum(weight[seen] * value) / np.sum(weight))
         return out
 
