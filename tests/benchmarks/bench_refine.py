@@ -14,12 +14,15 @@ against the drive's truth (per axis, cm and degrees). With ``--drives N`` it doe
 initial errors and prints the table of issue 16's targets: the share accepted, the accepted ones' errors, the 2-sigma
 coverage of the searched axes, and the drives that ended farther from the truth than they started on some axis.
 
-    .venv/bin/python tests/benchmarks/bench_refine.py [--repeat 1] [--seed 11] [--drives 20]
+    .venv/bin/python tests/benchmarks/bench_refine.py [--repeat 1] [--seed 11] [--drives 20] [--set offset_levels=1]
+
+``--set KEY=VALUE`` (repeatable) sets a ``calibrate.refine`` option, as in ``eval_refine_real.py``.
 """
 
 from __future__ import annotations
 
 import argparse
+import sys
 import tempfile
 import time
 from dataclasses import replace
@@ -32,9 +35,12 @@ from pipeline.calibrate.drive import calibrate_drive
 from pipeline.calibrate.selection import select_frames
 from pipeline.calibrate.truth import axis_errors
 from pipeline.calibrate.user_inputs import DriveOptions
-from pipeline.config import CalibrateConfig, SynthConfig
+from pipeline.config import SynthConfig
 from pipeline.core.geometry import AXES
 from pipeline.synth.drive import write_drive
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[2]))  # the real-data benchmark's option parser
+from tests.benchmarks.eval_refine_real import parse_settings  # noqa: E402
 
 
 def best_of(repeat: int, run) -> tuple[float, object]:
@@ -90,10 +96,13 @@ def main() -> None:
     parser.add_argument("--repeat", type=int, default=1)
     parser.add_argument("--seed", type=int, default=11)
     parser.add_argument("--drives", type=int, default=1, help="drives for the accuracy table (the first is timed)")
+    parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                        help="a calibrate.refine option (repeatable), e.g. offset_levels=1")
     args = parser.parse_args()
     torch.set_num_threads(1)
     synth = SynthConfig(seed=args.seed, drive_frames=12, drive_frame_spacing_m=6.0)
-    settings = replace(CalibrateConfig(), device="cpu")
+    settings = replace(parse_settings(args.set), device="cpu")
+    print(f"refine settings {settings.refine}", flush=True)
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
