@@ -49,12 +49,12 @@ in this process, its threads as they are; a refinement uses about one core eithe
 cores: 41 s each side by side against 54 s alone on claim 1-12). The guesses are seeded per drive (guess k of a drive is
 the same in every run and at every beam count), so a ``--drive`` run reproduces its rows of the full run.
 
-Seconds per refinement, 2 jobs on this 2-core machine with nothing else running (docs/results.md, 2026-12-22, issue 29):
-claim 15-30 (64 beams) to 8-14 (16 beams), kitti-raw slow 18-25, the one-frame RELLIS-3D drives 5-9; the default run (5
-drives, 14 rows of 18 runs, 252 refinements) took 30 min 26 s.
+Seconds per refinement, 2 jobs on this 2-core machine with nothing else running (docs/results.md, 2026-12-22, issue 31):
+claim 6.4-6.7 (64 beams) and 4.2-4.3 (32 beams), kitti-raw slow 4.6-5.3 (64 and 32); at issue 29's speed, 2.6-5.4x
+slower, the default run (5 drives, 14 rows of 18 runs, 252 refinements) took 30 min 26 s.
 
-    .venv/bin/python tests/benchmarks/eval_refine_real.py                    # the default drives: about 30 min
-    .venv/bin/python tests/benchmarks/eval_refine_real.py --quick            # 2 guesses a drive, native beams: 6 min
+    .venv/bin/python tests/benchmarks/eval_refine_real.py              # the default drives (30 min in issue 29)
+    .venv/bin/python tests/benchmarks/eval_refine_real.py --quick      # 2 guesses a drive, native beams (6 min)
     .venv/bin/python tests/benchmarks/eval_refine_real.py --drive "claim 1-12" --beams 64 --guesses 2
         [--jobs 2] [--realdata ../shared/realdata] [--set silhouettes=sides] [--claim-rings order|elevation]
 """
