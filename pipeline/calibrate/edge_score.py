@@ -79,6 +79,7 @@ CANNY_HIGH_PERCENTILE = 90.0  #: Canny's high threshold: this percentile of the 
 CANNY_MIN_HIGH = 20.0  #: ... but at least this (a 5-grey-level step), so flat images give no noise edges
 CANNY_LOW_RATIO = 0.4  #: Canny's low threshold as a fraction of the high one
 EDGE_SIGMA_DIVISOR = 160.0  #: calibrate's image-edge fall-off: width / 160 px (12 px at 1920), at least 3 px
+REMAP_MAX_SIDE = 32766  #: OpenCV's remap takes maps of fewer than 32767 columns (SHRT_MAX)
 
 
 def edge_sigma_px(camera: PinholeCamera) -> float:
@@ -257,10 +258,16 @@ def scan_top_ring(xyz_lidar: np.ndarray, ring_deg: float = 1.0) -> np.ndarray:
 def sample_bilinear(edges: np.ndarray, uv: np.ndarray) -> np.ndarray:
     """``(m,)`` float32 bilinear values of the float32 map ``edges`` (``(H, W)``, e.g. an :func:`edge_map`) at the
     pixel coordinates ``uv`` (``(m, 2)``, ``m >= 1``; pixel centres at integers, as in the module docstring), the
-    border replicated beyond the image (OpenCV's ``remap``, coordinates rounded to float32)."""
-    map_u = uv[:, 0].astype(np.float32)[None]
-    map_v = uv[:, 1].astype(np.float32)[None]
-    return cv2.remap(edges, map_u, map_v, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)[0]
+    border replicated beyond the image (OpenCV's ``remap``, coordinates rounded to float32; more than its
+    :data:`REMAP_MAX_SIDE` columns of coordinates are laid out in rows)."""
+    m = len(uv)
+    side = max(1, min(m, REMAP_MAX_SIDE))
+    rows = -(-m // side)
+    maps = np.zeros((2, rows * side), np.float32)
+    maps[:, :m] = uv.T
+    values = cv2.remap(edges, maps[0].reshape(rows, side), maps[1].reshape(rows, side), cv2.INTER_LINEAR,
+                       borderMode=cv2.BORDER_REPLICATE)
+    return values.reshape(-1)[:m]
 
 
 def alignment_score(edges: np.ndarray, points_cam: np.ndarray, camera: PinholeCamera,

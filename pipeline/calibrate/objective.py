@@ -54,6 +54,10 @@ class FixedObjective(Protocol):
     def __call__(self, T: np.ndarray) -> float:
         """The mean of :meth:`entry_scores` under ``T``; NaN without entries."""
 
+    def many(self, Ts: np.ndarray) -> np.ndarray:
+        """``(k,)`` the objective under each of ``Ts`` (``(k, 4, 4)``), as calling it on each (the coarse grid's
+        candidates, scored together)."""
+
 
 class Objective(Protocol):
     """A drive's refinement objective (the module docstring)."""

@@ -117,24 +117,22 @@ def pattern_search(f: Callable[[np.ndarray], float], T_center: np.ndarray, delta
     return delta, best, evaluations
 
 
-def grid_start(f: Callable[[np.ndarray], float], T_center: np.ndarray, delta0: np.ndarray, spacing: float,
+def grid_start(f_many: Callable[[np.ndarray], np.ndarray], T_center: np.ndarray, delta0: np.ndarray, spacing: float,
                axes: np.ndarray, bounds: np.ndarray) -> tuple[np.ndarray, int]:
     """The best ``delta`` of a grid of turns about the ``axes`` (``(6,)`` bool, rotations only) around ``delta0``,
-    ``spacing`` radians apart within the ``bounds``, by ``f(moved(T_center, delta))``; ``delta0`` itself is a grid
-    point. Returns it and the evaluations."""
+    ``spacing`` radians apart within the ``bounds``, by ``f_many`` (the objective under each of ``(k, 4, 4)``
+    extrinsics ``moved(T_center, delta)``, scored together; the first of equal bests, NaN never); ``delta0`` itself
+    is a grid point. Returns it and the evaluations."""
     free = np.flatnonzero(axes)
     if free.size == 0 or spacing <= 0:
         return np.asarray(delta0, dtype=np.float64), 0
     offsets = [np.arange(-np.floor(bounds[a] / spacing), np.floor(bounds[a] / spacing) + 1) * spacing for a in free]
-    best, best_delta, evaluations = -np.inf, np.asarray(delta0, dtype=np.float64), 0
-    for point in np.stack(np.meshgrid(*offsets, indexing="ij"), axis=-1).reshape(-1, free.size):
-        trial = np.array(delta0, dtype=np.float64)
-        trial[free] += point
-        value = f(moved(T_center, trial))
-        evaluations += 1
-        if value > best:
-            best, best_delta = value, trial
-    return best_delta, evaluations
+    trials = np.repeat(np.asarray(delta0, dtype=np.float64)[None], np.prod([len(o) for o in offsets]), axis=0)
+    trials[:, free] += np.stack(np.meshgrid(*offsets, indexing="ij"), axis=-1).reshape(-1, free.size)
+    values = np.asarray(f_many(np.stack([moved(T_center, trial) for trial in trials])), dtype=np.float64)
+    values = np.where(np.isnan(values), -np.inf, values)
+    best = int(np.argmax(values))
+    return (trials[best] if values[best] > -np.inf else np.asarray(delta0, dtype=np.float64)), len(trials)
 
 
 def newton_polish(f: Callable[[np.ndarray], float], T_center: np.ndarray, delta0: np.ndarray, steps: np.ndarray,
@@ -211,7 +209,7 @@ def search(objective: Objective, units: Sequence[Unit], T_start: np.ndarray, fre
         before = f(moved(T_start, delta))
         grid_evaluations = 0
         if k == 0:  # the coarsest level looks at a grid of turns first: the basin of the truth may be beside the start
-            delta, grid_evaluations = grid_start(f, T_start, delta, angle, axes & turns_only, bounds)
+            delta, grid_evaluations = grid_start(f.many, T_start, delta, angle, axes & turns_only, bounds)
         delta, after, evaluations = pattern_search(f, T_start, delta, directions, bounds, settings.halvings,
                                                    settings.max_evaluations)
         if k == len(settings.levels) - 1 and settings.newton_steps:

@@ -50,6 +50,7 @@ __all__ = ["EdgeFrame", "edge_frames", "SilhouetteObjective", "FixedSilhouettes"
 KINDS = {"sides": ("sides",), "tops": ("tops",), "both": ("sides", "tops")}  # calibrate.refine.silhouettes
 TOPS_GAP_DEG = 2.0  # neighbours above and below within this angle (beyond the ring spacing of 16-128 beam sensors)
 TOPS_BAND_DEG = 0.3  # ... in a band this wide across (beyond the horizontal spacing of 0.1-0.2 deg)
+BATCH_POINTS = 1_000_000  # FixedSilhouettes.many moves at most this many points at once (about 100 MB)
 MEMO_EXTRINSICS = 8  # a SilhouetteMemo remembers the silhouettes found at this many extrinsics
 PAIRED_MARGIN_SIGMAS = 4.0  # the paired score's silhouettes lie this many fall-offs inside the image where found
 
@@ -162,19 +163,42 @@ class FixedSilhouettes:
 
     def entry_scores(self, T: np.ndarray) -> np.ndarray:
         """``(entries,)`` the weighted mean edge value of each entry's points under ``T``."""
-        out = np.empty(len(self.entries))
-        uv, z = self.camera.project(transform_points(T, self._xyz))
-        in_view = self.camera.in_view_mask(uv + 0.5, z)
-        for k, (i, _, weight) in enumerate(self.entries):
-            rows = slice(self._starts[k], self._starts[k + 1])
-            seen = in_view[rows]
-            value = sample_bilinear(self.maps[i], uv[rows][seen]) if seen.any() else np.zeros(0)
-            out[k] = float(np.sum(weight[seen] * value) / np.sum(weight))
-        return out
+        return self._entry_scores_many(np.asarray(T, dtype=np.float64)[None])[0]
 
     def __call__(self, T: np.ndarray) -> float:
         """The mean of :meth:`entry_scores`; NaN without entries."""
         return float(self.entry_scores(T).mean()) if self.entries else float("nan")
+
+    def many(self, Ts: np.ndarray) -> np.ndarray:
+        """``(k,)`` the objective under each of ``Ts`` (``(k, 4, 4)``), the same as calling it on each, projected
+        together (at most :data:`BATCH_POINTS` points at once); NaN without entries."""
+        Ts = np.asarray(Ts, dtype=np.float64).reshape(-1, 4, 4)
+        if not self.entries:
+            return np.full(len(Ts), np.nan)
+        per_batch = max(1, BATCH_POINTS // len(self._xyz))
+        scores = np.concatenate([self._entry_scores_many(Ts[start:start + per_batch])
+                                 for start in range(0, len(Ts), per_batch)])
+        return np.array([float(row.mean()) for row in scores])
+
+    def _entry_scores_many(self, Ts: np.ndarray) -> np.ndarray:
+        """``(k, entries)`` :meth:`entry_scores` under each of ``Ts`` (``(k, 4, 4)``): the points moved by every
+        extrinsic in one product, projected and looked up in one call per entry."""
+        k = len(Ts)
+        points = np.matmul(self._xyz[None], Ts[:, :3, :3].transpose(0, 2, 1)) + Ts[:, None, :3, 3]
+        uv, z = self.camera.project(points.reshape(-1, 3))
+        in_view = self.camera.in_view_mask(uv + 0.5, z).reshape(k, -1)
+        uv = uv.reshape(k, -1, 2)
+        out = np.empty((k, len(self.entries)))
+        for e, (i, _, weight) in enumerate(self.entries):
+            rows = slice(self._starts[e], self._starts[e + 1])
+            seen = in_view[:, rows]
+            values = sample_bilinear(self.maps[i], uv[:, rows][seen]) if seen.any() else np.zeros(0)
+            ends = np.cumsum(seen.sum(axis=1))
+            total = np.sum(weight)
+            for c in range(k):
+                value = values[ends[c] - np.count_nonzero(seen[c]):ends[c]]
+                out[c, e] = float(np.sum(weight[seen[c]] * value) / total)
+        return out
 
 
 class SilhouetteMemo:

@@ -294,3 +294,13 @@ def test_the_nearest_occupied_pixels_along_a_line_are_those_of_a_scan_of_the_lin
         assert b == (left[-1] if left.size else -1) and a == (right[0] if right.size else 40)
     none = _nearest_along(np.zeros((2, 5), bool), np.array([0, 1]), np.array([4, 0]))
     assert none[0].tolist() == [-1, -1] and none[1].tolist() == [5, 5]
+
+
+def test_bilinear_values_of_more_points_than_a_remap_row_holds_are_those_of_the_points_alone() -> None:
+    edges = np.random.default_rng(2).random((50, 70)).astype(np.float32)
+    uv = np.random.default_rng(3).uniform([-1.0, -1.0], [70.0, 50.0], (40_000, 2))  # > 32766: laid out in rows
+    values = sample_bilinear(edges, uv)
+    assert values.shape == (40_000,)
+    np.testing.assert_array_equal(values[[0, 32_765, 32_766, 39_999]],
+                                  [sample_bilinear(edges, uv[[i]])[0] for i in (0, 32_765, 32_766, 39_999)])
+    np.testing.assert_array_equal(values[:1000], sample_bilinear(edges, uv[:1000]))

@@ -9,11 +9,19 @@ from typing import get_args, get_type_hints
 import numpy as np
 import pytest
 
+from pipeline.calibrate import silhouette_objective
 from pipeline.calibrate.axis_hold import correction_of, moved
 from pipeline.calibrate.edge_score import depth_edge_points, edge_sigma_px, frame_scores, scan_top_ring
 from pipeline.calibrate.gate import Unit, decide_held_out, drive_frames, held_out_units, unit_scores
 from pipeline.calibrate.objective import OBJECTIVES, drive_objective
-from pipeline.calibrate.refine import newton_polish, pattern_search, refine_drive, search, search_directions
+from pipeline.calibrate.refine import (
+    grid_start,
+    newton_polish,
+    pattern_search,
+    refine_drive,
+    search,
+    search_directions,
+)
 from pipeline.calibrate.silhouette_objective import (
     MEMO_EXTRINSICS,
     FixedSilhouettes,
@@ -139,6 +147,9 @@ class _Quadratic:
 
     def __call__(self, T: np.ndarray) -> float:
         return float(self.entry_scores(T).mean())
+
+    def many(self, Ts: np.ndarray) -> np.ndarray:
+        return np.array([self(T) for T in Ts])
 
     def frame_scores(self, T, columns=None):
         return self.entry_scores(T)
@@ -297,6 +308,38 @@ def test_the_memo_finds_each_frames_silhouettes_once_per_extrinsic_and_forgets_t
     again = memo(0, LIDAR_TO_CAMERA)
     assert again is not first  # forgotten after MEMO_EXTRINSICS others, found again the same
     np.testing.assert_array_equal(again[0], first[0])
+
+
+def test_many_scores_each_extrinsic_as_a_call_on_it_does_also_in_batches(monkeypatch) -> None:
+    images, clouds = _toy_drive()
+    objective = SilhouetteObjective(images, clouds, CAMERA, RefineConfig(silhouettes="both"))
+    fixed = objective.fixed([Unit((0,), (0.0, 160.0)), Unit((0,), (160.0, np.inf))], LIDAR_TO_CAMERA, 3.0)
+    turns = np.deg2rad(np.linspace(-3.0, 3.0, 13))
+    Ts = np.stack([moved(LIDAR_TO_CAMERA, np.array([0.0, 0.0, 0.0, 0.0, a, 0.0])) for a in turns])
+    one_by_one = [fixed(T) for T in Ts]
+    np.testing.assert_array_equal(fixed.many(Ts), one_by_one)
+    monkeypatch.setattr(silhouette_objective, "BATCH_POINTS", 1)  # one extrinsic per batch
+    np.testing.assert_array_equal(fixed.many(Ts), one_by_one)
+    assert np.argmax(one_by_one) == 6 and len(set(one_by_one)) > 3  # best at the truth's turn, and not flat
+
+
+def test_the_grid_takes_the_first_of_equal_best_turns_and_never_a_nan() -> None:
+    bounds = np.array([0.0] * 3 + [0.2] * 3)
+    axes = np.array([False] * 4 + [True, False])
+    delta0 = np.array([0.0, 0.0, 0.0, 0.0, 0.05, 0.0])
+    seen = []
+
+    def scores(values):
+        def f_many(Ts):
+            seen.append([correction_of(np.eye(4), T)[4] for T in Ts])
+            return np.array(values)
+        return f_many
+
+    best, evaluations = grid_start(scores([np.nan, 0.7, 0.5, 0.7, np.nan]), np.eye(4), delta0, 0.1, axes, bounds)
+    np.testing.assert_allclose(seen[0], [-0.15, -0.05, 0.05, 0.15, 0.25], atol=1e-12)  # delta0 a grid point
+    assert evaluations == 5 and best[4] == pytest.approx(-0.05) and best[[0, 1, 2, 3, 5]].tolist() == [0.0] * 5
+    best, _ = grid_start(scores([np.nan] * 5), np.eye(4), delta0, 0.1, axes, bounds)
+    np.testing.assert_array_equal(best, delta0)
 
 
 def test_every_configurable_objective_is_registered_and_an_unknown_one_is_a_config_error() -> None:
