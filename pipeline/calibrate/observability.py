@@ -85,25 +85,31 @@ def observability(frames: list[tuple[np.ndarray, np.ndarray]], camera: PinholeCa
 
 
 def curvature_observability(score: Callable[[np.ndarray], float], T: np.ndarray, steps: np.ndarray,
-                            noise: float, axes: np.ndarray | None = None) -> Observability:
+                            noise: float, axes: np.ndarray | None = None,
+                            score_many: Callable[[np.ndarray], np.ndarray] | None = None) -> Observability:
     """The curvature of ``score`` (a function of ``T_cam_lidar``, higher is better) at ``T`` by central differences of
     ``steps`` (``(6,)``, metres and radians), and the marginal standard deviations it implies with the score's
     ``noise`` (at least :data:`SIGMA_FLOOR`; the module docstring). With ``axes`` (``(6,)`` bool) only those are
-    differenced: the curvature and gradient are 0 on the others."""
+    differenced: the curvature and gradient are 0 on the others. ``score_many`` (the score of each of ``(k, 4, 4)``
+    extrinsics at once, the same values) scores the whole stencil in one call."""
     free = np.ones(6, bool) if axes is None else np.asarray(axes, bool)
-    cache: dict[tuple, float] = {}
-
-    def f(signs: tuple[int, ...]) -> float:
-        if signs not in cache:
-            cache[signs] = score(moved(T, np.array(signs) * steps))
-        return cache[signs]
+    differenced = np.flatnonzero(free)
 
     def at(**offsets: int) -> tuple[int, ...]:
         return tuple(offsets.get(f"a{i}", 0) for i in range(6))
 
+    stencil = [at()] + [at(**{f"a{i}": sign}) for i in differenced for sign in (1, -1)]
+    stencil += [at(**{f"a{i}": si, f"a{j}": sj}) for i, j in combinations(differenced, 2)
+                for si, sj in ((1, 1), (-1, -1), (1, -1), (-1, 1))]
+    extrinsics = [moved(T, np.array(signs) * steps) for signs in stencil]
+    values = score_many(np.stack(extrinsics)) if score_many is not None else [score(E) for E in extrinsics]
+    cache = {signs: float(value) for signs, value in zip(stencil, values)}
+
+    def f(signs: tuple[int, ...]) -> float:
+        return cache[signs]
+
     f0 = f(at())
     H = np.zeros((6, 6))
-    differenced = np.flatnonzero(free)
     for i in differenced:
         H[i, i] = (f(at(**{f"a{i}": 1})) - 2 * f0 + f(at(**{f"a{i}": -1}))) / steps[i] ** 2
     for i, j in combinations(differenced, 2):

@@ -136,18 +136,20 @@ def grid_start(f_many: Callable[[np.ndarray], np.ndarray], T_center: np.ndarray,
 
 
 def newton_polish(f: Callable[[np.ndarray], float], T_center: np.ndarray, delta0: np.ndarray, steps: np.ndarray,
-                  free: np.ndarray, bounds: np.ndarray, iterations: int) -> tuple[np.ndarray, float, int]:
+                  free: np.ndarray, bounds: np.ndarray, iterations: int,
+                  f_many: Callable[[np.ndarray], np.ndarray] | None = None) -> tuple[np.ndarray, float, int]:
     """Newton steps on ``f(moved(T_center, delta))`` from ``delta0`` over the ``free`` axes: gradient and curvature
     by central differences of ``steps`` (the curvature's eigenvalues taken negative by their size, as
-    :mod:`pipeline.calibrate.observability` does), the step halved up to 4 times until ``f`` rises, ``|delta| <=
-    bounds``; returns the best ``delta``, its value and the evaluations."""
+    :mod:`pipeline.calibrate.observability` does; each stencil in one ``f_many`` call when given: ``f`` of each of
+    ``(k, 4, 4)`` extrinsics), the step halved up to 4 times until ``f`` rises, ``|delta| <= bounds``; returns the
+    best ``delta``, its value and the evaluations."""
     delta = np.array(delta0, dtype=np.float64)
     axes = np.flatnonzero(free)
     best, evaluations = f(moved(T_center, delta)), 1
     if axes.size == 0:
         return delta, best, evaluations
     for _ in range(iterations):
-        observed = curvature_observability(f, moved(T_center, delta), steps, 0.0, free)
+        observed = curvature_observability(f, moved(T_center, delta), steps, 0.0, free, f_many)
         evaluations += observed.evaluations
         H = observed.hessian[np.ix_(axes, axes)]
         g = observed.gradient[axes]
@@ -216,7 +218,8 @@ def search(objective: Objective, units: Sequence[Unit], T_start: np.ndarray, fre
             smooth = objective.fixed(units, moved(T_start, delta), sigma, smooth=True)
             fd = STEP_OF_SIGMA * angle
             fd_steps = np.array([fd * smooth.median_depth] * 3 + [fd] * 3)
-            delta, _, polished = newton_polish(smooth, T_start, delta, fd_steps, axes, bounds, settings.newton_steps)
+            delta, _, polished = newton_polish(smooth, T_start, delta, fd_steps, axes, bounds, settings.newton_steps,
+                                               smooth.many)
             evaluations += polished
             after = f(moved(T_start, delta))
         levels.append(Level(sigma, before, after, evaluations + grid_evaluations + 1))
@@ -233,7 +236,7 @@ def measure_observability(objective: Objective, units: Sequence[Unit], T: np.nda
         return Observability(np.full(6, np.inf), np.full((6, 6), np.nan), float("nan"), 0)
     angle = STEP_OF_SIGMA * sigma / max(camera.fx, camera.fy)  # the observability module's steps
     steps = np.array([angle * f.median_depth] * 3 + [angle] * 3)
-    return curvature_observability(f, T, steps, change_noise(f, T, steps))
+    return curvature_observability(f, T, steps, change_noise(f, T, steps), score_many=f.many)
 
 
 def change_noise(f: FixedObjective, T: np.ndarray, steps: np.ndarray) -> float:

@@ -7,7 +7,7 @@ import numpy as np
 
 from pipeline.calibrate.axis_hold import correction_of, hold, moved
 from pipeline.calibrate.edge_score import edge_map
-from pipeline.calibrate.observability import finite_difference_steps, observability
+from pipeline.calibrate.observability import curvature_observability, finite_difference_steps, observability
 from pipeline.core.camera import PinholeCamera
 from pipeline.core.geometry import euler_xyz_to_matrix, make_transform
 
@@ -68,3 +68,29 @@ def test_a_second_depth_separates_them() -> None:
     assert abs(_sideways_correlation(two.hessian)) < abs(_sideways_correlation(one.hessian))
     keep = two.observable(0.05, np.deg2rad(0.5))
     assert keep[0] and keep[4]  # x and pitch both within 5 cm / 0.5 deg with the parallax of two depths
+
+
+def test_the_stencil_scored_in_one_batch_gives_the_same_curvature_as_one_by_one() -> None:
+    A = np.diag([1.0, 2.0, 0.5, 30.0, 20.0, 10.0])
+    A[0, 4] = A[4, 0] = 2.0
+    target = np.array([0.05, -0.03, 0.01, 0.01, 0.0, -0.02])
+
+    def score(T: np.ndarray) -> float:
+        e = correction_of(np.eye(4), T) - target
+        return -float(e @ A @ e)
+
+    batches = []
+
+    def score_many(Ts: np.ndarray) -> np.ndarray:
+        batches.append(len(Ts))
+        return np.array([score(T) for T in Ts])
+
+    steps = np.full(6, 0.01)
+    axes = np.array([True, True, False, True, True, True])
+    one_by_one = curvature_observability(score, np.eye(4), steps, 1e-3, axes)
+    batched = curvature_observability(score, np.eye(4), steps, 1e-3, axes, score_many)
+    assert batches == [1 + 2 * 5 + 4 * 10] and batched.evaluations == one_by_one.evaluations == batches[0]
+    np.testing.assert_array_equal(batched.hessian, one_by_one.hessian)
+    np.testing.assert_array_equal(batched.gradient, one_by_one.gradient)
+    np.testing.assert_array_equal(batched.std, one_by_one.std)
+    np.testing.assert_allclose(batched.hessian[np.ix_(axes, axes)], -2 * A[np.ix_(axes, axes)], atol=1e-6)
