@@ -124,11 +124,17 @@ def edge_distance(image: np.ndarray) -> np.ndarray:
 def edge_fall_off(distance: np.ndarray, sigma_px: float, profile: str = "exponential") -> np.ndarray:
     """``(H, W)`` float32 edge map in [0, 1] of an :func:`edge_distance` map ``d`` (float32, pixels):
     ``exp(-d / sigma_px)``, or with ``profile="gaussian"`` ``exp(-d^2 / (2 sigma_px^2))``."""
-    if profile == "gaussian":
-        return np.exp(-(distance**2) / np.float32(2 * sigma_px**2)).astype(np.float32)
-    if profile != "exponential":
+    if profile not in ("exponential", "gaussian"):
         raise ValueError(f"edge_fall_off: profile must be 'exponential' or 'gaussian', got {profile!r}")
-    return np.exp(-distance / np.float32(sigma_px)).astype(np.float32)
+    out = np.empty(np.shape(distance), np.float32)  # one buffer, no temporaries: a 1920 x 1200 map is 9 MB
+    if profile == "gaussian":
+        np.square(distance, out=out)
+        np.negative(out, out=out)
+        np.divide(out, np.float32(2 * sigma_px**2), out=out)
+    else:
+        np.negative(distance, out=out)
+        np.divide(out, np.float32(sigma_px), out=out)
+    return np.exp(out, out=out)
 
 
 def _pixels(angle_deg: float, focal_px: float) -> int:
