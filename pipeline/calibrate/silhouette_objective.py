@@ -45,13 +45,14 @@ from pipeline.config import RefineConfig
 from pipeline.core.camera import PinholeCamera
 from pipeline.core.geometry import transform_points
 
-__all__ = ["EdgeFrame", "edge_frames", "SilhouetteObjective", "FixedSilhouettes", "SilhouetteMemo"]
+__all__ = ["EdgeFrame", "edge_frames", "SilhouetteObjective", "FixedSilhouettes", "SilhouetteMemo", "FallOffMemo"]
 
 KINDS = {"sides": ("sides",), "tops": ("tops",), "both": ("sides", "tops")}  # calibrate.refine.silhouettes
 TOPS_GAP_DEG = 2.0  # neighbours above and below within this angle (beyond the ring spacing of 16-128 beam sensors)
 TOPS_BAND_DEG = 0.3  # ... in a band this wide across (beyond the horizontal spacing of 0.1-0.2 deg)
 BATCH_POINTS = 1_000_000  # FixedSilhouettes.many moves at most this many points at once (about 100 MB)
 MEMO_EXTRINSICS = 8  # a SilhouetteMemo remembers the silhouettes found at this many extrinsics
+FALL_OFF_MEMO_BYTES = 512 * 2**20  # a FallOffMemo keeps edge maps up to this size (4 maps of 12 frames at 1920 x 1200)
 PAIRED_MARGIN_SIGMAS = 4.0  # the paired score's silhouettes lie this many fall-offs inside the image where found
 
 
@@ -84,13 +85,15 @@ class SilhouetteObjective:
         self.kinds = KINDS[settings.silhouettes]
         self.border_margin = settings.border_margin
         self._found = SilhouetteMemo(self.frames, camera, self.kinds)
+        self._fall_offs = FallOffMemo(self.frames)
 
     def fixed(self, units: Sequence[Unit], T_select: np.ndarray, sigma_px: float,
               smooth: bool = False) -> FixedSilhouettes:
         """The search objective on ``units``, silhouettes found at ``T_select``, fall-off ``sigma_px`` (Gaussian
         profile when ``smooth``)."""
         return FixedSilhouettes(self.frames, self.camera, units, T_select, sigma_px, self.kinds,
-                                "gaussian" if smooth else "exponential", self.border_margin * sigma_px, self._found)
+                                "gaussian" if smooth else "exponential", self.border_margin * sigma_px, self._found,
+                                self._fall_offs)
 
     def scores_at(self, T_select: np.ndarray) -> FrameScores:
         """The paired score (module docstring): each frame's search silhouettes found at ``T_select``, at least
@@ -103,7 +106,7 @@ class SilhouetteObjective:
             if columns not in fixed:
                 units = [Unit((i,), columns or (-np.inf, np.inf)) for i in range(len(self.frames))]
                 f = FixedSilhouettes(self.frames, self.camera, units, T_select, sigma_px, self.kinds, "exponential",
-                                     PAIRED_MARGIN_SIGMAS * sigma_px, self._found)
+                                     PAIRED_MARGIN_SIGMAS * sigma_px, self._found, self._fall_offs)
                 fixed[columns] = (f, np.array([entry[0] for entry in f.entries], dtype=np.int64))
             f, frames = fixed[columns]
             out = np.full(len(self.frames), np.nan)
@@ -132,11 +135,12 @@ class FixedSilhouettes:
 
     def __init__(self, frames: Sequence[EdgeFrame], camera: PinholeCamera, units: Sequence[Unit],
                  T_select: np.ndarray, sigma_px: float, kinds: tuple[str, ...], profile: str, margin_px: float = 0.0,
-                 found: SilhouetteMemo | None = None):
+                 found: SilhouetteMemo | None = None, fall_offs: FallOffMemo | None = None):
         self.camera = camera
         self.entries: list[tuple[int, np.ndarray, np.ndarray]] = []  # (frame, xyz (m, 3), weights (m,))
         self.maps: dict[int, np.ndarray] = {}  # frame -> (H, W) float32 edge map
         found = SilhouetteMemo(frames, camera, kinds) if found is None else found
+        fall_offs = FallOffMemo(frames, budget_bytes=0) if fall_offs is None else fall_offs
         depths = []
         for unit in units:
             for i in unit.frames:
@@ -152,7 +156,7 @@ class FixedSilhouettes:
                 self.entries.append((i, frame.xyz[index[inside]], weight[inside]))
                 depths.append(silhouettes_cam[inside, 2])
                 if i not in self.maps:
-                    self.maps[i] = edge_fall_off(frame.distance, sigma_px, profile)
+                    self.maps[i] = fall_offs(i, sigma_px, profile)
         self.median_depth = float(np.median(np.concatenate(depths))) if depths else float("nan")
         # every entry's points in one array, projected together (entry k: rows starts[k]:starts[k + 1])
         self._xyz = np.concatenate([xyz for _, xyz, _ in self.entries]) if self.entries else np.zeros((0, 3))
@@ -224,6 +228,32 @@ class SilhouetteMemo:
             index, weight = _silhouettes(points_cam, frame.scan_top, self.camera, self.kinds)
             found[i] = (index, weight, points_cam[index])
         return found[i]
+
+
+class FallOffMemo:
+    """The edge maps (:func:`~pipeline.calibrate.edge_score.edge_fall_off`) of ``frames`` per fall-off and profile,
+    the most recently asked for kept within ``budget_bytes`` (:data:`FALL_OFF_MEMO_BYTES`): a refinement asks for the
+    same four maps of a frame at every level start of its search and its folds."""
+
+    def __init__(self, frames: Sequence[EdgeFrame], budget_bytes: int = FALL_OFF_MEMO_BYTES):
+        self.frames, self.budget_bytes = frames, budget_bytes
+        self._maps: OrderedDict[tuple[int, float, str], np.ndarray] = OrderedDict()
+        self._bytes = 0
+
+    def __call__(self, i: int, sigma_px: float, profile: str) -> np.ndarray:
+        """``(H, W)`` float32 the edge map of frame ``i`` at fall-off ``sigma_px`` with ``profile``."""
+        key = (i, float(sigma_px), profile)
+        if key in self._maps:
+            self._maps.move_to_end(key)
+            return self._maps[key]
+        edges = edge_fall_off(self.frames[i].distance, sigma_px, profile)
+        edges.setflags(write=False)  # shared by every objective that asks for it
+        if edges.nbytes <= self.budget_bytes:
+            while self._bytes + edges.nbytes > self.budget_bytes:
+                self._bytes -= self._maps.popitem(last=False)[1].nbytes
+            self._maps[key] = edges
+            self._bytes += edges.nbytes
+        return edges
 
 
 def _silhouettes(points_cam: np.ndarray, scan_top: np.ndarray, camera: PinholeCamera,

@@ -11,7 +11,13 @@ import pytest
 
 from pipeline.calibrate import silhouette_objective
 from pipeline.calibrate.axis_hold import correction_of, moved
-from pipeline.calibrate.edge_score import depth_edge_points, edge_sigma_px, frame_scores, scan_top_ring
+from pipeline.calibrate.edge_score import (
+    depth_edge_points,
+    edge_fall_off,
+    edge_sigma_px,
+    frame_scores,
+    scan_top_ring,
+)
 from pipeline.calibrate.gate import Unit, decide_held_out, drive_frames, held_out_units, unit_scores
 from pipeline.calibrate.objective import OBJECTIVES, drive_objective
 from pipeline.calibrate.refine import (
@@ -24,6 +30,7 @@ from pipeline.calibrate.refine import (
 )
 from pipeline.calibrate.silhouette_objective import (
     MEMO_EXTRINSICS,
+    FallOffMemo,
     FixedSilhouettes,
     SilhouetteMemo,
     SilhouetteObjective,
@@ -340,6 +347,22 @@ def test_the_grid_takes_the_first_of_equal_best_turns_and_never_a_nan() -> None:
     assert evaluations == 5 and best[4] == pytest.approx(-0.05) and best[[0, 1, 2, 3, 5]].tolist() == [0.0] * 5
     best, _ = grid_start(scores([np.nan] * 5), np.eye(4), delta0, 0.1, axes, bounds)
     np.testing.assert_array_equal(best, delta0)
+
+
+def test_the_fall_off_memo_keeps_the_maps_last_asked_for_within_its_budget() -> None:
+    images, clouds = _toy_drive()
+    frames = SilhouetteObjective(images * 3, clouds * 3, CAMERA, RefineConfig()).frames
+    one_map = CAMERA.width * CAMERA.height * 4
+    memo = FallOffMemo(frames, budget_bytes=2 * one_map)
+    first = memo(0, 3.0, "exponential")
+    np.testing.assert_array_equal(first, edge_fall_off(frames[0].distance, 3.0, "exponential"))
+    assert memo(0, 3.0, "exponential") is first and not first.flags.writeable
+    gaussian = memo(0, 3.0, "gaussian")
+    np.testing.assert_array_equal(gaussian, edge_fall_off(frames[0].distance, 3.0, "gaussian"))
+    memo(1, 3.0, "exponential")  # a third map: the oldest (frame 0, exponential) goes
+    assert memo(0, 3.0, "gaussian") is gaussian and memo(0, 3.0, "exponential") is not first
+    nothing = FallOffMemo(frames, budget_bytes=0)
+    assert nothing(2, 6.0, "exponential") is not nothing(2, 6.0, "exponential")
 
 
 def test_every_configurable_objective_is_registered_and_an_unknown_one_is_a_config_error() -> None:
