@@ -50,7 +50,7 @@ cores: 41 s each side by side against 54 s alone on claim 1-12). The guesses are
 the same in every run and at every beam count), so a ``--drive`` run reproduces its rows of the full run.
 
 Seconds per refinement, 2 jobs on this 2-core machine with nothing else running (docs/results.md, 2026-12-22, issue 31):
-claim 6.4-6.7 (64 beams) and 4.2-4.3 (32 beams), kitti-raw slow 4.6-5.3 (64 and 32); at issue 29's speed, 2.6-5.4x
+claim 6.5-7.1 (64 beams) and 4.4-4.7 (32 beams), kitti-raw slow 3.6-5.1 (32 and 64); at issue 29's speed, 2.5-5.3x
 slower, the default run (5 drives, 14 rows of 18 runs, 252 refinements) took 30 min 26 s.
 
     .venv/bin/python tests/benchmarks/eval_refine_real.py              # the default drives (30 min in issue 29)
