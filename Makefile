@@ -13,20 +13,25 @@ PYTEST_ARGS ?= -q
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
 
+# calibpipe and what it needs to run (the demo); the test extra on top of it (make test, the benchmarks)
 $(VENV)/.installed: pyproject.toml | $(BIN)/python
+	$(BIN)/python -m pip install --quiet --disable-pip-version-check -e .
+	touch $@
+
+$(VENV)/.installed-test: $(VENV)/.installed
 	$(BIN)/python -m pip install --quiet --disable-pip-version-check -e '.[test]'
 	touch $@
 
 demo: $(VENV)/.installed
 	$(BIN)/calibpipe --config configs/tiny.yaml --workdir $(WORKDIR) demo
 
-test: $(VENV)/.installed
+test: $(VENV)/.installed-test
 	$(BIN)/ruff check .
 	$(BIN)/check-jsonschema --builtin-schema vendor.github-workflows workflows/nightly.yml
 	$(BIN)/zizmor --offline --quiet workflows/nightly.yml
 	$(BIN)/python -m pytest $(PYTEST_ARGS)
 
-bench: $(VENV)/.installed
+bench: $(VENV)/.installed-test
 	@for script in tests/benchmarks/bench_*.py; do echo "== $$script"; $(BIN)/python $$script || exit 1; done
 
 clean:
