@@ -122,11 +122,18 @@ def curvature_observability(score: Callable[[np.ndarray], float], T: np.ndarray,
     sigma = max(noise, SIGMA_FLOOR) if np.isfinite(noise) else SIGMA_FLOOR
     if not np.isfinite(H).all():
         return Observability(np.full(6, np.inf), H, sigma, len(cache), gradient)
-    curvature, vectors = np.linalg.eigh(-H)
-    curvature = np.abs(curvature)
-    curvature = np.maximum(curvature, MIN_CURVATURE * float(curvature.max()) + 1e-300)
+    curvature, vectors = curvature_by_size(H)
     covariance = 2.0 * sigma * (vectors / curvature) @ vectors.T
     return Observability(np.sqrt(np.diag(covariance)), H, sigma, len(cache), gradient)
+
+
+def curvature_by_size(hessian: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The eigenvalues of ``-hessian`` taken by their size, each at least :data:`MIN_CURVATURE` of the largest (the
+    module docstring), and the eigenvectors (columns): ``(vectors / curvature) @ vectors.T`` is the inverse curvature
+    the covariance, a Newton step and the held offsets' coupling use."""
+    curvature, vectors = np.linalg.eigh(-hessian)
+    curvature = np.abs(curvature)
+    return np.maximum(curvature, MIN_CURVATURE * float(curvature.max()) + 1e-300), vectors
 
 
 def drive_observability(images: list[np.ndarray], clouds_xyz: list[np.ndarray], camera: PinholeCamera, T: np.ndarray,

@@ -66,9 +66,9 @@ from pipeline.calibrate.edge_score import edge_sigma_px
 from pipeline.calibrate.gate import MAX_FOLDS, Unit
 from pipeline.calibrate.objective import FixedObjective, Objective
 from pipeline.calibrate.observability import (
-    MIN_CURVATURE,
     STEP_OF_SIGMA,
     Observability,
+    curvature_by_size,
     curvature_observability,
 )
 from pipeline.config import RefineConfig
@@ -155,8 +155,7 @@ def newton_polish(f: Callable[[np.ndarray], float], T_center: np.ndarray, delta0
         g = observed.gradient[axes]
         if not (np.isfinite(H).all() and np.isfinite(g).all()):
             break
-        curvature, vectors = np.linalg.eigh(-H)
-        curvature = np.maximum(np.abs(curvature), MIN_CURVATURE * float(np.abs(curvature).max()) + 1e-300)
+        curvature, vectors = curvature_by_size(H)
         step = np.zeros(6)
         step[axes] = (vectors / curvature) @ vectors.T @ g
         for _ in range(5):
@@ -306,8 +305,7 @@ class Refinement:
         out = np.zeros(6)
         if len(o) == 0 or len(h) == 0 or not np.isfinite(H).all():
             return out
-        curvature, vectors = np.linalg.eigh(-H[np.ix_(o, o)])
-        curvature = np.maximum(np.abs(curvature), 1e-6 * float(np.abs(curvature).max()) + 1e-300)
+        curvature, vectors = curvature_by_size(H[np.ix_(o, o)])
         shift = (vectors / curvature) @ vectors.T @ H[np.ix_(o, h)]
         out[o] = offset_std_m * np.sqrt((shift ** 2).sum(axis=1))
         return out

@@ -161,6 +161,7 @@ class FixedSilhouettes:
         # every entry's points in one array, projected together (entry k: rows starts[k]:starts[k + 1])
         self._xyz = np.concatenate([xyz for _, xyz, _ in self.entries]) if self.entries else np.zeros((0, 3))
         self._starts = np.cumsum([0] + [len(xyz) for _, xyz, _ in self.entries])
+        self._totals = [np.sum(weight) for _, _, weight in self.entries]  # each entry's weight, its scores' divisor
 
     def __len__(self) -> int:
         return len(self.entries)
@@ -197,11 +198,10 @@ class FixedSilhouettes:
             rows = slice(self._starts[e], self._starts[e + 1])
             seen = in_view[:, rows]
             values = sample_bilinear(self.maps[i], uv[:, rows][seen]) if seen.any() else np.zeros(0)
-            ends = np.cumsum(seen.sum(axis=1))
-            total = np.sum(weight)
+            ends = np.cumsum(seen.sum(axis=1))  # candidate c's values: values[ends[c - 1]:ends[c]]
             for c in range(k):
-                value = values[ends[c] - np.count_nonzero(seen[c]):ends[c]]
-                out[c, e] = float(np.sum(weight[seen[c]] * value) / total)
+                value = values[(ends[c - 1] if c else 0):ends[c]]
+                out[c, e] = float(np.sum(weight[seen[c]] * value) / self._totals[e])
         return out
 
 
