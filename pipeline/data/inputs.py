@@ -42,6 +42,22 @@ EVAL_SPLITS = ("val", "test")  # the splits that get fixed perturbations
 STAGE = "precompute"  # the stage that writes inputs.zarr, named by the error on a damaged chunk
 
 
+def consecutive_runs(rows: np.ndarray) -> list[tuple[int, int]]:
+    """``rows`` in order as ``(first, stop)`` runs of consecutive rows: ``[3, 4, 5, 9, 2]`` gives
+    ``[(3, 6), (9, 10), (2, 3)]``."""
+    rows = np.asarray(rows, dtype=np.int64)
+    if rows.size == 0:
+        return []
+    breaks = np.flatnonzero(np.diff(rows) != 1) + 1
+    starts = np.concatenate([[0], breaks])
+    stops = np.concatenate([breaks, [rows.size]])
+    return [(int(rows[a]), int(rows[b - 1]) + 1) for a, b in zip(starts, stops)]
+
+
+def _rows_named(first: int, stop: int) -> str:
+    return f"row {first}" if stop == first + 1 else f"rows {first}-{stop - 1}"
+
+
 class NetworkInputs:
     """Read access to an ``inputs.zarr``: rows of a split, their clouds and images, the fixed perturbations."""
 
@@ -70,14 +86,20 @@ class NetworkInputs:
         return self._read("frames")[rows]
 
     def clouds(self, rows: np.ndarray) -> list[np.ndarray]:
-        """``(n_i, 3)`` float32 ground-truth camera-frame clouds of ``rows``."""
+        """``(n_i, 3)`` float32 ground-truth camera-frame clouds of ``rows``: one read per run of consecutive rows."""
         offsets = self.offsets
-        return [self._read("points", slice(int(offsets[r]), int(offsets[r + 1])), f"row {int(r)}") for r in rows]
+        clouds = []
+        for first, stop in consecutive_runs(rows):
+            base = int(offsets[first])
+            points = self._read("points", slice(base, int(offsets[stop])), _rows_named(first, stop))
+            clouds += [points[int(offsets[r]) - base : int(offsets[r + 1]) - base] for r in range(first, stop)]
+        return clouds
 
     def rgb(self, rows: np.ndarray) -> torch.Tensor:
-        """``(n, 3, h, w)`` float32 in ``[0, 1]``: the images of ``rows`` at the network input size."""
-        images = (np.stack([self._read("rgb", int(r), f"row {int(r)}") for r in rows]) if len(rows)
-                  else np.zeros((0, 1, 1, 3), np.uint8))
+        """``(n, 3, h, w)`` float32 in ``[0, 1]``: the images of ``rows`` at the network input size (one read per run
+        of consecutive rows)."""
+        runs = [self._read("rgb", slice(first, stop), _rows_named(first, stop)) for first, stop in consecutive_runs(rows)]
+        images = np.concatenate(runs) if runs else np.zeros((0, 1, 1, 3), np.uint8)
         return torch.from_numpy(images).permute(0, 3, 1, 2).float().div_(255.0)
 
     def perturbations(self, stage: str, split: str) -> np.ndarray:

@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import torch
 import zarr
 
 from pipeline.core.camera import PinholeCamera
@@ -242,6 +243,27 @@ def test_every_array_of_the_inputs_carries_a_checksum(small_inputs: Path) -> Non
 
     assert _arrays_without_checksum(zarr.open_group(str(small_inputs), mode="r")) == []
     assert precompute_stage.VERSION >= 2  # version 1 wrote chunks without checksums: those inputs are rebuilt once
+
+
+def test_consecutive_runs_keep_the_order_of_the_rows() -> None:
+    from pipeline.data.inputs import consecutive_runs
+
+    assert consecutive_runs(np.array([3, 4, 5, 9, 2, 3])) == [(3, 6), (9, 10), (2, 4)]
+    assert consecutive_runs(np.array([7])) == [(7, 8)]
+    assert consecutive_runs(np.array([], dtype=np.int64)) == []
+
+
+def test_rows_read_in_runs_are_the_rows_read_one_by_one(small_inputs: Path) -> None:
+    from pipeline.data.inputs import NetworkInputs
+
+    inputs = NetworkInputs(small_inputs)
+    rows = np.array([4, 5, 0, 2, 3])
+    clouds, rgb = inputs.clouds(rows), inputs.rgb(rows)
+    assert len(clouds) == 5 and rgb.shape[0] == 5
+    for i, row in enumerate(rows):
+        np.testing.assert_array_equal(clouds[i], inputs.clouds(np.array([row]))[0])
+        assert torch.equal(rgb[i], inputs.rgb(np.array([row]))[0])
+    assert len({len(c) for c in clouds}) > 1  # the clouds differ in size, so a misplaced split would show
 
 
 @pytest.mark.parametrize("damage", ["flip", "truncate"])
