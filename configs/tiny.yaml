@@ -45,6 +45,6 @@ train:
   schedule: cosine
   warmup_steps: 20
   loss: range
-  threads: 1  # torch's OpenMP threads slow down many-fold when the 2 cores are shared
-  overlap_rendering: true  # the depth rendering on the second core: 1.16x at 1 thread (bench_training --overlap)
+  threads: 0  # torch's default, one per core: 8.7 s an epoch here against 13 s at 1 thread (docs/results.md)
+  overlap_rendering: false  # with every core training, a render thread competes with torch's own
   device: cpu
