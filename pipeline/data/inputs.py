@@ -98,7 +98,8 @@ class NetworkInputs:
     def rgb(self, rows: np.ndarray) -> torch.Tensor:
         """``(n, 3, h, w)`` float32 in ``[0, 1]``: the images of ``rows`` at the network input size (one read per run
         of consecutive rows)."""
-        runs = [self._read("rgb", slice(first, stop), _rows_named(first, stop)) for first, stop in consecutive_runs(rows)]
+        runs = [self._read("rgb", slice(first, stop), _rows_named(first, stop))
+                for first, stop in consecutive_runs(rows)]
         images = np.concatenate(runs) if runs else np.zeros((0, 1, 1, 3), np.uint8)
         return torch.from_numpy(images).permute(0, 3, 1, 2).float().div_(255.0)
 
@@ -132,14 +133,14 @@ def write_inputs(path: Path, store_path: Path, settings: PrecomputeConfig, range
     )
     widest_rot = max(np.deg2rad(s.max_rotation_deg) for s in ranges)
     widest_t = max(s.max_translation_m for s in ranges)
+    cameras = pc.StoreCameras(source)
     clouds, offsets = [], [0]
     for row, frame in enumerate(progress(frames, total=len(frames), desc="precompute")):
-        camera = pc.frame_camera(source, int(frame))
+        camera = cameras.camera(int(frame))
         out["rgb"][row] = pc.resize_rgb(store.frame_image(source, int(frame)), w, h)
         points, ring = store.frame_points(source, int(frame))
         points = points[pc.subsample(points, ring, settings.subsample_rate, settings.subsample_mode)]
-        T = store.read(source["sequences/T_cam_lidar"], pc.frame_sequence(source, int(frame)), f"frame {int(frame)}")
-        cloud = pc.camera_frame_cloud(points, T)
+        cloud = pc.camera_frame_cloud(points, cameras.extrinsic(int(frame)))
         cloud = cloud[pc.cull_mask(cloud, camera, widest_rot, widest_t, settings.cull_margin_deg)]
         clouds.append(cloud)
         offsets.append(offsets[-1] + len(cloud))
@@ -149,7 +150,7 @@ def write_inputs(path: Path, store_path: Path, settings: PrecomputeConfig, range
     splits = out.require_group("splits")
     for split, members in split_rows.items():
         store.write_array(splits, split, np.array([row_of[int(f)] for f in members], dtype=np.int64))
-    _write_evaluation_sets(out, path.parent / LCCNET, source, frames, offsets, settings, ranges)
+    _write_evaluation_sets(out, path.parent / LCCNET, cameras, frames, clouds, settings, ranges)
     out.attrs.update(
         {
             "input_size": [h, w],
@@ -165,9 +166,10 @@ def write_inputs(path: Path, store_path: Path, settings: PrecomputeConfig, range
             "mean_points_per_frame": round(offsets[-1] / max(1, len(frames)), 1)}
 
 
-def _write_evaluation_sets(out: zarr.Group, csv_dir: Path, source: zarr.Group, frames: np.ndarray, offsets: list[int],
-                           settings: PrecomputeConfig, ranges: list[StageRange]) -> None:
-    """The fixed perturbations of every range on the evaluation splits, their depth images, and LCCNet's CSVs."""
+def _write_evaluation_sets(out: zarr.Group, csv_dir: Path, cameras: pc.StoreCameras, frames: np.ndarray,
+                           clouds: list[np.ndarray], settings: PrecomputeConfig, ranges: list[StageRange]) -> None:
+    """The fixed perturbations of every range on the evaluation splits, their depth images, and LCCNet's CSVs
+    (``clouds``: the rows' clouds as written to ``points``)."""
     h, w = settings.input_height, settings.input_width
     csv_dir.mkdir(exist_ok=True)
     for stage_index, stage in enumerate(ranges):
@@ -179,10 +181,8 @@ def _write_evaluation_sets(out: zarr.Group, csv_dir: Path, source: zarr.Group, f
             store.write_array(group, "perturbation", table)
             depth = np.zeros((len(rows), h, w), dtype=np.float32)
             for k, row in enumerate(rows):
-                frame = int(frames[row])
-                cloud = np.asarray(out["points"][offsets[row] : offsets[row + 1]])
                 H = pc.perturbation_matrix(table[k])
-                depth[k] = pc.perturbed_depth(cloud, H, pc.frame_camera(source, frame), (h, w), settings.interpolation,
-                                              settings.max_depth_m, settings.depth_encoding)
+                depth[k] = pc.perturbed_depth(clouds[row], H, cameras.camera(int(frames[row])), (h, w),
+                                              settings.interpolation, settings.max_depth_m, settings.depth_encoding)
             store.write_array(group, "depth", depth)
             pc.write_lccnet_csv(csv_dir / f"{split}_RT_{stage.name}.csv", frames[rows], table)

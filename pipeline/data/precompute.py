@@ -92,18 +92,27 @@ def write_lccnet_csv(path: Path, frame_ids: np.ndarray, perturbations: np.ndarra
             writer.writerow([int(frame_id), *(f"{v:.9f}" for v in row)])
 
 
-def frame_sequence(group, frame: int) -> int:
-    """The index into ``sequences/*`` of a store frame."""
-    return int(store.read(group["sequence"], frame, f"frame {frame}"))
+class StoreCameras:
+    """The native cameras and LiDAR-to-camera transforms of a frame store's frames, from its small per-frame and
+    per-sequence arrays read once (``sequence``, ``image_size``, ``sequences/{K,D,T_cam_lidar}``); a damaged chunk of
+    them is a CacheCorruptError naming it (:func:`pipeline.data.store.read`)."""
 
+    def __init__(self, group) -> None:
+        self.sequence = store.read(group["sequence"], what="the frames' sequence ids")
+        self.image_size = store.read(group["image_size"], what="the frames' image sizes")
+        self.K = store.read(group["sequences/K"], what="the sequences' camera matrices")
+        self.D = store.read(group["sequences/D"], what="the sequences' distortion coefficients")
+        self.T_cam_lidar = store.read(group["sequences/T_cam_lidar"], what="the sequences' extrinsics")
 
-def frame_camera(group, frame: int) -> PinholeCamera:
-    """The native camera of a store frame (its sequence's K and D, the frame's own image size); a damaged chunk of the
-    store is a CacheCorruptError naming it (:func:`pipeline.data.store.read`)."""
-    s, what = frame_sequence(group, frame), f"frame {frame}"
-    width, height = (int(v) for v in store.read(group["image_size"], frame, what))
-    return PinholeCamera(store.read(group["sequences/K"], s, what), store.read(group["sequences/D"], s, what), width,
-                         height)
+    def camera(self, frame: int) -> PinholeCamera:
+        """The native camera of a store frame: its sequence's K and D, the frame's own image size."""
+        s = int(self.sequence[frame])
+        width, height = (int(v) for v in self.image_size[frame])
+        return PinholeCamera(self.K[s], self.D[s], width, height)
+
+    def extrinsic(self, frame: int) -> np.ndarray:
+        """``(4, 4)`` ``T_cam_lidar`` of a store frame's sequence."""
+        return self.T_cam_lidar[int(self.sequence[frame])]
 
 
 def resize_rgb(image_rgb: np.ndarray, width: int, height: int) -> np.ndarray:

@@ -139,7 +139,8 @@ def evaluate_models(inputs: NetworkInputs, source: zarr.Group, stages: list[Stag
     rows = inputs.rows("test")
     rgb = inputs.rgb(rows)
     clouds = inputs.clouds(rows)
-    cameras = [pc.frame_camera(source, int(frame)) for frame in inputs.frames(rows)]
+    store_cameras = pc.StoreCameras(source)
+    cameras = [store_cameras.camera(int(frame)) for frame in inputs.frames(rows)]
     metrics: dict = {"frames": int(len(rows)), "widest": stages[0].name, "min_points": min_points,
                      "skipped_min_points": {}, "single": {}, "chain": {}}
     for stage, model in zip(stages, models):

@@ -132,7 +132,7 @@ def test_precompute_stage_on_the_synthetic_world(tmp_path: Path) -> None:
     assert np.array_equal(table, inputs["eval/50cm_5deg/test/perturbation"][:])
     row = int(near["splits/test"][0])
     cloud = near["points"][int(near["offsets"][row]) : int(near["offsets"][row + 1])]
-    camera = pc.frame_camera(open_store(store_path), int(near["frames"][row]))
+    camera = pc.StoreCameras(open_store(store_path)).camera(int(near["frames"][row]))
     expected = pc.perturbed_depth(cloud, pc.perturbation_matrix(table[0]), camera, (32, 48), "maxpool", 80.0, "near")
     assert np.array_equal(near["eval/50cm_5deg/test/depth"][0], expected)
     assert not np.array_equal(expected, depth[0])
