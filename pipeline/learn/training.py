@@ -391,6 +391,8 @@ def train_stage(out_dir: Path, inputs_path: Path, store_path: Path, stage: Stage
     if len(train) == 0:
         raise ValueError("the train split is empty")
     model = LCCNet.from_config(config).set_output_range(stage.max_translation_m, stage.max_rotation_deg).to(device)
+    if device.type == "cpu":  # oneDNN's own layout for convolutions: the demo's epochs 1.2x faster (docs/results.md)
+        model = model.to(memory_format=torch.channels_last)
     step_network = StepNetwork(model, config.scl.feature_layer, config.scl.projection_dim if config.scl.enabled else 0)
     step_size = (config.train.scl_batch_size * config.train.scl_groups if config.scl.enabled
                  else config.train.batch_size)
