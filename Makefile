@@ -13,13 +13,21 @@ PYTEST_ARGS ?= -q
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
 
+# pip compiles what it installs on one core; compileall does it on every core (a fresh demo install 48 s -> 38 s).
+# Like pip, it leaves to the interpreter the few files that do not compile under this Python (one of torch's tests
+# is Python 3.12 only), hence `|| true`.
+PIP_INSTALL := $(BIN)/python -m pip install --quiet --disable-pip-version-check --no-compile
+COMPILE := $(BIN)/python -m compileall -q -j 0 $(VENV)/lib > /dev/null || true
+
 # calibpipe and what it needs to run (the demo); the test extra on top of it (make test, the benchmarks)
 $(VENV)/.installed: pyproject.toml | $(BIN)/python
-	$(BIN)/python -m pip install --quiet --disable-pip-version-check -e .
+	$(PIP_INSTALL) -e .
+	$(COMPILE)
 	touch $@
 
 $(VENV)/.installed-test: $(VENV)/.installed
-	$(BIN)/python -m pip install --quiet --disable-pip-version-check -e '.[test]'
+	$(PIP_INSTALL) -e '.[test]'
+	$(COMPILE)
 	touch $@
 
 demo: $(VENV)/.installed

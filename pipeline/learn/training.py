@@ -24,6 +24,9 @@ together, and ``samples_per_s``). ``curves.png`` (:mod:`pipeline.learn.plots`) d
 losses on a log axis, then the validation error per offset axis (cm) and per angle (degrees), each beside its dashed
 no-correction baseline (the mean absolute validation perturbation, :func:`validation_baseline`). With
 ``train.tensorboard`` the same scalars go to ``tensorboard/`` in the stage's folder (:mod:`pipeline.learn.scalar_log`).
+``curves.png`` is redrawn after the first and the last epoch and after any epoch ending ``CURVES_EVERY_S`` or more
+after the last drawing (a drawing costs about 0.6 s: every epoch of the demo's would add 10 s); ``metrics.jsonl`` is
+rewritten every epoch.
 
 Conventions: perturbations ``H`` act on camera-frame points (``p_mis = H @ p_cam``); the network predicts the
 correction ``C ≈ H^-1`` (:mod:`pipeline.core.geometry`). Colour jitter multiplies brightness, contrast and saturation by
@@ -71,6 +74,7 @@ from pipeline.learn.schedule import make_optimizer, make_scheduler
 CHECKPOINT = "checkpoint.pt"
 METRICS = "metrics.jsonl"
 CURVES = "curves.png"
+CURVES_EVERY_S = 30.0  # curves.png redrawn at most this often between the first and the last epoch
 
 
 @dataclass
@@ -426,6 +430,7 @@ def train_stage(out_dir: Path, inputs_path: Path, store_path: Path, stage: Stage
     baseline = validation_baseline(validation) if validation is not None else {}
     baseline_keys = {_metric_key(axis): value for axis, value in baseline.items()}
     scalars = open_scalar_log(out_dir) if config.train.tensorboard and ctx.is_writer else None
+    drawn_at = -math.inf  # when curves.png was last drawn
     for epoch in range(start_epoch, stage.epochs):
         model.train()
         lr = optimizer.param_groups[0]["lr"]  # this epoch's (the scheduler steps after it)
@@ -488,7 +493,9 @@ def train_stage(out_dir: Path, inputs_path: Path, store_path: Path, stage: Stage
         write_text_atomic(
             out_dir / METRICS, "".join(json.dumps(record) + "\n" for record in history)
         )  # rewritten from the checkpoint's history: never ahead of it
-        plot_curves(history, baseline_keys, out_dir / CURVES, title=f"train.{stage.name}")
+        if epoch + 1 == stage.epochs or time.perf_counter() - drawn_at >= CURVES_EVERY_S:
+            plot_curves(history, baseline_keys, out_dir / CURVES, title=f"train.{stage.name}")
+            drawn_at = time.perf_counter()
         if scalars is not None:
             log_epoch(scalars, record, baseline_keys)
         log(f"{stage.name}: epoch {epoch + 1}/{stage.epochs} loss {record['loss']:.4f}")

@@ -466,3 +466,26 @@ def test_overlapped_rendering_prepares_the_same_steps_on_a_worker_thread() -> No
     assert overlapped[0][1].composition.groups == 2 and overlapped[2][1].composition.groups == 1
     assert set(seq_threads) == {threading.current_thread().name}
     assert all(name.startswith("calibpipe-render") for name in ovl_threads)
+
+
+@pytest.mark.parametrize(("every_s", "drawn"), [(0.0, [1, 2, 3, 4]), (float("inf"), [1, 4])])
+def test_the_curves_are_drawn_after_the_first_and_last_epochs_and_at_most_so_often_between(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, every_s: float, drawn: list[int]
+) -> None:
+    from pipeline.config import StageRange
+    from pipeline.learn import training
+
+    frames = _small_frames(4)
+    monkeypatch.setattr(training, "load_frames", lambda *args: frames)
+    monkeypatch.setattr(training, "load_validation", lambda *args: None)
+    monkeypatch.setattr(training, "validation_baseline", lambda validation: {})
+    monkeypatch.setattr(training, "validation_errors", lambda *args: {})
+    monkeypatch.setattr(training, "CURVES_EVERY_S", every_s)
+    history_lengths: list[int] = []
+    monkeypatch.setattr(training, "plot_curves", lambda history, *args, **kwargs: history_lengths.append(len(history)))
+    config = _small_config("train.scl_groups=1")
+    stage = StageRange("s1", 0.5, 5.0, 4)
+    training.train_stage(tmp_path, tmp_path / "inputs.zarr", tmp_path / "store.zarr", stage, config, None, "key",
+                         torch.device("cpu"), log=lambda message: None)
+    assert history_lengths == drawn
+    assert len((tmp_path / training.METRICS).read_text().splitlines()) == 4  # the metrics every epoch regardless
