@@ -10,6 +10,7 @@ synth:
   frames: 5
   drives: 2
   drive_frames: 12
+  drive_frame_spacing_m: 6  # distinct views, as the README asks of a drive (12 consecutive scans are one view)
   lidar: both  # a Velodyne-only world is paired by index at ingest (a known bug): render both, ingest vel
   width: 320
   height: 200
